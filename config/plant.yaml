@@ -7,6 +7,7 @@
     clock_mode: wall              # wall | sim (publishes /clock; others use_sim_time)
     lockstep: true                # sim: wait for the controller's answer each sample
     lockstep_timeout_s: 2.0       # s (wall)
+    real_time_factor: 0.0         # sim: simulated s per wall s at most (1 = real time; 0 = no cap)
     start_wait_s: 0.5             # s (wall)
     min_listeners: 1              # sim lockstep: flow_rates subscribers before time starts
     min_state_listeners: 0        # sim lockstep: plant_state subscribers before time starts

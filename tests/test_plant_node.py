@@ -118,6 +118,30 @@ def test_sim_lockstep_is_deterministic_for_a_seed():
     assert not np.array_equal(a[5][1], c[5][1])
 
 
+def test_real_time_factor_caps_the_sim_pace_and_can_change_live(harness):
+    import time
+    from rclpy.parameter import Parameter
+    plant = _plant(harness, real_time_factor=4.0)
+    probe = harness.node("probe")
+    got = []
+    probe.create_subscription(
+        JointState, rc.FLOW_RATES,
+        lambda m: got.append((rc.stamp_to_seconds(m.header.stamp), time.monotonic())),
+        rc.SENSOR_QOS)
+    harness.spin_until(lambda: len(got) >= 2, timeout_s=20, what="first paced samples")
+    harness.spin_until(lambda: got[-1][0] >= got[0][0] + 1.0, timeout_s=20,
+                       what="1 s simulated at 4x")
+    (t0, w0), (t1, w1) = got[0], got[-1]
+    # a cap: the machine may be slower, never faster (1 s simulated >= 0.25 s wall,
+    # less one period of slack for where the first sample fell in its period)
+    assert w1 - w0 >= (t1 - t0) / 4.0 - 0.025 - 0.01
+    result = plant.set_parameters([Parameter("real_time_factor", value=-1.0)])[0]
+    assert not result.successful
+    assert plant.pacer.factor == 4.0
+    assert plant.set_parameters([Parameter("real_time_factor", value=0.0)])[0].successful
+    assert plant.pacer.factor == 0.0
+
+
 def test_wall_clock_mode_publishes_at_the_sensor_rate(harness):
     _plant(harness, clock_mode="wall", sensor_rate_hz=20.0)
     probe = harness.node("probe")

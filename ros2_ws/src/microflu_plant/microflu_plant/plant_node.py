@@ -13,7 +13,9 @@ Two clock modes (``clock_mode``, read-only):
   arrives (the controller's answer) before integrating to ``t + T``, so an
   experiment runs as fast as the graph can compute and the same seed gives
   the same run.  If no answer comes within ``lockstep_timeout_s`` (wall) the
-  plant goes on with the last command and counts it.
+  plant goes on with the last command and counts it.  ``real_time_factor``
+  caps the pace (1 = real time: a deterministic run one can watch live, or
+  time at the pace of the real bench); 0, the default, does not wait.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ from std_msgs.msg import Header
 from . import ros_common as rc
 from .bench import load_bench
 from .full_model import FullModel
-from .simulator import DEFAULT_MAX_SUBSTEP_S, SimulatedBench
+from .simulator import DEFAULT_MAX_SUBSTEP_S, RealTimePacer, SimulatedBench
 
 CLOCK_MODES = ("wall", "sim")
 
@@ -74,6 +76,10 @@ class PlantNode(Node):
         self.lockstep_timeout_s = p("lockstep_timeout_s", 2.0, rc.describe(
             "sim mode: wall seconds to wait for a command before going on with the "
             "last one", float_range=(0.001, 60.0))).value
+        rtf = p("real_time_factor", 0.0, rc.describe(
+            "sim mode: at most this many simulated seconds per wall second (1 = real "
+            "time, e.g. to watch a lockstep run live); 0 = as fast as the graph allows",
+            float_range=(0.0, 1.0e6))).value
         self.sim_duration_s = p("sim_duration_s", 0.0, rc.describe(
             "sim mode: stop stepping after this simulated time (s); 0 = run forever",
             float_range=(0.0, 1.0e7))).value
@@ -90,6 +96,7 @@ class PlantNode(Node):
 
         self.sim = SimulatedBench(FullModel(bench), noise, seed, max_substep)
         self.period_ns = int(round(1e9 / self.sensor_rate_hz))
+        self.pacer = RealTimePacer(rtf, self.period_ns * 1e-9)
         self.sim_time_ns = 0
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -108,8 +115,8 @@ class PlantNode(Node):
                                      rc.COMMAND_QOS)
         self._last_reject_log = 0.0
         self.diagnostics = rc.Diagnostics(self, self._diagnostic_status, "simulated bench")
-        wall = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(1.0, self.diagnostics.update, clock=wall)
+        self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(1.0, self.diagnostics.update, clock=self._wall)
 
         if self.clock_mode == "wall":
             self.create_timer(1.0 / self.sensor_rate_hz, self._wall_step)
@@ -119,7 +126,11 @@ class PlantNode(Node):
             self._started = False
             self._graph_seen_at = None
             self._waiting_since = time.monotonic()
-            self.create_timer(0.001, self._sim_poll, clock=wall)
+            self._pace_timer = None
+            # lockstep steps on the answer's arrival; the poll only starts
+            # time and notices timeouts.  Free-running steps from the poll.
+            self.create_timer(0.01 if self.lockstep else 0.001, self._sim_poll,
+                              clock=self._wall)
         self.get_logger().info(
             f"simulated bench: {bench.n_lines} lines {self.line_names}, "
             f"{self.sim.model.n_states} states, {self.sensor_rate_hz:g} Hz, "
@@ -151,6 +162,9 @@ class PlantNode(Node):
                 self.lockstep_timeout_s = float(param.value)
             elif param.name == "sim_duration_s":
                 self.sim_duration_s = float(param.value)
+            elif param.name == "real_time_factor":
+                self.pacer.set_factor(float(param.value), self.sim_time_ns * 1e-9,
+                                      time.monotonic())
 
     # ------------------------------------------------------------ commands
     def _on_command(self, msg: JointState) -> None:
@@ -181,7 +195,24 @@ class PlantNode(Node):
     def _step_if_answered(self) -> None:
         if (self.clock_mode == "sim" and self._started and self.lockstep
                 and self._answered()):
+            self._step_when_due()
+
+    def _step_when_due(self) -> None:
+        """Step now if the next sample's wall time has come
+        (``real_time_factor``), else once, at that time, from a one-shot
+        timer (a paced plant sleeps between samples, it does not poll)."""
+        nxt, now = (self.sim_time_ns + self.period_ns) * 1e-9, time.monotonic()
+        if self.pacer.due(nxt, now):
             self._sim_step()
+        elif self._pace_timer is None:
+            self._pace_timer = self.create_timer(self.pacer.seconds_until(nxt, now),
+                                                 self._on_pace_timer, clock=self._wall)
+
+    def _on_pace_timer(self) -> None:
+        self.destroy_timer(self._pace_timer)
+        self._pace_timer = None
+        if not self.lockstep or self._answered():
+            self._step_when_due()
 
     # ------------------------------------------------------------ stepping
     def _publish_sample(self) -> None:
@@ -225,6 +256,7 @@ class PlantNode(Node):
                 return
         self._started = True
         self._waiting_since = time.monotonic()
+        self.pacer.start(0.0, self._waiting_since)
         self._publish_sample()
 
     def _sim_poll(self) -> None:
@@ -232,10 +264,10 @@ class PlantNode(Node):
             self._start_when_graph_ready()
             return
         if not self.lockstep:
-            self._sim_step()
+            self._step_when_due()
             return
         if self._answered():
-            self._sim_step()
+            self._step_when_due()
         elif time.monotonic() - self._waiting_since > self.lockstep_timeout_s:
             self.lockstep_timeouts += 1
             if self.lockstep_timeouts == 1 or self.lockstep_timeouts % 100 == 0:

@@ -199,3 +199,75 @@ class SimulatedBench:
         q = self.model.measured_flows(x)
         noise = self.rng.normal(0.0, self.noise_std, q.shape) if self.noise_std > 0 else 0.0
         return q + noise, self.model.regulator_pressures(x).copy()
+
+
+class RealTimePacer:
+    """Caps a simulation at ``factor`` simulated seconds per wall second.
+
+    The sample at simulated time ``t`` is due at wall time
+
+    .. math:: w(t) = w_0 + (t - t_0) / f
+
+    where ``(t_0, w_0)`` is the anchor: the start, a change of ``f``, or the
+    last time the simulation fell behind.  A step that comes due more than one
+    sample period (in wall time) late re-anchors at the present, so a slow
+    step is never followed by a burst of catch-up steps: ``f`` is a cap on
+    the pace, not an average to make up.  ``f = 0`` means no pacing (every
+    step is due at once), which is what a lockstep experiment wants.
+
+    Parameters
+    ----------
+    factor : float
+        Simulated seconds per wall second, ``>= 0``; 1 = real time.
+    period_s : float
+        Sample period of the simulation (s), ``> 0``.
+    """
+
+    def __init__(self, factor: float, period_s: float):
+        if not (math.isfinite(period_s) and period_s > 0):
+            raise ValueError(f"period_s must be a finite number > 0, got {period_s}")
+        self.period_s = float(period_s)
+        self.factor = self._checked(factor)
+        self.anchor_sim_s = 0.0
+        self.anchor_wall_s: float | None = None
+        self.reanchors = 0
+
+    @staticmethod
+    def _checked(factor: float) -> float:
+        if not (math.isfinite(factor) and factor >= 0):
+            raise ValueError("real-time factor must be a finite number >= 0 (0 = as fast as "
+                             f"possible, 1 = real time), got {factor}")
+        return float(factor)
+
+    def start(self, sim_s: float, wall_s: float) -> None:
+        """Anchor the schedule: simulated time ``sim_s`` is now (``wall_s``)."""
+        self.anchor_sim_s, self.anchor_wall_s = float(sim_s), float(wall_s)
+
+    def set_factor(self, factor: float, sim_s: float, wall_s: float) -> None:
+        """Change the pace from now on (re-anchors at ``sim_s``, ``wall_s``)."""
+        self.factor = self._checked(factor)
+        self.start(sim_s, wall_s)
+
+    def seconds_until(self, sim_s: float, wall_s: float) -> float:
+        """Wall seconds from ``wall_s`` until the sample at ``sim_s`` is due
+        (0 if it is due now or unpaced)."""
+        if self.factor == 0.0:
+            return 0.0
+        if self.anchor_wall_s is None:
+            raise ValueError("RealTimePacer.start() must be called before seconds_until()")
+        return max(0.0, self.anchor_wall_s + (sim_s - self.anchor_sim_s) / self.factor - wall_s)
+
+    def due(self, sim_s: float, wall_s: float) -> bool:
+        """Whether the sample at simulated time ``sim_s`` may be taken at
+        wall time ``wall_s``; re-anchors when it is over a period late."""
+        if self.factor == 0.0:
+            return True
+        if self.anchor_wall_s is None:
+            raise ValueError("RealTimePacer.start() must be called before due()")
+        due_at = self.anchor_wall_s + (sim_s - self.anchor_sim_s) / self.factor
+        if wall_s < due_at:
+            return False
+        if wall_s - due_at > self.period_s / self.factor:
+            self.reanchors += 1
+            self.start(sim_s, wall_s)
+        return True
