@@ -1,18 +1,28 @@
 #!/usr/bin/env python3
 """Recording overhead, measured side by side on the simulated loop.
 
-1. Loop step time: plant_node (sim, lockstep) + kalman_node + mpc_node as
-   separate processes, run as fast as the graph allows, with and without the
-   recorder (alternating runs).  A step is the wall time between two
-   consecutive ``flow_rates`` samples, taken from the plant's own publish
-   times (DDS source timestamps; plant integrate + filter + MPC + the
-   transports); the script prints its median and p99 per run and the ratio of
-   the p99s with / without the recorder.
-2. Recorder CPU: the same loop in real time (plant in wall-clock mode, 10 Hz),
-   the recorder on its default topic set; CPU time of the recorder process
-   (utime + stime from /proc) over the measured window, in % of one core.
+The loop: plant_node (sim time, lockstep) + kalman_node + mpc_node, each a
+separate process, with the setpoints changed every ``--setpoint-period``
+seconds (through ``/mpc/set_parameters``, as ``ros2 param set`` does) so
+the MPC works through transients and constraints, not only a steady state.
+While the loop runs, the recorder (default topic set) is started and stopped
+every ``--toggle-period`` seconds, so that steps with and without it are
+interleaved in time and share whatever else the machine is doing; the first
+``--settle`` seconds after each start or stop are not counted.
 
-    scripts/bench_recorder.py [--sim-seconds 60] [--pairs 3] [--cpu-seconds 30]
+1. **Step time at the bench pace** (the acceptance figure): the plant capped
+   at real time (``real_time_factor:=1``, 10 Hz), as on the bench.  A step
+   is the wall time from the plant publishing the measurement stamped ``t``
+   to the MPC publishing the command stamped ``t`` that answers it (filter +
+   MPC + both transports), from the DDS source timestamps of the two
+   messages (one clock: this machine).
+2. **Saturated stress** (``--saturated-seconds``; 0 skips): the same with no
+   pace cap, every process computing back to back on the 2 cores, so any
+   extra process competes with the loop for CPU.  Same step definition.
+3. **Recorder CPU** at the bench pace: utime + stime of the recorder process
+   (/proc) over its counted windows, in % of one core.
+
+    scripts/bench_recorder.py [--paced-seconds 240] [--saturated-seconds 60]
 
 Run it on a quiet machine: the loop shares the cores with everything else.
 """
@@ -35,6 +45,7 @@ ROOT = Path(__file__).resolve().parents[1]
 INSTALL = ROOT / "ros2_ws" / "install"
 CONFIG = ROOT / "config"
 BENCH = CONFIG / "bench.yaml"
+SETPOINTS_UL_S = ([1.0, 2.0, 3.0], [3.0, 1.0, 2.0], [2.0, 3.0, 1.0], [0.5, 0.5, 0.5])
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
@@ -71,30 +82,49 @@ def cpu_seconds(pid: int) -> float:
 
 
 class Probe:
-    """A node in this process that timestamps every flow_rates sample."""
+    """A node in this process that notes when each measurement and each
+    command was published (DDS source timestamps: what the loop did, not
+    when this probe happened to be scheduled) and changes the setpoints."""
 
     def __init__(self):
         import rclpy
+        from rcl_interfaces.srv import SetParameters
         from rclpy.executors import SingleThreadedExecutor
+        from rclpy.parameter import Parameter
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
 
         from microflu_plant import ros_common as rc
         rclpy.init()
-        self.rclpy = rclpy
+        self.rclpy, self.rc, self.Parameter = rclpy, rc, Parameter
         self.node = rclpy.create_node("bench_probe")
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
-        self.rc = rc
-        self.arrivals: list[tuple[float, float]] = []
-        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
-        self.node.create_subscription(JointState, rc.FLOW_RATES, self._on_flow, qos)
+        self.flows: dict[int, float] = {}
+        self.commands: dict[int, float] = {}
+        best_effort = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
+        reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        self.node.create_subscription(JointState, rc.FLOW_RATES,
+                                      lambda m, i: self._note(self.flows, m, i), best_effort)
+        self.node.create_subscription(JointState, rc.PRESSURE_COMMANDS,
+                                      lambda m, i: self._note(self.commands, m, i), reliable)
+        self.SetParameters = SetParameters
+        self.mpc = self.node.create_client(SetParameters, "/mpc/set_parameters")
 
-    def _on_flow(self, msg, info):
-        # the plant's own publish time (DDS source timestamp): what the loop
-        # did, not when this probe happened to be scheduled
-        self.arrivals.append((info["source_timestamp"] * 1e-9,
-                              self.rc.stamp_to_seconds(msg.header.stamp)))
+    def _note(self, into: dict, msg, info) -> None:
+        into.setdefault(self.rc.stamp_to_ns(msg.header.stamp), info["source_timestamp"] * 1e-9)
+
+    def set_setpoints(self, values) -> None:
+        p = self.Parameter("flow_setpoints_ul_s", value=[float(v) for v in values])
+        self.mpc.call_async(self.SetParameters.Request(parameters=[p.to_parameter_msg()]))
+
+    def reset(self) -> None:
+        self.flows, self.commands = {}, {}
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.01, max(end - time.monotonic(), 0)))
 
     def spin_until(self, pred, timeout):
         end = time.monotonic() + timeout
@@ -107,142 +137,132 @@ class Probe:
         self.rclpy.try_shutdown()
 
 
-BARE = """
-import rclpy, sys
-from microflu_plant import ros_common as rc
-from sensor_msgs.msg import JointState
-from rclpy.parameter import Parameter
-rclpy.init()
-n = rclpy.create_node("bare_subscriber",
-                      parameter_overrides=[Parameter("use_sim_time", value=True)])
-q = rc.SENSOR_QOS
-subs = [n.create_subscription(JointState, t, lambda m: None, q, raw=True) for t in
-        ("flow_rates", "plant_state", "pressure_commands", "state_estimate", "flow_estimate",
-         "flow_setpoints")]
-try:
-    rclpy.spin(n)
-except BaseException:
-    pass
-"""
-
-
-def loop_run(probe: Probe, sim_s: float, record, work: Path, tag: str) -> dict:
-    probe.arrivals = []
-    procs = []
+def loop_run(probe: Probe, args, wall_s: float, real_time_factor: float, work: Path,
+             tag: str) -> dict:
+    """One loop run of ``wall_s`` wall seconds with the recorder toggled;
+    step times (ms) with and without it, and the recorder's CPU share."""
+    probe.reset()
     sim = "use_sim_time:=true"
     bench = f"bench_file:={BENCH}"
-    rec = None
-    if record == "bare":
-        rec = subprocess.Popen([sys.executable, "-c", BARE], stdout=subprocess.DEVNULL,
-                               stderr=subprocess.STDOUT, start_new_session=True)
-        procs.append(rec)
-    elif record:
-        rec = start("microflu_experiments", "recorder", "recorder.yaml",
-                    f"bag_path:={work / f'bag_{tag}'}", sim, log=work / f"recorder_{tag}.log")
-        procs.append(rec)
-    procs.append(start("microflu_estimator", "kalman_node", "kalman.yaml", bench, sim,
-                       log=work / f"kalman_{tag}.log"))
-    procs.append(start("microflu_mpc", "mpc_node", "mpc.yaml", bench, sim,
-                       "flow_setpoints_ul_s:=[1.0, 2.0, 3.0]", log=work / f"mpc_{tag}.log"))
-    time.sleep(3.0 if record else 2.0)     # let the nodes (and the recorder) come up
-    cpu0 = cpu_seconds(rec.pid) if rec else 0.0
-    plant = start("microflu_plant", "plant_node", "plant.yaml", bench, "clock_mode:=sim",
-                  "start_wait_s:=1.0", f"sim_duration_s:={sim_s}", log=work / f"plant_{tag}.log")
-    procs.append(plant)
-    ok = probe.spin_until(lambda: probe.arrivals and probe.arrivals[-1][1] >= sim_s - 1e-6,
-                          timeout=300)
-    cpu1 = cpu_seconds(rec.pid) if rec else 0.0
-    for p in reversed(procs):
-        stop(p)
-    if not ok:
-        raise SystemExit(f"run {tag}: the loop did not reach {sim_s} s (logs in {work})")
-    by_stamp = dict((round(a[1], 6), a[0]) for a in probe.arrivals)
-    stamps = sorted(by_stamp)
-    t = np.array([by_stamp[s] for s in stamps])
-    consecutive = np.isclose(np.diff(stamps), 0.1)   # a lost probe sample leaves a gap
-    steps = (np.diff(t)[consecutive])[10:] * 1e3     # ms, after a short warm-up
-    wall = t[-1] - t[0]
-    return {"p50": float(np.median(steps)), "p99": float(np.percentile(steps, 99)),
-            "n": len(steps), "wall": wall, "rec_cpu": (cpu1 - cpu0), "steps": steps}
+    loop = [start("microflu_estimator", "kalman_node", "kalman.yaml", bench, sim,
+                  "command_wait_s:=1.0", log=work / f"kalman_{tag}.log"),
+            start("microflu_mpc", "mpc_node", "mpc.yaml", bench, sim,
+                  f"flow_setpoints_ul_s:={SETPOINTS_UL_S[0]}", log=work / f"mpc_{tag}.log")]
+    time.sleep(3.0)
+    loop.append(start("microflu_plant", "plant_node", "plant.yaml", bench, "clock_mode:=sim",
+                      "start_wait_s:=1.0", f"real_time_factor:={real_time_factor}",
+                      "min_listeners:=3", log=work / f"plant_{tag}.log"))
+    if not probe.spin_until(lambda: len(probe.flows) > 20, timeout=60):
+        for p in loop:
+            stop(p)
+        raise SystemExit(f"run {tag}: the loop did not start (logs in {work})")
+    windows = []              # (recording, counted from, counted to) in wall s
+    rec_cpu = rec_wall = 0.0
+    t0 = time.monotonic()
+    next_setpoint, k_setpoint, k_toggle = t0 + args.setpoint_period, 1, 0
+    try:
+        while time.monotonic() - t0 < wall_s:
+            recording = k_toggle % 2 == 1
+            rec = None
+            if recording:
+                rec = start("microflu_experiments", "recorder", "recorder.yaml",
+                            f"bag_path:={work / f'bag_{tag}_{k_toggle}'}", sim,
+                            *args.recorder_param,
+                            log=work / f"recorder_{tag}_{k_toggle}.log")
+            end = min(time.monotonic() + args.toggle_period, t0 + wall_s)
+            counted_from = time.monotonic() + args.settle
+            cpu0 = None
+            while time.monotonic() < end:
+                if rec is not None and cpu0 is None and time.monotonic() >= counted_from:
+                    cpu0, w0 = cpu_seconds(rec.pid), time.monotonic()
+                if time.monotonic() >= next_setpoint:
+                    probe.set_setpoints(SETPOINTS_UL_S[k_setpoint % len(SETPOINTS_UL_S)])
+                    k_setpoint += 1
+                    next_setpoint += args.setpoint_period
+                probe.spin_for(0.05)
+            if rec is not None:
+                if cpu0 is not None:
+                    rec_cpu += cpu_seconds(rec.pid) - cpu0
+                    rec_wall += time.monotonic() - w0
+                stop(rec)
+            windows.append((recording, counted_from, end))
+            k_toggle += 1
+            print(f"    {tag}: {time.monotonic() - t0:5.0f} / {wall_s:.0f} s wall, "
+                  f"{len(probe.flows)} steps", end="\r", flush=True)
+        probe.spin_for(0.3)                             # the last commands
+    finally:
+        for p in reversed(loop):
+            stop(p)
+    print(" " * 60, end="\r")
+    out = {True: [], False: []}
+    for s in sorted(set(probe.flows) & set(probe.commands)):
+        t = probe.flows[s] - time.time() + time.monotonic()    # source time -> monotonic
+        for recording, a, b in windows:
+            if a <= t < b:
+                out[recording].append((probe.commands[s] - probe.flows[s]) * 1e3)
+    unanswered = len(set(probe.flows) - set(probe.commands))
+    return {"with": np.array(out[True]), "without": np.array(out[False]),
+            "windows": sum(1 for w in windows if w[0]), "unanswered": unanswered,
+            "rec_cpu_pct": 100 * rec_cpu / rec_wall if rec_wall else float("nan"),
+            "steps": len(probe.flows), "bag": work / f"bag_{tag}_1"}
 
 
-def cpu_run(probe: Probe, seconds: float, work: Path) -> dict:
-    bench = f"bench_file:={BENCH}"
-    rec = start("microflu_experiments", "recorder", "recorder.yaml",
-                f"bag_path:={work / 'bag_cpu'}", log=work / "recorder_cpu.log")
-    others = [start("microflu_plant", "plant_node", "plant.yaml", bench, "clock_mode:=wall",
-                    log=work / "plant_cpu.log"),
-              start("microflu_estimator", "kalman_node", "kalman.yaml", bench,
-                    log=work / "kalman_cpu.log"),
-              start("microflu_mpc", "mpc_node", "mpc.yaml", bench,
-                    "flow_setpoints_ul_s:=[1.0, 2.0, 3.0]", log=work / "mpc_cpu.log")]
-    probe.arrivals = []
-    probe.spin_until(lambda: len(probe.arrivals) > 30, timeout=60)   # loop running
-    time.sleep(2.0)                                                 # subscriptions made
-    c0, w0 = cpu_seconds(rec.pid), time.monotonic()
-    p0 = cpu_seconds(others[0].pid)
-    probe.spin_until(lambda: False, timeout=seconds)
-    c1, w1 = cpu_seconds(rec.pid), time.monotonic()
-    p1 = cpu_seconds(others[0].pid)
-    for p in reversed(others):
-        stop(p)
-    stop(rec)
-    from microflu_experiments.bag import BagReader
-    r = BagReader(work / "bag_cpu")
-    return {"cpu_pct": 100 * (c1 - c0) / (w1 - w0), "plant_pct": 100 * (p1 - p0) / (w1 - w0),
-            "window": w1 - w0, "messages": r.message_count, "topics": len(r.topics),
-            "rate": r.message_count / max(r.duration_s, 1e-9)}
+def report(label: str, r: dict) -> float:
+    off, on = r["without"], r["with"]
+    if len(off) < 100 or len(on) < 100:
+        raise SystemExit(f"{label}: too few counted steps ({len(off)} without, {len(on)} "
+                         "with): make the run longer")
+    p_off, p_on = np.percentile(off, 99), np.percentile(on, 99)
+    print(f"{label}:\n"
+          f"  without the recorder: {len(off):5d} steps, median {np.median(off):6.2f} ms, "
+          f"p90 {np.percentile(off, 90):6.2f} ms, p99 {p_off:6.2f} ms\n"
+          f"  with the recorder:    {len(on):5d} steps, median {np.median(on):6.2f} ms, "
+          f"p90 {np.percentile(on, 90):6.2f} ms, p99 {p_on:6.2f} ms\n"
+          f"  p99 x{p_on / p_off:.3f} ({100 * (p_on / p_off - 1):+.1f} %, target < +10 %); "
+          f"median x{np.median(on) / np.median(off):.3f}", flush=True)
+    return p_on / p_off
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sim-seconds", type=float, default=60.0, help="simulated s per run")
-    ap.add_argument("--pairs", type=int, default=3, help="runs without / with the recorder")
-    ap.add_argument("--cpu-seconds", type=float, default=30.0, help="real-time CPU window")
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    ap.add_argument("--paced-seconds", type=float, default=240.0,
+                    help="wall s of the run at the bench pace")
+    ap.add_argument("--saturated-seconds", type=float, default=60.0,
+                    help="wall s of the unpaced stress run; 0 skips it")
+    ap.add_argument("--toggle-period", type=float, default=20.0,
+                    help="wall s between starting and stopping the recorder")
+    ap.add_argument("--settle", type=float, default=4.0,
+                    help="wall s not counted after each start / stop of the recorder")
+    ap.add_argument("--setpoint-period", type=float, default=5.0,
+                    help="wall s between setpoint changes")
+    ap.add_argument("--recorder-param", action="append", default=[], metavar="NAME:=VALUE",
+                    help="extra recorder parameter (repeatable), e.g. flush_period_s:=1.0")
     ap.add_argument("--keep", action="store_true", help="keep the bags and logs")
-    ap.add_argument("--bare", action="store_true", help="also run with a subscriber that "
-                    "does nothing on the same topics (the cost of any extra subscriber)")
     args = ap.parse_args()
+    if args.settle >= args.toggle_period:
+        ap.error("--settle must be shorter than --toggle-period")
     os.environ.setdefault("ROS_DOMAIN_ID", str(150 + os.getpid() % 80))
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     work = Path(tempfile.mkdtemp(prefix="bench_recorder_"))
     probe = Probe()
     try:
-        print(f"loop step time, {args.sim_seconds:g} s simulated per run "
-              f"(plant lockstep + kalman_node + mpc_node), {os.cpu_count()} cores")
-        res = {False: [], True: [], "bare": []}
-        for k in range(args.pairs):
-            for record in (False, True) + (("bare",) if args.bare else ()):
-                r = loop_run(probe, args.sim_seconds, record, work, f"{k}_{record}")
-                res[record].append(r)
-                share = 100 * r["rec_cpu"] / r["wall"]
-                extra = (f", recorder CPU {r['rec_cpu']:.2f} s ({share:.0f} % of a core at "
-                         "this pace)" if record is True else "")
-                label = {False: "without recorder", True: "with recorder   ",
-                         "bare": "with a bare sub."}[record]
-                print(f"  run {k + 1} {label}: "
-                      f"{r['n']} steps in {r['wall']:.1f} s wall, median {r['p50']:.2f} ms, "
-                      f"p99 {r['p99']:.2f} ms{extra}", flush=True)
-        pooled = {k: np.concatenate([r["steps"] for r in v]) for k, v in res.items() if v}
-        off, on = pooled[False], pooled[True]
-        p99_off, p99_on = np.percentile(off, 99), np.percentile(on, 99)
-        ratios = [b["p99"] / a["p99"] for a, b in zip(res[False], res[True])]
-        print(f"p99 step time over all runs: {p99_off:.2f} ms without, {p99_on:.2f} ms with "
-              f"the recorder: x{p99_on / p99_off:.3f} ({100 * (p99_on / p99_off - 1):+.1f} %, "
-              f"target < +10 %); per pair x{np.median(ratios):.3f} (median of "
-              f"{', '.join(f'{x:.2f}' for x in ratios)})")
-        print(f"median step time: {np.median(off):.2f} ms without, {np.median(on):.2f} ms "
-              f"with: x{np.median(on) / np.median(off):.3f}")
-        if args.bare:
-            p99_bare = np.percentile(pooled["bare"], 99)
-            print(f"p99 with a do-nothing subscriber on the same topics instead: "
-                  f"{p99_bare:.2f} ms: x{p99_bare / p99_off:.3f} (what any extra subscriber "
-                  "process costs)")
-        c = cpu_run(probe, args.cpu_seconds, work)
-        print(f"recorder CPU in real time (plant wall clock 10 Hz, default topics: "
-              f"{c['topics']} recorded, {c['rate']:.0f} msg/s): {c['cpu_pct']:.2f} % of one "
-              f"core over {c['window']:.0f} s (target < 10 %); plant_node for comparison "
-              f"{c['plant_pct']:.2f} %")
+        print(f"loop: plant (sim lockstep) + kalman_node + mpc_node, setpoints changed every "
+              f"{args.setpoint_period:g} s; recorder started / stopped every "
+              f"{args.toggle_period:g} s ({args.settle:g} s settle not counted); "
+              f"{os.cpu_count()} cores; step = measurement published -> its command "
+              "published", flush=True)
+        paced = loop_run(probe, args, args.paced_seconds, 1.0, work, "paced")
+        report(f"1. at the bench pace (real time, 10 Hz), {args.paced_seconds:g} s", paced)
+        if args.saturated_seconds > 0:
+            sat = loop_run(probe, args, args.saturated_seconds, 0.0, work, "saturated")
+            report(f"2. saturated stress (no pace cap, {sat['steps']} steps in "
+                   f"{args.saturated_seconds:g} s)", sat)
+        from microflu_experiments.bag import BagReader
+        bag = BagReader(paced["bag"])
+        print(f"3. recorder CPU at the bench pace: {paced['rec_cpu_pct']:.2f} % of one core "
+              f"(target < 10 %); default topics, {len(bag.topics)} recorded, "
+              f"{bag.message_count / max(bag.duration_s, 1e-9):.0f} msg/s; "
+              f"{paced['unanswered']} measurements without a command")
     finally:
         probe.close()
         if args.keep:

@@ -14,17 +14,26 @@ way ``ros2 bag record -s mcap`` does.
   publisher is (so best-effort sensor streams are taken best effort); a
   later publisher that needs a weaker request makes the recorder re-subscribe.
 * **Messages** are taken serialized (the CDR bytes on the wire, no
-  deserialization); log time = receive time on the node clock (so
-  ``use_sim_time:=true`` records simulated time; the recorder then reads
-  ``/clock`` itself and takes what is queued there before stamping, so a
-  sample is not logged with the previous step's time), publish time = the
-  header stamp for messages that start with one.  Cost: one callback takes
-  every message already waiting on the recorded topics, and the
-  subscriptions carry no QoS-event handlers, which would enlarge every
-  executor round (``scripts/bench_recorder.py`` measures the overhead).
+  deserialization); log time = receive time (the middleware's reception
+  stamp; with ``use_sim_time:=true`` the simulated time then, from the
+  ``/clock`` messages received before it: :mod:`.receipt_clock`), publish
+  time = the header stamp for messages that start with one.
+* **Working in the loop's idle time**: a message does not wake the recorder.
+  The recorded topics wait in their subscription queues (``qos_depth``) and
+  are taken in one batch when a message arrives on a ``wake_topics`` topic
+  -- by default ``pressure_commands``, the end of a control step, so the
+  recorder runs after the controller has answered and not while the filter
+  and the controller compute.  Without wake-topic messages everything is
+  taken at least every ``idle_drain_period_s``.  Discovery, flushing and
+  diagnostics also run after a batch when due, and from a timer only when
+  overdue.  The recording subscriptions (and the recorder's own ``/clock``)
+  live on a helper node that is not in the executor, and carry no QoS-event
+  handlers.  ``scripts/bench_recorder.py`` measures the effect on the loop.
 * **Crash safety**: the chunk in progress is closed and flushed to the file at
   least every ``flush_period_s`` (steady clock); after ``kill -9`` the bag is
-  readable by this package up to the last flushed chunk.  SIGINT / SIGTERM
+  readable by this package up to the last flushed chunk, so at most
+  ``flush_period_s`` plus one batch interval (a control step, or
+  ``idle_drain_period_s``) is lost.  SIGINT / SIGTERM
   finish the file (summary, footer, ``metadata.yaml``).
 * **Errors**: an unwritable path or a write failure (disk full, ...) is logged
   and reported as ERROR on ``/diagnostics`` every second with the number of
@@ -40,6 +49,7 @@ import time
 from datetime import datetime
 from functools import partial
 
+import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidHandle
 from rclpy.event_handler import SubscriptionEventCallbacks
@@ -54,11 +64,14 @@ from .bag import (COMPRESSIONS, DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, BagE
                   BagWriter, TopicInfo, qos_profile_dict)
 from .msgdefs import DefinitionError, cdr_stamp_ns, full_definition, split_type, \
     starts_with_stamp
+from .receipt_clock import ReceiptClock
 
 DEFAULT_TOPICS = [rc.FLOW_RATES, rc.PRESSURE_COMMANDS, rc.PLANT_STATE, rc.STATE_ESTIMATE,
                   rc.FLOW_ESTIMATE, rc.FLOW_SETPOINTS, rc.DIAGNOSTICS, "/rosout",
                   "/parameter_events"]
+DEFAULT_WAKE_TOPICS = [rc.PRESSURE_COMMANDS]
 ERROR_LOG_PERIOD_S = 10.0
+DIAGNOSTICS_PERIOD_S = 1.0
 
 
 def message_class(msgtype: str):
@@ -91,6 +104,27 @@ def request_for_offers(infos, depth: int) -> QoSProfile:
                                    else ReliabilityPolicy.BEST_EFFORT),
                       durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
                                   else DurabilityPolicy.VOLATILE))
+
+
+def taps_node_name(recorder_name: str) -> str:
+    """Name of the helper node that holds a recorder's non-wake subscriptions
+    (hidden: a leading underscore); ``ros2 topic info -v`` shows it."""
+    return f"_{recorder_name}_taps"
+
+
+def _take_all(sub, raw: bool) -> list:
+    """Every message queued on ``sub``, as (message, info) pairs."""
+    out = []
+    while True:
+        try:
+            with sub.handle:
+                taken = sub.handle.take_message(sub.msg_type, raw)
+        except InvalidHandle:          # destroyed meanwhile (shutdown)
+            break
+        if taken is None:
+            break
+        out.append(taken)
+    return out
 
 
 def parse_custom_data(entries) -> dict[str, str]:
@@ -132,9 +166,17 @@ class RecorderNode(Node):
         self.qos_depth = p("qos_depth", 100, d(
             "History depth of the recording subscriptions (messages)", read_only=True,
             int_range=(1, 100000))).value
-        discovery = p("discovery_period_s", 0.5, d(
+        self.discovery_period_s = p("discovery_period_s", 0.5, d(
             "Wall period (s) of the check for new publishers", read_only=True,
             float_range=(0.05, 60.0))).value
+        wake = p("wake_topics", DEFAULT_WAKE_TOPICS, d(
+            "Recorded topics whose messages start a batch (take everything queued): the "
+            "end of a control step, so the recorder works while the loop is idle; "
+            "[''] = on the idle timer only", read_only=True)).value
+        self.idle_drain_period_s = p("idle_drain_period_s", 0.25, d(
+            "Longest wall time (s) messages wait in the subscription queues when no "
+            "wake-topic message comes; qos_depth / this bounds the rate per topic",
+            read_only=True, float_range=(0.01, 1.0))).value
         custom = p("custom_data", Parameter.Type.STRING_ARRAY, d(
             "Entries 'key=value' stored in the bag metadata's custom_data",
             read_only=True)).value or []
@@ -144,16 +186,22 @@ class RecorderNode(Node):
         if not topics or any(not t for t in topics):
             raise ValueError(f"parameter 'topics' must list topic names, got {topics}")
         custom_data = parse_custom_data([c for c in custom if c])
+        self.wake_topics = {self.resolve_topic_name(t) for t in wake if t}
         if not bag_path:
             stamp = datetime.now().strftime("%Y_%m_%d-%H_%M_%S")
             bag_path = os.path.join(os.path.expanduser(bag_root), f"{prefix}_{stamp}")
         self.bag_path = os.path.abspath(os.path.expanduser(bag_path))
 
         self.topics = list(dict.fromkeys(self.resolve_topic_name(t) for t in topics))
+        stray = sorted(self.wake_topics - set(self.topics))
+        if stray:
+            raise ValueError(f"parameter 'wake_topics' must name recorded topics; {stray} "
+                             f"is not in 'topics' {self.topics}")
         self.subscriptions_by_topic: dict[str, tuple] = {}
         self.unrecordable: dict[str, str] = {}
         self.error: str | None = None
         self.dropped = 0
+        self.batches = 0
         self._last_error_log = 0.0
         self.closed = False
         self.writer: BagWriter | None = None
@@ -165,22 +213,30 @@ class RecorderNode(Node):
         except BagError as exc:
             self._fail(str(exc))
 
-        wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.diagnostics = rc.Diagnostics(self, self._diagnostic_status, "bag recorder")
-        self.create_timer(1.0, self._diagnostics_tick, clock=wall)
-        self.create_timer(self.flush_period_s / 4, self._flush_tick, clock=wall)
-        self.create_timer(discovery, self.discover, clock=wall)
-        # Log time on the node clock.  With use_sim_time the recorder also reads
-        # /clock itself and takes what is queued there before logging each
-        # message, so a sample is never logged with the previous step's time
-        # because the executor had not yet run the clock callback.
-        self._sim_ns = 0
+        # The recording subscriptions live on a helper node that no executor
+        # spins: their messages wait in the queues until a batch takes them.
+        self._taps = rclpy.create_node(
+            taps_node_name(self.get_name()), namespace=self.get_namespace(), context=self.context,
+            start_parameter_services=False, enable_rosout=False)
+        # Simulated time: rclpy's time source would wake the executor on every
+        # /clock; the recorder takes /clock with each batch and feeds it instead.
+        self._time_source.detach_node()
+        self._receipts = ReceiptClock()
         self._clock_sub = None
         self._set_sim_time(bool(self.get_parameter("use_sim_time").value))
         self.add_post_set_parameters_callback(self._forward_sim_time)
+        now = time.monotonic()
+        self._last = {"batch": now, "discovery": now, "diagnostics": now}
+        # one timer for whatever a quiet loop leaves overdue
+        self._tick_period_s = min(self.idle_drain_period_s, self.flush_period_s / 4)
+        self.create_timer(self._tick_period_s, self._tick,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         if self.writer is not None:
-            self.get_logger().info(f"recording {self.topics} to {self.bag_path} "
-                                   f"(flush every {self.flush_period_s:g} s)")
+            self.get_logger().info(
+                f"recording {self.topics} to {self.bag_path} (flush every "
+                f"{self.flush_period_s:g} s; batches on {sorted(self.wake_topics)} or every "
+                f"{self.idle_drain_period_s:g} s)")
         self.discover()
 
     def _forward_sim_time(self, params) -> None:
@@ -190,31 +246,29 @@ class RecorderNode(Node):
 
     def _set_sim_time(self, on: bool) -> None:
         if on and self._clock_sub is None:
-            self._clock_sub = self.create_subscription(
-                ClockMsg, "/clock", self._on_clock,
+            self._clock_sub = self._taps.create_subscription(
+                ClockMsg, "/clock", lambda msg: None,
                 QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT),
                 event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
         elif not on and self._clock_sub is not None:
-            self.destroy_subscription(self._clock_sub)
+            self._taps.destroy_subscription(self._clock_sub)
             self._clock_sub = None
 
-    def _on_clock(self, msg) -> None:
-        self._sim_ns = rc.stamp_to_ns(msg.clock)
-
-    def _now_ns(self) -> int:
+    def _take_clock(self) -> None:
+        """Take the queued /clock messages into the receipt clock (and the node
+        clock)."""
         sub = self._clock_sub
         if sub is None:
-            return self.get_clock().now().nanoseconds
-        while True:
-            try:
-                with sub.handle:
-                    taken = sub.handle.take_message(sub.msg_type, False)
-            except InvalidHandle:
-                break
-            if taken is None:
-                break
-            self._sim_ns = rc.stamp_to_ns(taken[0].clock)
-        return self._sim_ns
+            return
+        for msg, info in _take_all(sub, raw=False):
+            self._receipts.add(info["received_timestamp"], rc.stamp_to_ns(msg.clock))
+            self._time_source.clock_callback(msg)
+
+    def _log_time_ns(self, info: dict) -> int:
+        received = info.get("received_timestamp", 0) if info else 0
+        if self._clock_sub is not None:
+            return self._receipts.sim_ns_at(received)
+        return received if received > 0 else self.get_clock().now().nanoseconds
 
     # ------------------------------------------------------------ discovery
     def discover(self) -> None:
@@ -237,7 +291,8 @@ class RecorderNode(Node):
                           or (qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
                               and want.durability != DurabilityPolicy.TRANSIENT_LOCAL))
                 if weaker:
-                    self.destroy_subscription(sub)
+                    self._batch()                    # nothing queued is lost
+                    self._destroy_subscription(topic)
                     self._subscribe(topic, msg_cls, want, stamped)
                     self.get_logger().info(f"{topic}: a new publisher offers weaker QoS; "
                                            "re-subscribed best effort / volatile")
@@ -267,49 +322,75 @@ class RecorderNode(Node):
                             starts_with_stamp(msgtype, definition))
 
     def _subscribe(self, topic, msg_cls, qos, stamped) -> None:
-        # no QoS-event handlers: each adds waitables to every executor round, and
-        # the recorder adapts to the offers itself (see discover())
-        sub = self.create_subscription(
-            msg_cls, topic, partial(self._on_message, topic, stamped), qos, raw=True,
-            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+        # no QoS-event handlers: the recorder adapts to the offers itself
+        # (see discover()); only wake topics are on the executor's node
+        events = SubscriptionEventCallbacks(use_default_callbacks=False)
+        if topic in self.wake_topics:
+            sub = self.create_subscription(msg_cls, topic, partial(self._on_wake, topic), qos,
+                                           raw=True, event_callbacks=events)
+        else:
+            sub = self._taps.create_subscription(msg_cls, topic, lambda data: None, qos,
+                                                 raw=True, event_callbacks=events)
         self.subscriptions_by_topic[topic] = (sub, qos, msg_cls, stamped)
 
-    # ------------------------------------------------------------ recording
-    def _on_message(self, topic: str, stamped: bool, data: bytes) -> None:
-        self._record(topic, stamped, data)
-        # Take whatever else is already waiting on any recorded topic now: a
-        # control step delivers several topics at once, and one executor
-        # round per message costs more than the recording itself.
-        for other, (sub, _, _, other_stamped) in list(self.subscriptions_by_topic.items()):
-            while True:
-                try:
-                    with sub.handle:
-                        taken = sub.handle.take_message(sub.msg_type, True)
-                except InvalidHandle:
-                    break
-                if taken is None:
-                    break
-                self._record(other, other_stamped, taken[0])
+    def _destroy_subscription(self, topic: str) -> None:
+        sub = self.subscriptions_by_topic.pop(topic)[0]
+        (self if topic in self.wake_topics else self._taps).destroy_subscription(sub)
 
-    def _record(self, topic: str, stamped: bool, data: bytes) -> None:
+    # ------------------------------------------------------------ recording
+    def _on_wake(self, topic: str, data: bytes, info) -> None:
+        """A control step ended: take its message and everything queued."""
+        self._batch([(topic, data, info)])
+        self._housekeeping(overdue_s=0.0)
+
+    def _batch(self, first=()) -> None:
+        """Take every queued message, then /clock (so that each message's
+        simulated reception time is known), then write them."""
+        taken = list(first)
+        for topic, (sub, *_rest) in list(self.subscriptions_by_topic.items()):
+            taken.extend((topic, data, info) for data, info in _take_all(sub, raw=True))
+        self._take_clock()
+        for topic, data, info in taken:
+            self._record(topic, data, info)
+        self.batches += 1
+        self._last["batch"] = time.monotonic()
+
+    def _record(self, topic: str, data: bytes, info) -> None:
         if self.writer is None:
             if not self.closed:
                 self.dropped += 1
             return
+        entry = self.subscriptions_by_topic.get(topic)
+        stamped = entry is not None and entry[3]
         try:
-            self.writer.write(topic, data, self._now_ns(),
+            self.writer.write(topic, data, self._log_time_ns(info),
                               cdr_stamp_ns(data) if stamped else None)
         except BagError as exc:
             self.dropped += 1
             self._fail(str(exc))
 
-    def _flush_tick(self) -> None:
-        if self.writer is None:
-            return
-        try:
-            self.writer.maybe_flush()
-        except BagError as exc:
-            self._fail(str(exc))
+    def _tick(self) -> None:
+        """Timer: what no batch did lately (a quiet loop, or none at all)."""
+        if time.monotonic() - self._last["batch"] >= self.idle_drain_period_s:
+            self._batch()
+        self._housekeeping(overdue_s=self._tick_period_s)
+
+    def _housekeeping(self, overdue_s: float) -> None:
+        """Flush, discover and publish diagnostics when due (after a batch) or
+        ``overdue_s`` past due (from the timer, so that it rarely runs while
+        the loop computes)."""
+        now = time.monotonic()
+        if self.writer is not None:
+            try:
+                self.writer.maybe_flush()
+            except BagError as exc:
+                self._fail(str(exc))
+        if now - self._last["discovery"] >= self.discovery_period_s + overdue_s:
+            self._last["discovery"] = now
+            self.discover()
+        if now - self._last["diagnostics"] >= DIAGNOSTICS_PERIOD_S + overdue_s:
+            self._last["diagnostics"] = now
+            self._diagnostics_tick()
 
     def _fail(self, reason: str) -> None:
         first = self.error is None
@@ -342,7 +423,8 @@ class RecorderNode(Node):
             state = f"not recording: {self.error}" if self.error else "closed"
             return (rc.ERROR if self.error else rc.OK), state, values
         values.update({"messages": w.message_count, "bytes": w.bytes_written,
-                       "flushes": w.flushes, "unflushed": w.unflushed})
+                       "flushes": w.flushes, "unflushed": w.unflushed,
+                       "batches": self.batches, "wake_topics": sorted(self.wake_topics)})
         values.update({f"count {t}": n for t, n in w.counts.items()})
         if self.unrecordable:
             values["unrecordable"] = "; ".join(f"{t}: {r}"
@@ -354,6 +436,8 @@ class RecorderNode(Node):
     # ------------------------------------------------------------ shutdown
     def close(self) -> dict | None:
         """Finish the bag (summary, footer, metadata.yaml); idempotent."""
+        if self.writer is not None and not self.closed:
+            self._batch()                      # what is still queued
         self.closed = True
         if self.writer is None:
             return None
@@ -375,6 +459,7 @@ class RecorderNode(Node):
 
     def destroy_node(self):
         self.close()
+        self._taps.destroy_node()
         return super().destroy_node()
 
 

@@ -138,9 +138,9 @@ class _Watcher:
     def subscribers(self, topic: str) -> int:
         return self.node.count_subscribers(topic)
 
-    def subscribed_by(self, topic: str, node_name: str) -> bool:
-        """Whether ``node_name`` has a subscription on ``topic``."""
-        return any(i.node_name == node_name
+    def subscribed_by(self, topic: str, node_names) -> bool:
+        """Whether one of ``node_names`` has a subscription on ``topic``."""
+        return any(i.node_name in node_names
                    for i in self.node.get_subscriptions_info_by_topic(topic))
 
     def parameter(self, node_name: str, param: str):
@@ -229,13 +229,15 @@ def _run_one(args, watcher: _Watcher, profile, controller: str, run_dir: Path,
 
         # the recorder subscribes to a topic once it sees its publisher: the
         # loop's topics must be in the bag from their first message
+        from .recorder_node import taps_node_name
+        recorder_nodes = {"recorder", taps_node_name("recorder")}
         recorded_first = ["/pressure_commands", "/flow_setpoints"] + (
             ["/state_estimate", "/flow_estimate"] if controller == "mpc" else [])
 
         def ready() -> bool:
             if watcher.subscribers("flow_rates") < listeners:
                 return False
-            if not all(watcher.subscribed_by(t, "recorder") for t in recorded_first):
+            if not all(watcher.subscribed_by(t, recorder_nodes) for t in recorded_first):
                 return False
             value = watcher.parameter(f"/{controller}", "flow_setpoints_ul_s")
             return value is not None and [round(float(v), 9) for v in value] == \
