@@ -21,3 +21,5 @@
     fsync: false                  # fsync at every flush (power-cut safety)
     qos_depth: 100                # messages, history of the recording subscriptions
     discovery_period_s: 0.5       # s (wall), check for new publishers
+    wake_topics: [pressure_commands]  # a message here (end of a control step) starts a batch
+    idle_drain_period_s: 0.25     # s (wall), batch at least this often without wake messages

@@ -124,6 +124,43 @@ def test_subscriptions_follow_the_offers(tmp_path):
         rec.close()
 
 
+def test_wake_topics_must_be_recorded(tmp_path):
+    with RosHarness() as h:
+        with pytest.raises(ValueError, match=r"'wake_topics' must name recorded topics; "
+                           r"\['/pressure_commands'\] is not in 'topics'"):
+            h.add(RecorderNode, parameters={"bag_path": str(tmp_path / "b"),
+                                            "topics": ["flow_rates"]})
+
+
+def test_messages_wait_for_a_batch_and_keep_their_reception_time(tmp_path):
+    """No command arrives (no controller): the idle timer takes the queued
+    samples in batches of several, and each keeps its reception time."""
+    import time
+    with RosHarness() as h:
+        rec = h.add(RecorderNode, parameters={"bag_path": str(tmp_path / "b"),
+                                              "idle_drain_period_s": 0.3})
+        probe = h.node("probe")
+        pub = probe.create_publisher(JointState, rc.FLOW_RATES, rc.SENSOR_QOS)
+        h.spin_until(lambda: "/flow_rates" in rec.subscriptions_by_topic and
+                     pub.get_subscription_count() > 0, what="recorder subscribed")
+        batches0 = rec.batches
+        for _ in range(30):                               # 30 samples at ~20 Hz
+            pub.publish(rc.joint_state(probe.get_clock().now().to_msg(), ["a"],
+                                       velocity=[1.0]))
+            end = time.monotonic() + 0.05
+            while time.monotonic() < end:
+                h.executor.spin_once(timeout_sec=0.01)
+        h.spin_until(lambda: rec.writer.counts.get("/flow_rates", 0) == 30,
+                     what="30 samples recorded")
+        assert rec.batches - batches0 < 15              # batches of several, not one each
+        rec.close()
+    msgs = list(BagReader(tmp_path / "b").messages(["/flow_rates"]))
+    delay_s = np.array([m.log_time_ns - m.publish_time_ns for m in msgs]) * 1e-9
+    assert np.all(delay_s >= 0)
+    # reception, not the batch (which comes up to 0.3 s later)
+    assert np.median(delay_s) < 0.05
+
+
 def _wall_loop(h):
     """Plant in wall-clock mode at 10 Hz answered by the step commander."""
     h.add(PlantNode, parameters={"bench_file": BENCH, "clock_mode": "wall"})

@@ -29,8 +29,11 @@ class ReceiptClock:
     """Maps wall-clock reception stamps to simulated time.
 
     ``sim(r) = c_j`` with ``j`` the last ``/clock`` reception at or before
-    ``r + slack``; before the oldest one kept, the value before it (0 at
-    start).  The newest :data:`HISTORY` receptions are kept.
+    ``r + slack``; before the oldest one kept, the value before it.  Before
+    the very first ``/clock`` (the recorder joined a running simulation and
+    got, say, latched ``/rosout`` first) it is the first value: the time the
+    recorder learnt, not 0, which would stretch the bag back to the start of
+    the simulation.  The newest :data:`HISTORY` receptions are kept.
 
     Parameters
     ----------
@@ -44,12 +47,17 @@ class ReceiptClock:
         self.slack_ns = int(slack_ns)
         self._received: list[int] = []
         self._sim: list[int] = []
-        self.before_ns = 0        # simulated time before the oldest kept reception
+        self.before_ns: int | None = None   # before the oldest kept reception
 
     @property
     def latest_ns(self) -> int:
         """The simulated time of the last /clock received."""
-        return self._sim[-1] if self._sim else self.before_ns
+        return self._sim[-1] if self._sim else self._before()
+
+    def _before(self) -> int:
+        if self.before_ns is not None:
+            return self.before_ns
+        return self._sim[0] if self._sim else 0
 
     def add(self, received_ns: int, sim_ns: int) -> None:
         """A /clock message carrying ``sim_ns`` was received at ``received_ns``
@@ -72,4 +80,4 @@ class ReceiptClock:
         if received_ns <= 0:
             return self.latest_ns
         j = bisect_right(self._received, received_ns + self.slack_ns)
-        return self._sim[j - 1] if j else self.before_ns
+        return self._sim[j - 1] if j else self._before()

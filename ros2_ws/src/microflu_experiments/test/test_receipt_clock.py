@@ -12,7 +12,7 @@ def test_each_message_gets_the_clock_received_before_it():
         c.add(1000 * MS + 10 * k * MS, 100 * k * MS)
     assert c.sim_ns_at(1000 * MS + 25 * MS) == 200 * MS
     assert c.sim_ns_at(1000 * MS + 20 * MS) == 200 * MS      # same instant: already in
-    assert c.sim_ns_at(1000 * MS - 1) == 0                   # before any: the start
+    assert c.sim_ns_at(1000 * MS - 1) == 0                   # before any: the first
     assert c.latest_ns == 400 * MS
 
 
@@ -22,6 +22,13 @@ def test_a_clock_received_just_after_its_sample_still_counts():
     c.add(5100 * MS + 20_000, 100 * MS)               # /clock t=0.1 stamped 20 us late
     assert c.sim_ns_at(5100 * MS) == 100 * MS         # flow_rates t=0.1 stamped first
     assert c.sim_ns_at(5098 * MS) == 0                # 2 ms earlier: the step before
+
+
+def test_messages_before_the_first_clock_get_its_time_not_zero():
+    c = ReceiptClock(slack_ns=0)
+    assert c.sim_ns_at(5 * MS) == 0 and c.latest_ns == 0    # nothing known yet
+    c.add(10 * MS, 42_000 * MS)                       # joined a simulation at t = 42 s
+    assert c.sim_ns_at(5 * MS) == 42_000 * MS
 
 
 def test_missing_reception_stamps_fall_back_to_the_latest_value():
