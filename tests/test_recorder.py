@@ -161,6 +161,28 @@ def test_messages_wait_for_a_batch_and_keep_their_reception_time(tmp_path):
     assert np.median(delay_s) < 0.05
 
 
+def test_sim_time_messages_before_the_first_clock_wait_for_it(tmp_path):
+    """A recorder joining a running simulation may get a latched message
+    before /clock: it is logged at the simulated time then, not at 0."""
+    from rosgraph_msgs.msg import Clock as ClockMsg
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    with RosHarness() as h:
+        probe = h.node("probe")
+        pub = probe.create_publisher(JointState, rc.FLOW_SETPOINTS, latched)
+        pub.publish(rc.joint_state(rc.ns_to_stamp(42 * 10**9), ["a"], velocity=[1.0]))
+        rec = h.add(RecorderNode, parameters={"bag_path": str(tmp_path / "b"),
+                                              "use_sim_time": True})
+        h.spin_until(lambda: rec._held, what="the latched sample held")
+        assert rec.writer.counts["/flow_setpoints"] == 0
+        clock = probe.create_publisher(ClockMsg, "/clock", rc.CLOCK_QOS)
+        clock.publish(ClockMsg(clock=rc.ns_to_stamp(42 * 10**9)))
+        h.spin_until(lambda: rec.writer.counts["/flow_setpoints"] == 1, what="written")
+        rec.close()
+    (m,) = BagReader(tmp_path / "b").messages(["/flow_setpoints"])
+    assert m.log_time_ns == 42 * 10**9
+
+
 def _wall_loop(h):
     """Plant in wall-clock mode at 10 Hz answered by the step commander."""
     h.add(PlantNode, parameters={"bench_file": BENCH, "clock_mode": "wall"})

@@ -50,6 +50,11 @@ class ReceiptClock:
         self.before_ns: int | None = None   # before the oldest kept reception
 
     @property
+    def known(self) -> bool:
+        """Whether any /clock has been received."""
+        return bool(self._sim) or self.before_ns is not None
+
+    @property
     def latest_ns(self) -> int:
         """The simulated time of the last /clock received."""
         return self._sim[-1] if self._sim else self._before()

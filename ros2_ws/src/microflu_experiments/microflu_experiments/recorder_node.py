@@ -72,6 +72,8 @@ DEFAULT_TOPICS = [rc.FLOW_RATES, rc.PRESSURE_COMMANDS, rc.PLANT_STATE, rc.STATE_
 DEFAULT_WAKE_TOPICS = [rc.PRESSURE_COMMANDS]
 ERROR_LOG_PERIOD_S = 10.0
 DIAGNOSTICS_PERIOD_S = 1.0
+#: messages held while use_sim_time waits for the first /clock
+HELD_BEFORE_CLOCK_MAX = 10000
 
 
 def message_class(msgtype: str):
@@ -223,6 +225,7 @@ class RecorderNode(Node):
         # /clock; the recorder takes /clock with each batch and feeds it instead.
         self._time_source.detach_node()
         self._receipts = ReceiptClock()
+        self._held: list = []      # taken before the first /clock (use_sim_time)
         self._clock_sub = None
         self._set_sim_time(bool(self.get_parameter("use_sim_time").value))
         self.add_post_set_parameters_callback(self._forward_sim_time)
@@ -350,6 +353,17 @@ class RecorderNode(Node):
         for topic, (sub, *_rest) in list(self.subscriptions_by_topic.items()):
             taken.extend((topic, data, info) for data, info in _take_all(sub, raw=True))
         self._take_clock()
+        if self._clock_sub is not None and not self._receipts.known:
+            # simulated time unknown yet (e.g. latched /rosout came first):
+            # hold them rather than log them at t = 0
+            self._held.extend(taken)
+            excess = len(self._held) - HELD_BEFORE_CLOCK_MAX
+            if excess > 0:
+                del self._held[:excess]
+                self.dropped += excess
+            taken = []
+        elif self._held:
+            taken, self._held = self._held + taken, []
         for topic, data, info in taken:
             self._record(topic, data, info)
         self.batches += 1
@@ -426,6 +440,10 @@ class RecorderNode(Node):
                        "flushes": w.flushes, "unflushed": w.unflushed,
                        "batches": self.batches, "wake_topics": sorted(self.wake_topics)})
         values.update({f"count {t}": n for t, n in w.counts.items()})
+        if self._held:
+            values["held_before_clock"] = len(self._held)
+            return (rc.WARN, f"use_sim_time: waiting for /clock, {len(self._held)} "
+                    "messages held", values)
         if self.unrecordable:
             values["unrecordable"] = "; ".join(f"{t}: {r}"
                                                for t, r in self.unrecordable.items())
@@ -438,6 +456,9 @@ class RecorderNode(Node):
         """Finish the bag (summary, footer, metadata.yaml); idempotent."""
         if self.writer is not None and not self.closed:
             self._batch()                      # what is still queued
+            held, self._held = self._held, []  # no /clock ever came: t = 0 is all we know
+            for topic, data, info in held:
+                self._record(topic, data, info)
         self.closed = True
         if self.writer is None:
             return None
