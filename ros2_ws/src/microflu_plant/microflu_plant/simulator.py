@@ -248,23 +248,24 @@ class RealTimePacer:
         self.factor = self._checked(factor)
         self.start(sim_s, wall_s)
 
+    def _due_at(self, sim_s: float, caller: str) -> float:
+        if self.anchor_wall_s is None:
+            raise ValueError(f"RealTimePacer.start() must be called before {caller}()")
+        return self.anchor_wall_s + (sim_s - self.anchor_sim_s) / self.factor
+
     def seconds_until(self, sim_s: float, wall_s: float) -> float:
         """Wall seconds from ``wall_s`` until the sample at ``sim_s`` is due
         (0 if it is due now or unpaced)."""
         if self.factor == 0.0:
             return 0.0
-        if self.anchor_wall_s is None:
-            raise ValueError("RealTimePacer.start() must be called before seconds_until()")
-        return max(0.0, self.anchor_wall_s + (sim_s - self.anchor_sim_s) / self.factor - wall_s)
+        return max(0.0, self._due_at(sim_s, "seconds_until") - wall_s)
 
     def due(self, sim_s: float, wall_s: float) -> bool:
         """Whether the sample at simulated time ``sim_s`` may be taken at
         wall time ``wall_s``; re-anchors when it is over a period late."""
         if self.factor == 0.0:
             return True
-        if self.anchor_wall_s is None:
-            raise ValueError("RealTimePacer.start() must be called before due()")
-        due_at = self.anchor_wall_s + (sim_s - self.anchor_sim_s) / self.factor
+        due_at = self._due_at(sim_s, "due")
         if wall_s < due_at:
             return False
         if wall_s - due_at > self.period_s / self.factor:
