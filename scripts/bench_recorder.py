@@ -32,48 +32,19 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
-import signal
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+from microflu_experiments.process_graph import NodeSpec, ProcessGraph, parse_override
 
 ROOT = Path(__file__).resolve().parents[1]
-INSTALL = ROOT / "ros2_ws" / "install"
 CONFIG = ROOT / "config"
 BENCH = CONFIG / "bench.yaml"
 SETPOINTS_UL_S = ([1.0, 2.0, 3.0], [3.0, 1.0, 2.0], [2.0, 3.0, 1.0], [0.5, 0.5, 0.5])
 CLK_TCK = os.sysconf("SC_CLK_TCK")
-
-
-def exe(pkg: str, name: str) -> str:
-    path = INSTALL / pkg / "lib" / pkg / name
-    if not path.exists():
-        raise SystemExit(f"{path} is not installed: run scripts/setup.sh")
-    return str(path)
-
-
-def start(pkg, name, params_file, *params, log: Path):
-    cmd = [exe(pkg, name), "--ros-args"]
-    if params_file:
-        cmd += ["--params-file", str(CONFIG / params_file)]
-    for p in params:
-        cmd += ["-p", p]
-    return subprocess.Popen(cmd, stdout=open(log, "w"), stderr=subprocess.STDOUT,
-                            start_new_session=True)
-
-
-def stop(proc, timeout=10.0):
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGINT)
-        try:
-            proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
 
 
 def cpu_seconds(pid: int) -> float:
@@ -142,20 +113,25 @@ def loop_run(probe: Probe, args, wall_s: float, real_time_factor: float, work: P
     """One loop run of ``wall_s`` wall seconds with the recorder toggled;
     step times (ms) with and without it, and the recorder's CPU share."""
     probe.reset()
-    sim = "use_sim_time:=true"
-    bench = f"bench_file:={BENCH}"
-    loop = [start("microflu_estimator", "kalman_node", "kalman.yaml", bench, sim,
-                  "command_wait_s:=1.0", log=work / f"kalman_{tag}.log"),
-            start("microflu_mpc", "mpc_node", "mpc.yaml", bench, sim,
-                  f"flow_setpoints_ul_s:={SETPOINTS_UL_S[0]}", log=work / f"mpc_{tag}.log")]
+    graph = ProcessGraph(work / f"logs_{tag}")
+
+    def spec(package, executable, name, **params) -> NodeSpec:
+        params.update(args.overrides.get(name, {}))
+        return NodeSpec(package, executable, name, CONFIG / f"{name}.yaml", params)
+
+    common = {"bench_file": str(BENCH), "use_sim_time": True}
+    graph.start(spec("microflu_estimator", "kalman_node", "kalman", command_wait_s=1.0,
+                     **common))
+    graph.start(spec("microflu_mpc", "mpc_node", "mpc",
+                     flow_setpoints_ul_s=list(SETPOINTS_UL_S[0]), **common))
     time.sleep(3.0)
-    loop.append(start("microflu_plant", "plant_node", "plant.yaml", bench, "clock_mode:=sim",
-                      "start_wait_s:=1.0", f"real_time_factor:={real_time_factor}",
-                      "min_listeners:=3", log=work / f"plant_{tag}.log"))
+    # flow_rates listeners before time starts: filter, MPC and this probe
+    graph.start(spec("microflu_plant", "plant_node", "plant", bench_file=str(BENCH),
+                     clock_mode="sim", start_wait_s=1.0, real_time_factor=real_time_factor,
+                     min_listeners=3))
     if not probe.spin_until(lambda: len(probe.flows) > 20, timeout=60):
-        for p in loop:
-            stop(p)
-        raise SystemExit(f"run {tag}: the loop did not start (logs in {work})")
+        graph.close()
+        raise SystemExit(f"run {tag}: the loop did not start (logs in {graph.log_dir})")
     windows = []              # (recording, counted from, counted to) in wall s
     rec_cpu = rec_wall = 0.0
     t0 = time.monotonic()
@@ -165,10 +141,11 @@ def loop_run(probe: Probe, args, wall_s: float, real_time_factor: float, work: P
             recording = k_toggle % 2 == 1
             rec = None
             if recording:
-                rec = start("microflu_experiments", "recorder", "recorder.yaml",
-                            f"bag_path:={work / f'bag_{tag}_{k_toggle}'}", sim,
-                            *args.recorder_param,
-                            log=work / f"recorder_{tag}_{k_toggle}.log")
+                recorder = spec("microflu_experiments", "recorder", "recorder",
+                                bag_path=str(work / f"bag_{tag}_{k_toggle}"),
+                                use_sim_time=True)
+                recorder.name = f"recorder_{k_toggle}"          # its own log
+                rec = graph.start(recorder)
             end = min(time.monotonic() + args.toggle_period, t0 + wall_s)
             counted_from = time.monotonic() + args.settle
             cpu0 = None
@@ -184,15 +161,14 @@ def loop_run(probe: Probe, args, wall_s: float, real_time_factor: float, work: P
                 if cpu0 is not None:
                     rec_cpu += cpu_seconds(rec.pid) - cpu0
                     rec_wall += time.monotonic() - w0
-                stop(rec)
+                graph.stop([f"recorder_{k_toggle}"])
             windows.append((recording, counted_from, end))
             k_toggle += 1
             print(f"    {tag}: {time.monotonic() - t0:5.0f} / {wall_s:.0f} s wall, "
                   f"{len(probe.flows)} steps", end="\r", flush=True)
         probe.spin_for(0.3)                             # the last commands
     finally:
-        for p in reversed(loop):
-            stop(p)
+        graph.close()
     print(" " * 60, end="\r")
     out = {True: [], False: []}
     for s in sorted(set(probe.flows) & set(probe.commands)):
@@ -207,7 +183,7 @@ def loop_run(probe: Probe, args, wall_s: float, real_time_factor: float, work: P
             "steps": len(probe.flows), "bag": work / f"bag_{tag}_1"}
 
 
-def report(label: str, r: dict) -> float:
+def report(label: str, r: dict) -> None:
     off, on = r["without"], r["with"]
     if len(off) < 100 or len(on) < 100:
         raise SystemExit(f"{label}: too few counted steps ({len(off)} without, {len(on)} "
@@ -220,7 +196,6 @@ def report(label: str, r: dict) -> float:
           f"p90 {np.percentile(on, 90):6.2f} ms, p99 {p_on:6.2f} ms\n"
           f"  p99 x{p_on / p_off:.3f} ({100 * (p_on / p_off - 1):+.1f} %, target < +10 %); "
           f"median x{np.median(on) / np.median(off):.3f}", flush=True)
-    return p_on / p_off
 
 
 def main() -> None:
@@ -235,10 +210,20 @@ def main() -> None:
                     help="wall s not counted after each start / stop of the recorder")
     ap.add_argument("--setpoint-period", type=float, default=5.0,
                     help="wall s between setpoint changes")
-    ap.add_argument("--recorder-param", action="append", default=[], metavar="NAME:=VALUE",
-                    help="extra recorder parameter (repeatable), e.g. flush_period_s:=1.0")
+    ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                    help="override a parameter of plant, kalman, mpc or recorder (repeatable), "
+                    "e.g. recorder.flush_period_s=1.0, as run_experiments --set")
     ap.add_argument("--keep", action="store_true", help="keep the bags and logs")
     args = ap.parse_args()
+    args.overrides = {}
+    for text in args.set:
+        try:
+            node, param, value = parse_override(text)
+        except ValueError as exc:
+            ap.error(str(exc))
+        if node not in ("plant", "kalman", "mpc", "recorder"):
+            ap.error(f"--set {text}: the node must be plant, kalman, mpc or recorder")
+        args.overrides.setdefault(node, {})[param] = value
     if args.settle >= args.toggle_period:
         ap.error("--settle must be shorter than --toggle-period")
     os.environ.setdefault("ROS_DOMAIN_ID", str(150 + os.getpid() % 80))
