@@ -7,6 +7,7 @@
   <maintainer email="microflu-dev@example.org">microflu developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>microflu_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>microflu_plant</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

@@ -51,7 +51,7 @@ import numpy as np
 from .bag import BagError
 from .bagdata import BagData, load_bag
 
-UL = 1.0e-9                            # m^3/s per uL/s
+from microflu_common.units import M3_S_PER_UL_S as UL  # noqa: E402 (m^3/s per uL/s)
 SOURCES = {
     "flow_rates": "measured flows (flow_rates velocity)",
     "plant_state": "true flows (plant_state position <line>.q_line)",

@@ -25,12 +25,10 @@ import numpy as np
 from mcap.records import Schema
 from mcap_ros2.decoder import DecoderFactory
 
+from microflu_common.topics import DIAGNOSTICS, JOINT_TOPICS, PARAMETER_EVENTS
+
 from .bag import BagError, BagReader
 
-JOINT_TOPICS = ("flow_rates", "pressure_commands", "plant_state", "state_estimate",
-                "flow_estimate", "flow_setpoints")
-DIAGNOSTICS = "/diagnostics"
-PARAMETER_EVENTS = "/parameter_events"
 _FIELDS = ("position", "velocity", "effort")
 
 

@@ -15,7 +15,7 @@ import numpy as np
 from .analysis import analyze_bag
 from .figures import plot_analysis
 
-UL = 1.0e-9
+from microflu_common.units import M3_S_PER_UL_S as UL
 #: steady state = the last quarter of each hold (at least 1 s) of a hold that
 #: lasted long enough to settle (a run cut short ends on a transient)
 STEADY_FRACTION = 0.25

@@ -3,7 +3,7 @@ rosbag2-layout MCAP bag (:class:`microflu_experiments.bag.BagWriter`), the
 way ``ros2 bag record -s mcap`` does.
 
 * **Topics** (``topics``): default the whole contract of
-  :mod:`microflu_plant.ros_common` -- ``flow_rates``, ``pressure_commands``,
+  :mod:`microflu_common.topics` -- ``flow_rates``, ``pressure_commands``,
   ``plant_state``, ``state_estimate``, ``flow_estimate``, ``flow_setpoints``,
   ``/diagnostics``, ``/rosout``, ``/parameter_events``.  Relative names are
   resolved in the node's namespace.  A topic is subscribed once a publisher
@@ -58,7 +58,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from microflu_plant import ros_common as rc
+from microflu_common import ros_edge as rc
 
 from .bag import (COMPRESSIONS, DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, BagError,
                   BagWriter, TopicInfo, qos_profile_dict)

@@ -36,7 +36,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from microflu_plant import ros_common as rc
+from microflu_common import ros_edge as rc
 
 from .bag import BagError, BagReader
 from .msgdefs import DefinitionError

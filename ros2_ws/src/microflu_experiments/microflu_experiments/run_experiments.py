@@ -97,7 +97,7 @@ def _config_file(config_dir: Path | None, package: str, name: str) -> Path:
     if config_dir is not None:
         path = config_dir / name
     else:
-        from microflu_plant.ros_common import default_config_file
+        from microflu_common.ros_edge import default_config_file
         path = Path(default_config_file(package, name))
     if not path.is_file():
         raise SystemExit(f"run_experiments: config file {path} not found")
@@ -112,7 +112,7 @@ class _Watcher:
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
-        from microflu_plant.ros_common import CLOCK_QOS
+        from microflu_common.ros_edge import CLOCK_QOS
         from rosgraph_msgs.msg import Clock
 
         self._rclpy = rclpy

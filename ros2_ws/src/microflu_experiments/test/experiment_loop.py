@@ -15,7 +15,7 @@ import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from microflu_plant import ros_common as rc
+from microflu_common import ros_edge as rc
 from microflu_plant.bench import load_bench
 from microflu_plant.simplified_model import SimplifiedModel
 

@@ -1,7 +1,7 @@
 """``fluigent_node``: the Fluigent pressure controllers and flow units in place
 of ``plant_node``, behind a safety envelope.
 
-Same topic contract as the simulated bench (see ``microflu_plant.ros_common``):
+Same topic contract as the simulated bench (see ``microflu_common.topics``):
 
 * publishes ``flow_rates`` (sensor-data QoS) at ``sensor_rate_hz``:
   ``velocity`` = flow of each bench line (m^3/s) from its flow unit,
@@ -45,7 +45,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from microflu_plant import ros_common as rc
+from microflu_common import ros_edge as rc
 from microflu_plant.bench import load_bench
 
 from .safety import Backoff, CounterUnwrapper, EnvelopeLimits, SafetyEnvelope
@@ -542,7 +542,7 @@ class FluigentNode(Node):
               file=sys.stderr, flush=True)
 
     def on_shutdown(self) -> None:
-        """Called by ``ros_common.run_node`` on SIGINT, SIGTERM or an exception."""
+        """Called by ``ros_edge.run_node`` on SIGINT, SIGTERM or an exception."""
         self._shutdown_hardware("shutdown")
 
     def destroy_node(self):

@@ -25,7 +25,7 @@ from typing import Any, NamedTuple, Sequence
 #: 1 mbar = 100 Pa
 PA_PER_MBAR = 100.0
 #: 1 ul/min = 1e-9 m^3 / 60 s
-M3_S_PER_UL_MIN = 1.0e-9 / 60.0
+from microflu_common.units import M3_S_PER_UL_MIN  # noqa: E402
 
 #: the units the driver puts the session in (the SDK defaults)
 PRESSURE_UNIT = "mbar"

@@ -95,7 +95,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from microflu_plant import ros_common as rc
+from microflu_common import ros_edge as rc
 from microflu_plant.bench import Bench, load_bench
 
 #: parameters owned by the base (subclasses must not redeclare them)

@@ -87,11 +87,11 @@ import numpy as np
 import osqp
 from scipy import sparse
 
-from microflu_plant.checks import per_line_array
+from microflu_common.checks import per_line_array
 from microflu_plant.simplified_model import DiscreteModel
 
 #: flows inside the cost are in uL/s (see module doc)
-UL_S_PER_M3_S = 1.0e9
+from microflu_common.units import UL_S_PER_M3_S  # noqa: E402
 _OSQP_INF = 1.0e30
 _SOLVED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 

@@ -37,7 +37,7 @@ import numpy as np
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 
-from microflu_plant import ros_common as rc
+from microflu_common import ros_edge as rc
 from microflu_plant.simplified_model import SimplifiedModel
 
 from .controller_node import ControllerConfig, ControllerNode

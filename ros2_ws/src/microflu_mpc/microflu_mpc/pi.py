@@ -31,7 +31,7 @@ import math
 
 import numpy as np
 from microflu_plant.bench import Bench
-from microflu_plant.checks import per_line_array
+from microflu_common.checks import per_line_array
 
 
 class PIController:

@@ -22,7 +22,7 @@ setpoint outside the bounds).
 from __future__ import annotations
 
 import numpy as np
-from microflu_plant import ros_common as rc
+from microflu_common import ros_edge as rc
 
 from .controller_node import ControllerConfig, ControllerNode
 from .pi import PIController

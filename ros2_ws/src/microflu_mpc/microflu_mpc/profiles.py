@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
-from microflu_plant.checks import read_yaml, yaml_number
+from microflu_common.checks import read_yaml, yaml_number
 
 KINDS = ("steps", "ramp")
 _KEYS = ("kind", "duration", "lines", "pressure_max")

@@ -48,7 +48,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
-from microflu_plant import ros_common as rc
+from microflu_common import ros_edge as rc
 from microflu_plant.bench import load_bench
 
 from .profiles import load_profile

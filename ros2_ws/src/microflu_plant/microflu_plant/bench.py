@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 
-from .checks import read_yaml, yaml_number
+from microflu_common.checks import read_yaml, yaml_number
 
 
 class BenchError(ValueError):

@@ -31,7 +31,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
-from . import ros_common as rc
+from microflu_common import ros_edge as rc
 from .bench import load_bench
 from .full_model import FullModel
 from .simulator import DEFAULT_MAX_SUBSTEP_S, RealTimePacer, SimulatedBench
@@ -299,7 +299,7 @@ class PlantNode(Node):
 
 
 def main(args=None):
-    from .ros_common import run_node
+    from microflu_common.ros_edge import run_node
     raise SystemExit(run_node(PlantNode, args))
 
 

@@ -1,32 +1,10 @@
-"""What every microflu node shares at the ROS edge: the topic contract, QoS,
-JointState <-> array conversion, diagnostics, parameter descriptors and the
-Jazzy ``main()`` pattern.
+"""The rclpy edge every microflu node imports: QoS profiles, JointState <->
+array conversion, diagnostics, parameter descriptors and the Jazzy ``main()``.
 
-This is node-layer code (it imports rclpy); the cores never import it.
-
-Topic contract (relative names, so namespaces work):
-
-=====================  ======================  =====================================
-topic                  type                    content
-=====================  ======================  =====================================
-``flow_rates``         sensor_msgs/JointState  ``velocity`` = line flows (m^3/s),
-                                               ``effort`` = regulator pressures (Pa
-                                               gauge) where known; sensor-data QoS
-``pressure_commands``  sensor_msgs/JointState  ``effort`` = pressure references (Pa
-                                               gauge); reliable QoS
-``plant_state``        sensor_msgs/JointState  simulator only: ``name`` = full-model
-                                               state names, ``position`` = values (SI)
-``state_estimate``     sensor_msgs/JointState  ``name`` = simplified-model state
-                                               names, ``position`` = estimate (SI),
-                                               ``velocity`` = its standard deviation
-``flow_estimate``      sensor_msgs/JointState  as ``flow_rates``, from the filter
-``flow_setpoints``     sensor_msgs/JointState  ``velocity`` = setpoints (m^3/s) the
-                                               controller is tracking
-``reference_ack``      std_msgs/Header         sim lockstep only: the reference has
-                                               set the setpoints of the next step
-=====================  ======================  =====================================
-
-The names in a per-line message are the bench's line names (``line_1`` ...).
+This is the one node-layer module of :mod:`microflu_common` (it imports
+rclpy); cores never import it.  The topic names live in
+:mod:`microflu_common.topics` and the units in :mod:`microflu_common.units`;
+both are re-exported here so that a node needs one import.
 """
 
 from __future__ import annotations
@@ -49,15 +27,10 @@ from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile,
                        QoSReliabilityPolicy, qos_profile_sensor_data)
 from sensor_msgs.msg import JointState
 
-FLOW_RATES = "flow_rates"
-PRESSURE_COMMANDS = "pressure_commands"
-PLANT_STATE = "plant_state"
-STATE_ESTIMATE = "state_estimate"
-FLOW_ESTIMATE = "flow_estimate"
-FLOW_SETPOINTS = "flow_setpoints"
-#: std_msgs/Header stamped t: "my work for sample t is done" (sim lockstep)
-REFERENCE_ACK = "reference_ack"
-DIAGNOSTICS = "/diagnostics"
+from .topics import (CLOCK, DIAGNOSTICS, FLOW_ESTIMATE, FLOW_RATES,  # noqa: F401 (re-export)
+                     FLOW_SETPOINTS, PLANT_STATE, PRESSURE_COMMANDS, REFERENCE_ACK,
+                     STATE_ESTIMATE)
+from .units import M3_S_PER_UL_S, UL_S_PER_M3_S  # noqa: F401 (re-export)
 
 #: measurement streams, both ends: the sensor-data profile (best effort,
 #: volatile), with a history of 50 instead of 5 so that a consumer that is
@@ -77,8 +50,6 @@ COMMAND_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=10,
 CLOCK_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=1,
                        reliability=QoSReliabilityPolicy.RELIABLE,
                        durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
-
-M3_S_PER_UL_S = 1.0e-9
 
 OK = DiagnosticStatus.OK
 WARN = DiagnosticStatus.WARN

@@ -1,0 +1,76 @@
+"""The topic contract: every topic name of the graph, written once.
+
+Relative names (namespaces work) except ``/diagnostics`` and ``/clock``.  The
+hydraulic-electric analogy maps onto ``sensor_msgs/JointState``: flow is
+``velocity``, pressure is ``effort``; ``name`` holds the bench's line names.
+SI units, gauge pressures.  ``TOPICS`` is the table the README, the recorder's
+defaults and the bag readers use; ``qos`` names a profile of
+:mod:`microflu_common.ros_edge` (``sensor``, ``command``, ``clock``,
+``default``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+FLOW_RATES = "flow_rates"
+PRESSURE_COMMANDS = "pressure_commands"
+PLANT_STATE = "plant_state"
+STATE_ESTIMATE = "state_estimate"
+FLOW_ESTIMATE = "flow_estimate"
+FLOW_SETPOINTS = "flow_setpoints"
+#: std_msgs/Header stamped t: "my work for sample t is done" (sim lockstep)
+REFERENCE_ACK = "reference_ack"
+DIAGNOSTICS = "/diagnostics"
+CLOCK = "/clock"
+PARAMETER_EVENTS = "/parameter_events"
+
+
+@dataclass(frozen=True)
+class Topic:
+    name: str
+    type: str
+    content: str
+    qos: str
+
+
+TOPICS: tuple[Topic, ...] = (
+    Topic(FLOW_RATES, "sensor_msgs/msg/JointState",
+          "header stamp = measurement time; `velocity` = line flows (m³/s); `effort` = "
+          "regulator pressures (Pa gauge) where known; `position` empty", "sensor"),
+    Topic(PRESSURE_COMMANDS, "sensor_msgs/msg/JointState",
+          "`effort` = pressure references (Pa gauge); stamp = controller clock", "command"),
+    Topic(STATE_ESTIMATE, "sensor_msgs/msg/JointState",
+          "`name` = simplified-model state names, `position` = estimate (SI), `velocity` = "
+          "its standard deviation; stamp = measurement's", "command"),
+    Topic(FLOW_ESTIMATE, "sensor_msgs/msg/JointState", "as `flow_rates`, from the filter",
+          "command"),
+    Topic(FLOW_SETPOINTS, "sensor_msgs/msg/JointState",
+          "`velocity` = setpoints being tracked (m³/s)", "command"),
+    Topic(PLANT_STATE, "sensor_msgs/msg/JointState",
+          "simulator only: full-model state names and true values (`position`)", "command"),
+    Topic(REFERENCE_ACK, "std_msgs/msg/Header",
+          "sim lockstep only: the reference has set the setpoints of the step stamped t",
+          "command"),
+    Topic(DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", "each node's health, ~1 Hz",
+          "default"),
+    Topic(CLOCK, "rosgraph_msgs/msg/Clock", "simulated time (plant in sim mode)", "clock"),
+)
+
+#: the per-line JointState topics (bag readers, analysis)
+JOINT_TOPICS: tuple[str, ...] = tuple(t.name for t in TOPICS
+                                      if t.type == "sensor_msgs/msg/JointState")
+
+
+def topic(name: str) -> Topic:
+    """The :class:`Topic` entry of ``name``.
+
+    Raises
+    ------
+    KeyError
+        ``name`` is not a topic of the contract; the message lists them.
+    """
+    for t in TOPICS:
+        if t.name == name:
+            return t
+    raise KeyError(f"unknown topic '{name}'; the contract has {[t.name for t in TOPICS]}")
