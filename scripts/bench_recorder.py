@@ -65,7 +65,7 @@ class Probe:
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
 
-        from microflu_plant import ros_common as rc
+        from microflu_common import ros_edge as rc
         rclpy.init()
         self.rclpy, self.rc, self.Parameter = rclpy, rc, Parameter
         self.node = rclpy.create_node("bench_probe")

@@ -29,7 +29,7 @@ SETPOINTS_UL_S = np.array([1.0, 2.0, 3.0])
 
 
 def test_graph_tracks_a_step_against_the_fake_hardware(tmp_path):
-    from microflu_plant import ros_common as rc
+    from microflu_common import ros_edge as rc
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import JointState

@@ -13,7 +13,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from microflu_estimator.kalman import (KalmanFilter, initial_covariance,
                                        paper_measurement_noise, paper_process_noise)
 from microflu_estimator.kalman_node import KalmanNode
-from microflu_plant import ros_common as rc
+from microflu_common import ros_edge as rc
 from microflu_plant.bench import load_bench
 from microflu_plant.plant_node import PlantNode
 from microflu_plant.simplified_model import SimplifiedModel

@@ -21,7 +21,7 @@ import subprocess
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from microflu_plant import ros_common as rc
+from microflu_common import ros_edge as rc
 from microflu_plant.bench import BenchError, load_bench
 from microflu_plant.simplified_model import SimplifiedModel
 from rclpy.parameter import Parameter, parameter_value_to_python

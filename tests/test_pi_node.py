@@ -6,7 +6,7 @@ import re
 
 import numpy as np
 import pytest
-from microflu_plant import ros_common as rc
+from microflu_common import ros_edge as rc
 from microflu_plant.bench import load_bench
 from microflu_plant.full_model import FullModel
 from microflu_plant.plant_node import PlantNode

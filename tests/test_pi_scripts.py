@@ -9,7 +9,7 @@ import os
 import subprocess
 
 import numpy as np
-from microflu_plant import ros_common as rc
+from microflu_common import ros_edge as rc
 from ros_harness import ROOT, RosHarness, stop_node
 from sensor_msgs.msg import JointState
 

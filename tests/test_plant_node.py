@@ -3,7 +3,7 @@ model's DC flows; bad commands are dropped with the last one kept."""
 
 import numpy as np
 import pytest
-from microflu_plant import ros_common as rc
+from microflu_common import ros_edge as rc
 from microflu_plant.bench import load_bench
 from microflu_plant.plant_node import PlantNode
 from microflu_plant.simplified_model import SimplifiedModel

@@ -10,7 +10,7 @@ import yaml
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from microflu_plant import ros_common as rc
+from microflu_common import ros_edge as rc
 from rcl_interfaces.msg import ParameterEvent
 from rclpy.qos import qos_profile_parameter_events
 from ros_harness import CONFIG, RosHarness

@@ -13,7 +13,7 @@ from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from microflu_plant import ros_common as rc
+from microflu_common import ros_edge as rc
 from microflu_plant.plant_node import PlantNode
 from microflu_estimator.kalman_node import KalmanNode
 from microflu_experiments.bag import BagWriter, TopicInfo

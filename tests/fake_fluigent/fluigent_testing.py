@@ -46,7 +46,7 @@ class Probe:
 
     def __init__(self, harness, line_names, name="probe"):
         from diagnostic_msgs.msg import DiagnosticArray
-        from microflu_plant import ros_common as rc
+        from microflu_common import ros_edge as rc
         from rclpy.clock import Clock, ClockType
         from sensor_msgs.msg import JointState
         self.rc = rc
