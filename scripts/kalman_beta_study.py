@@ -169,7 +169,7 @@ def long_run(bench: Bench, hours: float = 24.0) -> bool:
             beta = 1e-2 if beta == 1e-4 else 1e-4
             kf.set_noise(q[beta], r)
         x = disc.f @ x + disc.g @ u + q_std * rng.standard_normal(model.n_states)
-        y = None if k % 37 == 36 else disc.h @ x + NOISE_STD * rng.standard_normal(
+        y = None if k % 37 == 36 else disc.h_meas @ x + NOISE_STD * rng.standard_normal(
             model.n_outputs)
         kf.step(u, y)
         if y is not None and beta == 1e-4:

@@ -17,6 +17,7 @@ from typing import Callable, Iterable, Sequence
 
 import numpy as np
 import rclpy
+import rclpy.exceptions
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -27,6 +28,7 @@ from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile,
                        QoSReliabilityPolicy, qos_profile_sensor_data)
 from sensor_msgs.msg import JointState
 
+from .params import Param, ParamTable
 from .topics import (CLOCK, DIAGNOSTICS, FLOW_ESTIMATE, FLOW_RATES,  # noqa: F401 (re-export)
                      FLOW_SETPOINTS, PLANT_STATE, PRESSURE_COMMANDS, REFERENCE_ACK,
                      STATE_ESTIMATE)
@@ -127,6 +129,63 @@ def describe(description: str, *, read_only: bool = False,
         d.integer_range = [IntegerRange(from_value=int(int_range[0]),
                                         to_value=int(int_range[1]), step=1)]
     return d
+
+
+def describe_param(p: Param) -> ParameterDescriptor:
+    """The descriptor of a table entry: description with the unit, range,
+    read-only; numbers are dynamically typed (``ros2 param set /mpc
+    pressure_max_pa 9500`` is accepted) and checked by :meth:`Param.check`."""
+    extra = []
+    if p.per_line:
+        extra.append("one value per bench line")
+    if p.allow_inf:
+        extra.append(".inf allowed")
+    if p.choices:
+        extra.append("one of " + ", ".join(p.choices))
+    rng = p.range
+    d = describe(p.summary(), read_only=p.read_only,
+                 float_range=rng if rng is not None and p.type in ("float", "floats")
+                 and all(math.isfinite(x) for x in rng) else None,
+                 int_range=rng if rng is not None and p.type in ("int", "ints") else None,
+                 additional_constraints="; ".join(extra))
+    d.dynamic_typing = p.type in ("float", "floats")
+    return d
+
+
+def declare_table(node: Node, table: ParamTable, *, bench=None,
+                  n_lines: int | None = None) -> dict:
+    """Declare every parameter of ``table`` on ``node`` and return the checked
+    values (overrides from the command line or a params file included).
+
+    Raises
+    ------
+    ValueError
+        A value refused by its descriptor or by :meth:`Param.check`; the
+        message names the key and the expected value.
+    """
+    defaults = table.defaults(bench, n_lines)
+    for p in table:
+        try:
+            node.declare_parameter(p.name, defaults[p.name], describe_param(p))
+        except rclpy.exceptions.ParameterException as exc:
+            raise ValueError(f"parameter '{p.name}': {exc}") from None
+    return table.check({p.name: node.get_parameter(p.name).value for p in table},
+                       n_lines if n_lines is not None else
+                       (bench.n_lines if bench is not None else None))
+
+
+def table_values(node: Node, table: ParamTable, changes=(), n_lines: int | None = None) -> dict:
+    """The checked values of ``table`` on ``node`` with the proposed
+    ``changes`` (rclpy Parameters) applied: what an on-set callback validates.
+
+    Raises
+    ------
+    ValueError
+        A bad value; the message names the key and the expected value.
+    """
+    values = {p.name: node.get_parameter(p.name).value for p in table}
+    values.update({c.name: c.value for c in changes if c.name in table})
+    return table.check(values, n_lines)
 
 
 def default_config_file(package: str, filename: str) -> str:

@@ -268,7 +268,7 @@ class KalmanFilter:
                  x0: np.ndarray | None = None, p0: np.ndarray | None = None):
         f = np.asarray(model.f, dtype=float)
         g = np.asarray(model.g, dtype=float)
-        h = np.asarray(model.h, dtype=float)
+        h = np.asarray(model.h_meas, dtype=float)   # the measured output
         if f.ndim != 2 or f.shape[0] != f.shape[1]:
             raise ValueError(f"F must be square, got shape {f.shape}")
         n = f.shape[0]

@@ -145,7 +145,7 @@ def test_steady_state_gain_matches_independent_riccati_solution(tuning, dt):
     else:
         kf = _paper_filter(beta=float(tuning.split("=")[1]), discrete=discrete)
     k = _converged_gain(kf)
-    k_ref = _dare_gain(discrete.f, discrete.h, kf.q, kf.r)
+    k_ref = _dare_gain(discrete.f, discrete.h_meas, kf.q, kf.r)
     assert _rel_gain_error(k, k_ref) < 1e-6
     assert is_symmetric_positive_definite(kf.p)
 
@@ -163,7 +163,7 @@ def test_gain_matches_python_control_dlqe_on_a_generic_system(seed):
     q = a @ a.T * 0.1                          # full (non-diagonal) covariances
     b = rng.normal(size=(p, p))
     r = b @ b.T + 0.5 * np.eye(p)
-    kf = KalmanFilter(DiscreteModel(f, g, h, 1.0, tuple("abcdef")), q, r, p0=np.eye(n))
+    kf = KalmanFilter(DiscreteModel(f=f, g=g, h_ctrl=h, dt=1.0, state_names=tuple("abcdef")), q, r, p0=np.eye(n))
     # dlqe gives the predictor form x(k+1) = A x + B u + L (y - C x), L = A K,
     # and P = the stationary a-priori covariance
     l_ref, p_ref, _ = control.dlqe(f, np.eye(n), h, q, r)
@@ -178,7 +178,7 @@ def test_joseph_update_equals_the_papers_form():
     kf.step(rng.uniform(0, 1e4, 3), rng.normal(0, 1e-10, 3))
     p_prior = DISCRETE.f @ kf.p @ DISCRETE.f.T + kf.q
     kf.step(np.zeros(3), np.zeros(3))
-    h = DISCRETE.h
+    h = DISCRETE.h_meas
     k = p_prior @ h.T @ np.linalg.inv(h @ p_prior @ h.T + kf.r)
     paper = p_prior - k @ h @ p_prior
     d = np.sqrt(np.diag(paper))
@@ -199,12 +199,12 @@ def test_consistent_on_its_own_model(seed):
     x = rng.normal(0.0, np.sqrt(np.diag(kf.p)))          # drawn from the prior
     u = np.zeros(3)
     nis, nees = [], []
-    kf.update(DISCRETE.h @ x + rng.normal(0, 1e-10, 3))
+    kf.update(DISCRETE.h_meas @ x + rng.normal(0, 1e-10, 3))
     for k in range(steps):
         if k % 50 == 0:
             u = rng.uniform(0, 1e4, 3)
         x = DISCRETE.f @ x + DISCRETE.g @ u + chol_q * rng.normal(size=n)
-        kf.step(u, DISCRETE.h @ x + rng.normal(0, 1e-10, 3))
+        kf.step(u, DISCRETE.h_meas @ x + rng.normal(0, 1e-10, 3))
         nis.append(kf.last_nis)
         e = x - kf.x
         d = np.sqrt(np.diag(kf.p))
@@ -297,7 +297,7 @@ def test_24_hours_keep_p_symmetric_positive_definite_and_bounded():
     assert np.array_equal(kf.p, p_cycle)
     # bounded: by monotonicity of the Riccati map, no P in the cycle exceeds the
     # stationary prior propagated once more (a dropout followed by a predict)
-    k_inf = _dare_gain(DISCRETE.f, DISCRETE.h, kf.q, kf.r)
+    k_inf = _dare_gain(DISCRETE.f, DISCRETE.h_meas, kf.q, kf.r)
     ref = _paper_filter()
     _converged_gain(ref)                       # stationary posterior
     np.testing.assert_allclose(ref.gain, k_inf, rtol=1e-6, atol=0)
@@ -371,8 +371,8 @@ def test_nis_is_the_normalised_innovation():
     x_prior = DISCRETE.f @ kf.x
     y = np.array([1e-10, -2e-10, 3e-10])
     kf.step(np.zeros(3), y)
-    nu = y - DISCRETE.h @ x_prior
-    s = DISCRETE.h @ p_prior @ DISCRETE.h.T + kf.r
+    nu = y - DISCRETE.h_meas @ x_prior
+    s = DISCRETE.h_meas @ p_prior @ DISCRETE.h_meas.T + kf.r
     np.testing.assert_allclose(kf.last_innovation, nu, rtol=1e-9)
     assert kf.last_nis == pytest.approx(float(nu @ np.linalg.solve(s, nu)), rel=1e-9)
 
@@ -409,7 +409,7 @@ def test_bad_inputs_raise_and_change_nothing(call, match):
 ])
 def test_bad_models_are_rejected(f, g, h, match):
     with pytest.raises(ValueError, match=match):
-        KalmanFilter(DiscreteModel(f, g, h, 0.1, ("a", "b", "c")), np.eye(3),
+        KalmanFilter(DiscreteModel(f=f, g=g, h_ctrl=h, dt=0.1, state_names=("a", "b", "c")), np.eye(3),
                      np.eye(h.shape[0]))
 
 

@@ -277,7 +277,7 @@ class MPCController:
 
     @property
     def n_outputs(self) -> int:
-        return self._model.h.shape[0]
+        return self._model.h_ctrl.shape[0]
 
     @property
     def horizon(self) -> int:
@@ -297,7 +297,7 @@ class MPCController:
     @staticmethod
     def _check_model(model: DiscreteModel) -> tuple[int, int, int]:
         f, g, h = (np.asarray(model.f, float), np.asarray(model.g, float),
-                   np.asarray(model.h, float))
+                   np.asarray(model.h_ctrl, float))
         if f.ndim != 2 or f.shape[0] != f.shape[1]:
             raise ValueError(f"model F must be square (n, n), got shape {f.shape}")
         n = f.shape[0]
@@ -382,7 +382,7 @@ class MPCController:
 
     def _build(self, model: DiscreteModel, s: MPCSettings, n: int, m: int, p: int) -> None:
         fm, gm = np.asarray(model.f, float), np.asarray(model.g, float)
-        hm = np.asarray(model.h, float) * UL_S_PER_M3_S      # outputs in uL/s
+        hm = np.asarray(model.h_ctrl, float) * UL_S_PER_M3_S      # outputs in uL/s
         na = n + p
         fa = np.zeros((na, na))
         fa[:n, :n] = fm
@@ -465,7 +465,7 @@ class MPCController:
         if y_meas.shape != (self._p,) or not np.all(np.isfinite(y_meas)):
             raise ValueError(f"y_meas must be {self._p} finite measured flows (m^3/s), got "
                              f"{y_meas.tolist()}")
-        residual = y_meas - self._model.h @ x_hat
+        residual = y_meas - self._model.h_ctrl @ x_hat
         if self.output_disturbance is None:
             self.output_disturbance = np.zeros(self._p)
         gain = 1.0 - math.exp(-self._model.dt / tau)
@@ -686,5 +686,6 @@ def _invertible(a: np.ndarray) -> bool:
 
 def _same_model(a: DiscreteModel, b: DiscreteModel) -> bool:
     return (a.dt == b.dt and np.shape(a.f) == np.shape(b.f) and np.shape(a.g) == np.shape(b.g)
-            and np.shape(a.h) == np.shape(b.h) and np.array_equal(a.f, b.f)
-            and np.array_equal(a.g, b.g) and np.array_equal(a.h, b.h))
+            and np.shape(a.h_ctrl) == np.shape(b.h_ctrl) and np.array_equal(a.f, b.f)
+            and np.array_equal(a.g, b.g) and np.array_equal(a.h_ctrl, b.h_ctrl)
+            and np.array_equal(a.h_meas, b.h_meas))

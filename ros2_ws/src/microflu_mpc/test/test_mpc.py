@@ -59,7 +59,7 @@ def test_prediction_matrices_match_forward_simulation(horizon):
     x, y = x_hat.copy(), []
     for u in u_prev + np.cumsum(du, axis=0):
         x = DM.f @ x + DM.g @ u
-        y.append(DM.h @ x)
+        y.append(DM.h_ctrl @ x)
     y = np.array(y).ravel() * UL_S_PER_M3_S
     pred = ctrl.psi @ ctrl.augmented_state(x_hat, x_prev) + ctrl.phi @ du.ravel()
     np.testing.assert_allclose(pred, y, rtol=1e-9, atol=1e-9 * np.max(np.abs(y)))
@@ -72,11 +72,11 @@ def _cvxpy_move(x_hat, x_prev, u_prev, y_ref, s: MPCSettings, *, hard=False):
     For the interior-point solver's sake the oracle works with flows in uL/s
     (state scaled by ``D``) and moves in kPa: a change of variables only.
     Returns (dU (N, m) in Pa or None, status)."""
-    n_h, m, p = s.horizon, DM.g.shape[1], DM.h.shape[0]
+    n_h, m, p = s.horizon, DM.g.shape[1], DM.h_ctrl.shape[0]
     d = np.where(np.isin(np.arange(SM.n_states), SM.flow_indices), 1.0 / UL, 1.0)
     f = DM.f * d[:, None] / d[None, :]             # D F D^-1
     g = DM.g * d[:, None] * 1.0e3                  # D G, input in kPa
-    h = DM.h / d[None, :] / UL                     # output in uL/s
+    h = DM.h_ctrl / d[None, :] / UL                     # output in uL/s
     yd = np.broadcast_to(np.asarray(y_ref, float), (n_h, p)) / UL
     du = cp.Variable((n_h, m))                     # kPa
     slack = cp.Variable((n_h, p), nonneg=True)     # uL/s
@@ -331,7 +331,7 @@ def test_bad_step_inputs_raise(args, match):
 
 
 def test_bad_model_is_refused():
-    bad = DiscreteModel(f=DM.f, g=DM.g[:5], h=DM.h, dt=0.1, state_names=DM.state_names)
+    bad = DiscreteModel(f=DM.f, g=DM.g[:5], h_ctrl=DM.h_ctrl, dt=0.1, state_names=DM.state_names)
     with pytest.raises(ValueError, match=r"model G must have shape \(13, m\)"):
         MPCController(bad, _settings())
 
@@ -344,7 +344,7 @@ def _closed_loop(ctrl, plant: DiscreteModel, steps=60, ref=REF, y_scale=1.0):
     for _ in range(steps):
         u = ctrl.step(x, ref, u)
         x = plant.f @ x + plant.g @ u
-        ys.append(plant.h @ x * y_scale)
+        ys.append(plant.h_ctrl @ x * y_scale)
     return 0.1 * np.arange(1, steps + 1), np.array(ys)
 
 
@@ -360,17 +360,17 @@ def test_paper_tuning_settles_like_the_reference_implementation():
 def test_integral_action_removes_a_gain_error():
     """The plant's flows are 25 % below the model's (its state fed back as the
     estimate): the dU formulation still reaches the setpoints exactly."""
-    plant = DiscreteModel(f=DM.f, g=DM.g, h=DM.h * 0.75, dt=0.1, state_names=DM.state_names)
+    plant = DiscreteModel(f=DM.f, g=DM.g, h_ctrl=DM.h_ctrl * 0.75, dt=0.1, state_names=DM.state_names)
     ctrl = MPCController(DM, _settings())
     x = np.zeros(SM.n_states)
     u = np.zeros(3)
     for _ in range(300):
         # the controller sees a state whose flows are the plant's (gain error)
         x_seen = x.copy()
-        x_seen[:3] = plant.h @ x
+        x_seen[:3] = plant.h_ctrl @ x
         u = ctrl.step(x_seen, REF, u)
         x = plant.f @ x + plant.g @ u
-    np.testing.assert_allclose(plant.h @ x, REF, rtol=1e-4)
+    np.testing.assert_allclose(plant.h_ctrl @ x, REF, rtol=1e-4)
 
 
 # ------------------------------------------------------------------ offset-free filter
@@ -381,12 +381,12 @@ def test_output_disturbance_filter_converges_to_the_measurement_bias():
     bias = np.array([0.2e-9, -0.1e-9, 0.0])
     gain = 1.0 - np.exp(-0.1 / 0.5)
     for k in range(1, 31):
-        ctrl.step(x, np.full(3, 2.0e-9), y_meas=model.h @ x + bias)
+        ctrl.step(x, np.full(3, 2.0e-9), y_meas=model.h_ctrl @ x + bias)
         np.testing.assert_allclose(ctrl.output_disturbance, bias * (1 - (1 - gain) ** k),
                                    rtol=1e-12, atol=1e-30)
     # the augmented output seen by the QP is the measurement in steady state
     xa = ctrl.augmented_state(x, x, ctrl.output_disturbance)
-    np.testing.assert_allclose(xa[-3:], (model.h @ x + bias) * 1e9, rtol=1e-3)
+    np.testing.assert_allclose(xa[-3:], (model.h_ctrl @ x + bias) * 1e9, rtol=1e-3)
 
 
 def test_output_disturbance_filter_off_and_input_checks():

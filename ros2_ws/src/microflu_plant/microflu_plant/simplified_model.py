@@ -33,17 +33,31 @@ from .linear import regulator_block, regulator_state_names, zoh_discretize
 
 @dataclass(frozen=True)
 class DiscreteModel:
-    """``x(k+1) = F x(k) + G u(k)``, ``y(k) = H x(k)`` at sample time ``dt``."""
+    """``x(k+1) = F x(k) + G u(k)`` at sample time ``dt`` with two outputs:
+
+    * the **controlled** output ``y(k) = H_ctrl x(k)``, what the controller
+      tracks (the line flows, m^3/s);
+    * the **measured** output ``z(k) = H_meas x(k)``, what the sensors give
+      the estimator (the flow meters, and the regulators' pressures where a
+      model adds them).
+
+    ``h_meas`` defaults to ``h_ctrl`` (flow meters only).
+    """
 
     f: np.ndarray
     g: np.ndarray
-    h: np.ndarray
+    h_ctrl: np.ndarray
     dt: float
     state_names: tuple[str, ...]
+    h_meas: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.h_meas is None:
+            object.__setattr__(self, "h_meas", self.h_ctrl)
 
 
 class SimplifiedModel:
-    """Continuous ``x' = A x + B u``, ``y = H x`` of a bench (see module doc).
+    """Continuous ``x' = A x + B u``, ``y = H_ctrl x`` of a bench (see module doc).
 
     Parameters
     ----------
@@ -52,8 +66,11 @@ class SimplifiedModel:
 
     Attributes
     ----------
-    a, b, h : ndarray
-        ``(n, n)``, ``(n, N)``, ``(N, n)`` matrices.
+    a, b : ndarray
+        ``(n, n)`` and ``(n, N)`` matrices.
+    h_ctrl, h_meas : ndarray
+        ``(N, n)``: controlled output (line flows) and measured output (the
+        flow meters: the same flows).
     state_names : tuple of str
     flow_indices : ndarray of int
         Indices of ``Q_1..Q_N, Q_out`` (the Kalman filter's flow block).
@@ -94,7 +111,8 @@ class SimplifiedModel:
         h = np.zeros((n_lines, n))
         h[:, :n_lines] = np.eye(n_lines)
 
-        self.a, self.b, self.h = a, b, h
+        self.a, self.b = a, b
+        self.h_ctrl, self.h_meas = h, h.copy()
         self.state_names: tuple[str, ...] = tuple(names)
         self.n_states, self.n_inputs, self.n_outputs = n, n_lines, n_lines
         self.flow_indices = np.arange(n_lines + 1)
@@ -102,8 +120,8 @@ class SimplifiedModel:
         self.regulator_pressure_indices = np.asarray(reg_p)
 
     def dc_gain(self) -> np.ndarray:
-        """Steady-state flows per unit reference, ``-H A^{-1} B`` (m^3/s/Pa)."""
-        return -self.h @ np.linalg.solve(self.a, self.b)
+        """Steady-state flows per unit reference, ``-H_ctrl A^{-1} B`` (m^3/s/Pa)."""
+        return -self.h_ctrl @ np.linalg.solve(self.a, self.b)
 
     def steady_state(self, u: np.ndarray) -> np.ndarray:
         """State at rest under constant references ``u`` (Pa gauge)."""
@@ -115,5 +133,5 @@ class SimplifiedModel:
     def discretize(self, dt: float) -> DiscreteModel:
         """Exact zero-order-hold model at sample time ``dt`` (s)."""
         f, g = zoh_discretize(self.a, self.b, dt)
-        return DiscreteModel(f=f, g=g, h=self.h.copy(), dt=float(dt),
-                             state_names=self.state_names)
+        return DiscreteModel(f=f, g=g, h_ctrl=self.h_ctrl.copy(), dt=float(dt),
+                             state_names=self.state_names, h_meas=self.h_meas.copy())

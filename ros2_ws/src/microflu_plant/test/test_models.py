@@ -35,7 +35,7 @@ def test_state_counts_follow_the_bench(full, simple):
 
 def test_dc_gain_is_minus_h_ainv_b(simple):
     g = simple.dc_gain()
-    np.testing.assert_allclose(g, -simple.h @ np.linalg.inv(simple.a) @ simple.b, rtol=1e-12)
+    np.testing.assert_allclose(g, -simple.h_ctrl @ np.linalg.inv(simple.a) @ simple.b, rtol=1e-12)
     # 10 kPa on all lines gives 1-4 uL/s, as the paper reports
     q = g @ np.full(3, 1.0e4) * 1e9
     assert np.all((q > 1.0) & (q < 4.0))
@@ -46,7 +46,7 @@ def test_dc_gain_is_minus_h_ainv_b(simple):
 def test_full_and_simplified_steady_states_agree(full, simple, u):
     x_full = full.steady_state(u)
     q_full = full.measured_flows(x_full)
-    q_simple = simple.h @ simple.steady_state(u)
+    q_simple = simple.h_ctrl @ simple.steady_state(u)
     np.testing.assert_allclose(q_simple, q_full, rtol=5e-3)
     # at rest the right-hand side vanishes: the air law's regularisation does
     # not move the equilibrium (P_res = P_reg exactly)
@@ -122,7 +122,7 @@ def test_discrete_model_matches_continuous_simulation(simple):
         sol = solve_ivp(lambda t, z: simple.a @ z + simple.b @ u, (0.0, dt), xc,
                         method="Radau", jac=simple.a, rtol=1e-10, atol=1e-20)
         xc = sol.y[:, -1]
-        np.testing.assert_allclose(simple.h @ xs[k], simple.h @ xc, rtol=1e-6, atol=1e-15)
+        np.testing.assert_allclose(simple.h_ctrl @ xs[k], simple.h_ctrl @ xc, rtol=1e-6, atol=1e-15)
 
 
 def test_integrator_matches_radau_on_the_full_model(full):
