@@ -76,7 +76,8 @@ def test_invalid_parameter_is_rejected_and_old_value_kept(harness):
     from rclpy.parameter import Parameter
     result = plant.set_parameters([Parameter("initial_command_pa", value=[1.0, 2.0])])[0]
     assert not result.successful
-    assert "3 finite pressures" in result.reason
+    assert result.reason == ("'initial_command_pa' has 2 values, expected 3 (one per line, "
+                             "Pa gauge)")
     assert list(plant.get_parameter("initial_command_pa").value) == [0.0, 0.0, 0.0]
 
 
