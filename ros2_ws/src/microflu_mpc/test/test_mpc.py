@@ -197,7 +197,7 @@ def test_failed_polish_is_refined_to_the_exact_solution():
     ref, _ = _cvxpy_move(x, x, np.zeros(3), np.zeros(3), s)
     assert np.max(np.abs(ctrl.last_du.reshape(ref.shape) - ref)) <= 1e-5 * 200.0
     # the loose tolerance is restored for the next step
-    assert ctrl._solver.settings.eps_abs == s.eps_abs
+    assert ctrl._backend.solver.settings.eps_abs == s.eps_abs
 
 
 def test_exact_penalty_gives_the_hard_solution_when_that_exists():

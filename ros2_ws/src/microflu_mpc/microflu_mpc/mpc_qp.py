@@ -1,0 +1,190 @@
+"""The QP of one MPC step: matrices built once, vectors per step.
+
+Cost and scaling
+----------------
+.. math::
+
+    J = (Y - Y_d)^T W_y (Y - Y_d) + dU^T W_u dU + \\rho \\, 1^T s + w \\, s^T s,
+    \\qquad W_y = I,\\; W_u = \\alpha I
+
+**Units of the cost:** the tracking error is in **uL/s** and the moves ``dU``
+in **Pa**.  This is the scaling under which the paper's ``alpha = 1e-7`` gives
+its responses (with SI flows the same alpha would be 1e18 times too heavy).
+So ``alpha`` here is "(uL/s)^2 per Pa^2".  Internally ``dU`` is additionally
+expressed in units of ``u_scale`` Pa (the pressure giving ~1 uL/s at DC) to
+condition the QP; that is a change of variables and leaves the minimiser
+unchanged.
+
+Constraints (``M dU <= gamma`` of the paper)
+--------------------------------------------
+* hard input bounds ``U_min <= C_1 u(k-1) + C_2 dU <= U_max`` (``C_2`` the
+  block lower-triangular matrix of identities, ``C_1`` stacked identities);
+* hard move bounds ``-du_max <= du(k+j) <= du_max`` (``du_max`` = rate limit
+  x sample time, Pa per step);
+* **soft** output bounds ``Y_min - s <= Psi x + Phi dU <= Y_max + s``,
+  ``s >= 0``, with an exact (L1) penalty ``rho 1^T s`` (``rho`` =
+  ``soft_penalty``, cost per uL/s of violation per output and step) plus a
+  small quadratic ``w s^T s`` for the first-order solver's convergence.  Hard
+  output bounds would make the QP primal infeasible whenever the estimated flow
+  is slightly below ``y_min``: ``u(k)`` barely moves ``y(k+1)`` through the
+  regulator lag.  With the slack the QP is feasible for every finite estimate,
+  and, as the penalty is exact, its solution equals the hard-bounded one
+  whenever that one exists (and rho exceeds its multipliers).
+
+In the solver's problem the slack is split into ``s_lo, s_hi >= 0`` with one
+row block ``Y_min <= Psi x + Phi dU + s_lo - s_hi <= Y_max`` (the same optimum:
+at most one of them is non-zero), which halves the dense rows of the KKT
+system.  The variable is ``z = [v; s_lo; s_hi]``, ``v = dU / u_scale``.
+
+If the previous command lies outside a bound that was just tightened beyond
+one move, the first move's rate bound is widened just enough to reach the
+bound (the pressure bounds have priority over the rate limit), so the QP stays
+feasible.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import sparse
+
+from microflu_common.units import UL_S_PER_M3_S
+
+from .prediction import Prediction
+
+
+def _invertible(a: np.ndarray) -> bool:
+    try:
+        return np.linalg.cond(a) < 1e12
+    except np.linalg.LinAlgError:
+        return False
+
+
+def move_scale(pred: Prediction) -> float:
+    """``u_scale`` (Pa): the move giving ~1 uL/s on the most sensitive output
+    at DC (the last impulse-response block if ``I - F_m`` is singular)."""
+    fm, gm, hm = pred.fm, pred.gm, pred.hm
+    n = fm.shape[0]
+    dc = np.abs(hm @ np.linalg.solve(np.eye(n) - fm, gm)) if _invertible(np.eye(n) - fm) \
+        else np.abs(pred.markov[-1])
+    gain = float(np.max(dc)) if np.max(dc) > 0 else 1.0
+    return 1.0 / gain                                   # Pa per ~1 uL/s
+
+
+class CondensedQP:
+    """The scaled QP of the MPC on a :class:`Prediction` (module doc).
+
+    Parameters
+    ----------
+    pred : Prediction
+    alpha : float
+        Move weight ((uL/s)^2 per Pa^2).
+    soft_penalty_quadratic : float
+        ``w`` (cost per (uL/s)^2).
+
+    Attributes
+    ----------
+    p_mat, a_mat : scipy.sparse.csc_matrix
+        Full symmetric ``P`` and constraint matrix ``A`` (rows: input bounds,
+        move bounds, output bounds, slack >= 0).
+    u_scale : float
+        Pa per unit of ``v``.
+    c2 : (N m, N m) ndarray
+        ``C_2`` (cumulative sum of the moves).
+    n_moves, n_slack : int
+        ``N m`` and ``N p``.
+    """
+
+    def __init__(self, pred: Prediction, alpha: float, soft_penalty_quadratic: float):
+        big_n, m, p = pred.horizon, pred.n_inputs, pred.n_outputs
+        u_scale = move_scale(pred)
+        phi_s = pred.phi * u_scale
+        nv, ns = big_n * m, big_n * p
+        hess = 2.0 * (phi_s.T @ phi_s + alpha * u_scale**2 * np.eye(nv))
+        hess = 0.5 * (hess + hess.T)
+        # z = [v; s_lo; s_hi]: one dense Phi row block, y + s_lo - s_hi in [y_lo, y_hi]
+        self.p_mat = sparse.block_diag([sparse.csc_matrix(hess),
+                                        2.0 * soft_penalty_quadratic * sparse.eye(2 * ns)],
+                                       format="csc")
+        c2 = np.kron(np.tril(np.ones((big_n, big_n))), np.eye(m))
+        self.a_mat = sparse.vstack([
+            sparse.hstack([sparse.csc_matrix(c2), sparse.csc_matrix((nv, 2 * ns))]),
+            sparse.hstack([sparse.eye(nv), sparse.csc_matrix((nv, 2 * ns))]),
+            sparse.hstack([sparse.csc_matrix(phi_s), sparse.eye(ns), -sparse.eye(ns)]),
+            sparse.hstack([sparse.csc_matrix((2 * ns, nv)), sparse.eye(2 * ns)]),
+        ], format="csc")
+        self.pred, self.alpha = pred, alpha
+        self.u_scale, self.c2, self.phi_s = u_scale, c2, phi_s
+        self.n_moves, self.n_slack = nv, ns
+
+    @property
+    def n_variables(self) -> int:
+        """Length of ``z``."""
+        return self.n_moves + 2 * self.n_slack
+
+    def bounds(self, free: np.ndarray, yd: np.ndarray, u_prev: np.ndarray,
+               b: dict) -> dict:
+        """The step's bounds in physical units (``dU`` in Pa, flows in uL/s).
+
+        Parameters
+        ----------
+        free : (N p,) ndarray
+            Free response ``Psi x(k)`` (uL/s).
+        yd : (N p,) ndarray
+            Reference (uL/s).
+        u_prev : (m,) ndarray
+            ``u(k-1)`` (Pa).
+        b : dict
+            Per-line ``u_min, u_max, du_max`` (Pa) and ``y_min, y_max``
+            (m^3/s), see :func:`microflu_mpc.mpc_settings.resolve_bounds`.
+
+        Returns
+        -------
+        dict
+            ``u_lo, u_hi`` (for ``C_2 dU``), ``du_lo, du_hi``, ``y_lo, y_hi``
+            (for ``Phi dU``), ``free_response``, ``tracking_error`` (``free -
+            yd``).
+        """
+        big_n, m = self.pred.horizon, self.pred.n_inputs
+        err = free - yd
+        du_lo = np.tile(-b["du_max"], big_n)
+        du_hi = np.tile(b["du_max"], big_n)
+        # pressure bounds before the rate limit: widen the first move just enough
+        du_lo[:m] = np.minimum(du_lo[:m], b["u_max"] - u_prev)
+        du_hi[:m] = np.maximum(du_hi[:m], b["u_min"] - u_prev)
+        return {
+            "u_lo": np.tile(b["u_min"], big_n) - np.tile(u_prev, big_n),
+            "u_hi": np.tile(b["u_max"], big_n) - np.tile(u_prev, big_n),
+            "du_lo": du_lo, "du_hi": du_hi,
+            "y_lo": np.tile(b["y_min"] * UL_S_PER_M3_S, big_n) - free,
+            "y_hi": np.tile(b["y_max"] * UL_S_PER_M3_S, big_n) - free,
+            "free_response": free, "tracking_error": err,
+        }
+
+    def vectors(self, prob: dict, soft_penalty: float):
+        """``(q, l, u)`` of the scaled QP from :meth:`bounds` (``inf`` where unbounded)."""
+        us, ns = self.u_scale, self.n_slack
+        q = np.concatenate([2.0 * self.phi_s.T @ prob["tracking_error"],
+                            np.full(2 * ns, soft_penalty)])
+        lo = np.concatenate([prob["u_lo"] / us, prob["du_lo"] / us,
+                             prob["y_lo"], np.zeros(2 * ns)])
+        hi = np.concatenate([prob["u_hi"] / us, prob["du_hi"] / us,
+                             prob["y_hi"], np.full(2 * ns, np.inf)])
+        return q, lo, hi
+
+    def split(self, z: np.ndarray):
+        """``(dU in Pa (N m,), slack in uL/s (N p,))`` from a solution ``z``."""
+        nv, ns = self.n_moves, self.n_slack
+        du = z[:nv] * self.u_scale
+        slack = np.maximum(z[nv:nv + ns], z[nv + ns:])     # s_lo, s_hi
+        return du, slack
+
+    def physical(self, prob: dict) -> dict:
+        """``prob`` plus the unscaled ``hessian`` and ``gradient`` of ``dU`` (Pa),
+        ``c2`` and ``phi`` (uL/s per Pa), for independent checks."""
+        phi = self.pred.phi
+        out = dict(prob)
+        out["hessian"] = 2.0 * (phi.T @ phi + self.alpha * np.eye(self.n_moves))
+        out["gradient"] = 2.0 * phi.T @ prob["tracking_error"]
+        out["c2"] = self.c2
+        out["phi"] = phi
+        return out
