@@ -151,3 +151,28 @@ def test_wall_clock_mode_publishes_at_the_sensor_rate(harness):
     harness.spin_until(lambda: len(got) >= 5, timeout_s=10, what="5 wall-clock samples")
     assert got[0].name == BENCH.line_names and len(got[0].velocity) == 3
     assert len(got[0].effort) == 3 and not got[0].position
+
+
+def test_lockstep_waits_for_every_ack_topic_and_times_out_without_it(harness):
+    """With lockstep_ack_topics the command alone does not advance time: the
+    plant waits for the ack, and without one goes on after the timeout."""
+    from std_msgs.msg import Header
+    plant = _plant(harness, lockstep=True, start_wait_s=0.0, lockstep_timeout_s=0.3,
+                   lockstep_ack_topics=[rc.REFERENCE_ACK])
+    probe = harness.node("controller")
+    cmd_pub = probe.create_publisher(JointState, rc.PRESSURE_COMMANDS, rc.COMMAND_QOS)
+    ack_pub = probe.create_publisher(Header, rc.REFERENCE_ACK, rc.COMMAND_QOS)
+    stamps = []
+    probe.create_subscription(JointState, rc.FLOW_RATES,
+                              lambda m: stamps.append(rc.stamp_to_ns(m.header.stamp)),
+                              rc.SENSOR_QOS)
+    harness.spin_until(lambda: stamps == [0], what="sample 0")
+    cmd_pub.publish(rc.joint_state(rc.ns_to_stamp(0), BENCH.line_names, effort=[1.0] * 3))
+    harness.spin_for(0.15)
+    assert stamps == [0] and plant.lockstep_timeouts == 0
+    ack_pub.publish(Header(stamp=rc.ns_to_stamp(0)))
+    harness.spin_until(lambda: len(stamps) == 2, what="sample 1 after the ack")
+    assert stamps == [0, 100_000_000] and plant.lockstep_timeouts == 0
+    harness.spin_until(lambda: plant.lockstep_timeouts == 1, timeout_s=5, what="a timeout")
+    harness.spin_until(lambda: len(stamps) == 3, what="sample 2 after the timeout")
+    assert plant.answers.missing() == [rc.PRESSURE_COMMANDS, rc.REFERENCE_ACK]
