@@ -1,17 +1,21 @@
 #!/usr/bin/env bash
-# run_node.sh <package> <executable> [args...]
+# run_node.sh <node> [args...]                  a node of the graph (microflu_common.graph), e.g. mpc
+# run_node.sh <package> <executable> [args...]  any installed executable
 # `ros2 run` when the ROS 2 CLI is on PATH; otherwise exec the same installed
-# executable directly, which is exactly what `ros2 run` does.
+# executable directly, which is exactly what `ros2 run` does.  The command line
+# comes from the one process launcher (microflu_experiments.process_graph).
 set -euo pipefail
 # shellcheck disable=SC1091
 . "$(cd "$(dirname "$0")" && pwd)/env.sh"
-pkg="$1"; exe="$2"; shift 2
-if command -v ros2 >/dev/null 2>&1; then
-  exec ros2 run "$pkg" "$exe" "$@"
+if [ $# -lt 1 ]; then
+  echo "usage: run_node.sh <node> | <package> <executable> [args...]" >&2
+  exit 2
 fi
-bin="$MICROFLU_ROOT/ros2_ws/install/$pkg/lib/$pkg/$exe"
-if [ ! -x "$bin" ]; then
-  echo "run_node: $bin not found: run scripts/setup.sh first" >&2
-  exit 1
+out=()
+while IFS= read -r word; do out+=("$word"); done \
+  < <(python -m microflu_experiments.process_graph command -- "$1" "${2:-}" || echo "__failed__")
+if [ "${#out[@]}" -lt 2 ] || [ "${out[-1]}" = "__failed__" ]; then
+  exit 1     # process_graph said why on stderr
 fi
-exec "$bin" "$@"
+shift "${out[0]}"
+exec "${out[@]:1}" "$@"

@@ -1,10 +1,10 @@
 """Run microflu nodes inside pytest: a private rclpy context, an executor and
 helpers to spin until something happened.  Also starts node executables as
-separate processes, exactly as ``ros2 run`` (or the scripts) would."""
+separate processes, exactly as ``ros2 run`` (or the scripts) would, through the
+product's one process launcher (:mod:`microflu_experiments.process_graph`)."""
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import time
@@ -12,6 +12,8 @@ from pathlib import Path
 from typing import Callable
 
 import rclpy
+from microflu_experiments.process_graph import (executable_command, installed_executable,
+                                                spawn, stop_process)
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -72,27 +74,16 @@ class RosHarness:
 
 
 def executable(package: str, name: str) -> Path:
-    path = INSTALL / package / "lib" / package / name
-    if not path.exists():
-        raise FileNotFoundError(f"{path} is not installed: run scripts/setup.sh")
-    return path
+    """The installed executable ``name`` of ``package`` (RuntimeError if absent)."""
+    return installed_executable(package, name)
 
 
 def start_node(package: str, name: str, *ros_args: str, log: Path | None = None
                ) -> subprocess.Popen:
     """Start an installed node executable in its own process group."""
-    cmd = [str(executable(package, name)), "--ros-args", *ros_args]
-    out = open(log, "w") if log else subprocess.DEVNULL
-    return subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=os.environ.copy(),
-                            start_new_session=True)
+    return spawn(executable_command(package, name) + ["--ros-args", *ros_args], log)
 
 
 def stop_node(proc: subprocess.Popen, sig=signal.SIGINT, timeout_s: float = 10.0) -> int:
-    if proc.poll() is None:
-        os.killpg(proc.pid, sig)
-        try:
-            proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    return proc.returncode
+    """Signal the process group of ``proc``, wait; SIGKILL after ``timeout_s``."""
+    return stop_process(proc, sig, timeout_s)

@@ -1,19 +1,50 @@
 """Start and stop a graph of microflu nodes as separate processes, the way a
 lab engineer does from shell scripts: each node is the executable that
 ``ros2 run <package> <executable>`` would run, with its params file and
-``-p name:=value`` overrides.  No rclpy here: this is process plumbing.
+``-p name:=value`` overrides.  This is THE start/stop code: the experiment
+runner, the benchmarks, the test harness (``tests/ros_harness.py``) and
+``scripts/run_node.sh`` (through ``python -m
+microflu_experiments.process_graph command ...``) all start processes here.
+What to start comes from :mod:`microflu_common.graph`.  No rclpy here: this
+is process plumbing.
 """
 
 from __future__ import annotations
 
+import argparse
 import math
 import os
 import shutil
 import signal
 import subprocess
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from microflu_common.graph import GRAPH, NodeEntry
+
+
+def installed_executable(package: str, executable: str) -> Path:
+    """``<prefix>/lib/<package>/<executable>`` of the installed workspace:
+    what ``ros2 run`` execs.
+
+    Raises
+    ------
+    RuntimeError
+        The package is not installed or the executable is missing.
+    """
+    try:
+        from ament_index_python.packages import get_package_prefix
+        prefix = Path(get_package_prefix(package))
+    except Exception as exc:  # noqa: BLE001 - PackageNotFoundError or a broken index
+        raise RuntimeError(f"package '{package}' is not installed ({exc}); build the "
+                           "workspace (scripts/setup.sh) and source it") from None
+    path = prefix / "lib" / package / executable
+    if not os.access(path, os.X_OK):
+        raise RuntimeError(f"{path} is missing or not executable: rebuild the workspace "
+                           "(scripts/setup.sh)")
+    return path
 
 
 def executable_command(package: str, executable: str) -> list[str]:
@@ -24,16 +55,12 @@ def executable_command(package: str, executable: str) -> list[str]:
     """
     if shutil.which("ros2"):
         return ["ros2", "run", package, executable]
-    try:
-        from ament_index_python.packages import get_package_prefix
-        prefix = Path(get_package_prefix(package))
-    except Exception as exc:  # noqa: BLE001 - PackageNotFoundError or a broken index
-        raise RuntimeError(f"package '{package}' is not installed ({exc}); build the "
-                           "workspace (scripts/setup.sh) and source it") from None
-    path = prefix / "lib" / package / executable
-    if not os.access(path, os.X_OK):
-        raise RuntimeError(f"{path} is missing or not executable: rebuild the workspace")
-    return [str(path)]
+    return [str(installed_executable(package, executable))]
+
+
+def module_command(module: str) -> list[str]:
+    """The command line that runs a Python ``module`` as a node (``python -m``)."""
+    return [sys.executable, "-m", module]
 
 
 def format_parameter(value) -> str:
@@ -99,21 +126,76 @@ def _typed(raw: str):
 
 @dataclass
 class NodeSpec:
-    """One node of the graph."""
+    """One node process: what to start, under which name, with which
+    parameters (``params_file`` first, then ``parameters`` as ``-p``, in
+    order).  ``module`` (a Python module run with ``python -m``) takes the
+    place of ``package``/``executable`` when set."""
 
-    package: str
-    executable: str
+    package: str | None
+    executable: str | None
     name: str
     params_file: Path | None = None
     parameters: dict = field(default_factory=dict)
+    module: str | None = None
+
+    @classmethod
+    def of(cls, entry: NodeEntry, params_file: Path | None = None,
+           parameters: dict | None = None, *, name: str | None = None) -> "NodeSpec":
+        """The process of a graph entry (``name`` only renames the log)."""
+        return cls(entry.package, entry.executable, name or entry.name, params_file,
+                   dict(parameters or {}), module=entry.module)
+
+    def base_command(self) -> list[str]:
+        """The command line without arguments."""
+        if self.module is not None:
+            return module_command(self.module)
+        return executable_command(self.package, self.executable)
 
     def command(self) -> list[str]:
-        cmd = executable_command(self.package, self.executable) + ["--ros-args"]
+        cmd = self.base_command() + ["--ros-args"]
         if self.params_file is not None:
             cmd += ["--params-file", str(self.params_file)]
         for key, value in self.parameters.items():
             cmd += ["-p", f"{key}:={format_parameter(value)}"]
         return cmd
+
+
+def spawn(cmd: list[str], log: Path | None = None, env: dict | None = None, *,
+          header: bool = False) -> subprocess.Popen:
+    """Start ``cmd`` in a session of its own (so a signal reaches its whole
+    process group), output to ``log`` (``None``: discarded); ``header``
+    writes the command line as the log's first line."""
+    out = subprocess.DEVNULL
+    if log is not None:
+        out = open(log, "w")
+        if header:
+            out.write("$ " + " ".join(cmd) + "\n")
+            out.flush()
+    try:
+        return subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT,
+                                env=dict(os.environ if env is None else env),
+                                start_new_session=True)
+    finally:
+        if log is not None:
+            out.close()      # the child has its own descriptor
+
+
+def stop_process(proc: subprocess.Popen, sig=signal.SIGINT, timeout_s: float = 10.0) -> int:
+    """Send ``sig`` to the process group of ``proc`` and wait; SIGKILL it if it
+    has not exited after ``timeout_s``.  Returns the exit code (``-9`` when
+    killed)."""
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            pass
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+            return -9
+    return proc.returncode
 
 
 class ProcessGraph:
@@ -124,16 +206,11 @@ class ProcessGraph:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.env = dict(os.environ if env is None else env)
         self.procs: dict[str, subprocess.Popen] = {}
-        self._logs = []
 
     def start(self, spec: NodeSpec) -> subprocess.Popen:
-        log = open(self.log_dir / f"{spec.name}.log", "w")
-        self._logs.append(log)
-        cmd = spec.command()
-        log.write("$ " + " ".join(cmd) + "\n")
-        log.flush()
-        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=self.env,
-                                start_new_session=True)
+        """Start ``spec``; its output goes to ``<log_dir>/<name>.log``, after
+        the command line."""
+        proc = spawn(spec.command(), self.log_dir / f"{spec.name}.log", self.env, header=True)
         self.procs[spec.name] = proc
         return proc
 
@@ -147,27 +224,12 @@ class ProcessGraph:
         codes = {}
         for name in names if names is not None else list(self.procs):
             proc = self.procs.get(name)
-            if proc is None:
-                continue
-            if proc.poll() is None:
-                try:
-                    os.killpg(proc.pid, signal.SIGINT)
-                except ProcessLookupError:
-                    pass
-                try:
-                    proc.wait(timeout_s)
-                except subprocess.TimeoutExpired:
-                    os.killpg(proc.pid, signal.SIGKILL)
-                    proc.wait()
-                    codes[name] = -9
-                    continue
-            codes[name] = proc.returncode
+            if proc is not None:
+                codes[name] = stop_process(proc, signal.SIGINT, timeout_s)
         return codes
 
     def close(self) -> None:
         self.stop()
-        for log in self._logs:
-            log.close()
 
     def log_tail(self, name: str, lines: int = 15) -> str:
         path = self.log_dir / f"{name}.log"
@@ -184,3 +246,46 @@ def wait_until(predicate, timeout_s: float, poll_s: float = 0.05) -> bool:
             return True
         time.sleep(poll_s)
     return predicate()
+
+
+def resolve_command(words: list[str]) -> tuple[int, list[str]]:
+    """What ``scripts/run_node.sh`` starts for its first words: a node of the
+    graph (``mpc``: one word used) or ``PACKAGE EXECUTABLE`` (two words).
+    Returns (words used, command line).
+
+    Raises
+    ------
+    ValueError
+        Neither a node of the graph nor a package and an executable.
+    RuntimeError
+        The executable is not installed.
+    """
+    words = [w for w in words if w]
+    if words and words[0] in GRAPH.names:
+        return 1, NodeSpec.of(GRAPH.node(words[0])).base_command()
+    if len(words) < 2 or words[1].startswith("-"):
+        raise ValueError(f"expected a node of the graph {list(GRAPH.names)} or a package "
+                         f"and an executable, got {words}")
+    return 2, executable_command(words[0], words[1])
+
+
+def main(argv=None) -> int:
+    """``command WORD [WORD]``: print how many words name the node, then its
+    command line, one word a line (``scripts/run_node.sh`` execs it)."""
+    ap = argparse.ArgumentParser(prog="python -m microflu_experiments.process_graph",
+                                 description=main.__doc__.split(":")[0])
+    sub = ap.add_subparsers(dest="what", required=True)
+    cmd = sub.add_parser("command", help="NODE, or PACKAGE EXECUTABLE (put -- before them)")
+    cmd.add_argument("words", nargs="+")
+    args = ap.parse_args(argv)
+    try:
+        used, line = resolve_command(args.words)
+    except (ValueError, RuntimeError) as exc:
+        print(f"run_node: {exc.args[0]}", file=sys.stderr)
+        return 2
+    print("\n".join([str(used)] + line))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
