@@ -178,30 +178,29 @@ def paper_process_noise(model: SimplifiedModel, beta: float = PAPER_BETA,
         ``beta`` not finite and > 0, or a diagonal of the wrong length or with a
         negative or non-finite entry.
     """
-    n_flow = len(model.flow_indices)
-    n_press = len(model.pressure_indices)
-    n_lines = n_flow - 1
+    n_lines = len(model.flow_indices) - 1
     beta = float(beta)
     if not (np.isfinite(beta) and beta > 0):
         raise ValueError(f"beta must be finite and > 0, got {beta}")
-    if q_flow_diag is None or len(q_flow_diag) == 0:
-        qq = beta * PAPER_FLOW_SCALE_M6_S2 * np.concatenate((np.ones(n_lines),
-                                                             [float(n_lines ** 2)]))
-    else:
-        qq = _diagonal(q_flow_diag, n_flow,
-                       f"q_flow_diag (variances of {n_lines} line flows + outlet, (m^3/s)^2)",
-                       positive=False)
-    if q_pressure_diag is None or len(q_pressure_diag) == 0:
-        qp = beta * PAPER_PRESSURE_SCALE * np.ones(n_press)
-    else:
-        qp = _diagonal(q_pressure_diag, n_press,
-                       "q_pressure_diag (variances of P_M and the regulator states "
-                       f"{[model.state_names[i] for i in model.pressure_indices[1:]]})",
-                       positive=False)
+    qq = _block(q_flow_diag, lambda: beta * PAPER_FLOW_SCALE_M6_S2 * np.concatenate(
+        (np.ones(n_lines), [float(n_lines ** 2)])), len(model.flow_indices),
+        f"q_flow_diag (variances of {n_lines} line flows + outlet, (m^3/s)^2)")
+    qp = _block(q_pressure_diag,
+                lambda: beta * PAPER_PRESSURE_SCALE * np.ones(len(model.pressure_indices)),
+                len(model.pressure_indices), "q_pressure_diag (variances of P_M and the "
+                f"regulator states {[model.state_names[i] for i in model.pressure_indices[1:]]})")
     q = np.zeros((model.n_states, model.n_states))
     q[model.flow_indices, model.flow_indices] = qq
     q[model.pressure_indices, model.pressure_indices] = qp
     return q
+
+
+def _block(explicit, beta_form, size: int, name: str) -> np.ndarray:
+    """An explicit diagonal block (checked), or the paper's ``beta_form()``
+    when none (None or empty) is given."""
+    if explicit is None or len(explicit) == 0:
+        return beta_form()
+    return _diagonal(explicit, size, name, positive=False)
 
 
 def paper_measurement_noise(model: SimplifiedModel,

@@ -32,7 +32,8 @@ def _bench_with_lines(n: int):
     data["lines"] = data["lines"][:n]
     data["chip"]["inlets"] = data["chip"]["inlets"][:n]
     data["regulators"] = data["regulators"][:n]
-    data["pi_baseline"] = data["pi_baseline"][:n]
+    if "pi_baseline" in data:             # tuning leaves the bench file (issue 11)
+        data["pi_baseline"] = data["pi_baseline"][:n]
     return bench_from_dict(data, f"{n}-line bench")
 
 
