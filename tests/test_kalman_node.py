@@ -111,8 +111,8 @@ def test_tracks_the_simulated_plant_in_lockstep_sim_time(harness):
     _check_against_truth(rec.data[rc.PLANT_STATE], rec.data[rc.STATE_ESTIMATE],
                          rec.data[rc.FLOW_ESTIMATE])
     # reliable, one estimate per measurement, stamped like it, none skipped
-    assert kalman.skipped_measurements == 0 and kalman.resets == 0
-    assert kalman.missing_samples == 0
+    assert kalman.timeline.skipped_measurements == 0 and kalman.timeline.resets == 0
+    assert kalman.timeline.missing_samples == 0
     stamps = sorted(rec.data[rc.STATE_ESTIMATE])
     assert np.all(np.diff(stamps) == int(T * 1e9))
     status = kalman.diagnostics.update()
@@ -191,23 +191,25 @@ class Feeder:
         harness.spin_for(0.2)
 
     def command(self, t: float, u) -> None:
-        before = self.kalman.commands_received + self.kalman.rejected_commands
+        def received():
+            return self.kalman.timeline.commands_received + self.kalman.rejected_commands
+
+        before = received()
         self.cmd_pub.publish(rc.joint_state(rc.ns_to_stamp(int(round(t * 1e9))), LINES,
                                             effort=u))
-        self.harness.spin_until(
-            lambda: self.kalman.commands_received + self.kalman.rejected_commands > before,
-            what="command received")
+        self.harness.spin_until(lambda: received() > before, what="command received")
 
     def measure(self, t: float, q, names=LINES) -> None:
         """Publish one measurement and wait until the node has processed it
         (re-sent if the best-effort sample was lost)."""
-        seen = self.kalman.measurements + self.kalman.duplicate_measurements
+        timeline = self.kalman.timeline
+        seen = timeline.measurements + timeline.duplicate_measurements
         msg = rc.joint_state(rc.ns_to_stamp(int(round(t * 1e9))), names, velocity=q)
         for _ in range(5):
             self.flow_pub.publish(msg)
             try:
                 self.harness.spin_until(
-                    lambda: self.kalman.measurements + self.kalman.duplicate_measurements > seen,
+                    lambda: timeline.measurements + timeline.duplicate_measurements > seen,
                     timeout_s=1.0, what="measurement processed")
                 return
             except TimeoutError:
@@ -263,12 +265,12 @@ def test_node_is_the_core_on_the_same_data_and_survives_bad_samples(harness):
         feed.measure(t, bad, names)
         core.step(u2, None)
         check(t)
-    assert kalman.skipped_measurements == 3
-    assert "names" in kalman.last_skip_reason
+    assert kalman.timeline.skipped_measurements == 3
+    assert "names" in kalman.timeline.last_skip_reason
     status = kalman.diagnostics.update()
     assert status.level == rc.WARN and "3 measurements skipped" in status.message
     feed.measure(10.6, _flows(rng, 7))            # duplicate stamp: ignored
-    assert kalman.duplicate_measurements == 1
+    assert kalman.timeline.duplicate_measurements == 1
     u3 = np.array([3e3, 3e3, 3e3])
     feed.command(10.75, u3)
     y = _flows(rng, 8)
@@ -277,13 +279,13 @@ def test_node_is_the_core_on_the_same_data_and_survives_bad_samples(harness):
         core.predict(u)
     core.step(u3, y)
     check(11.0)
-    assert kalman.missing_samples == 3
+    assert kalman.timeline.missing_samples == 3
     y = _flows(rng, 9)
     feed.measure(2.0, y)                          # replay restart: reset, update only
     core.reset(p0=initial_covariance(MODEL))
     core.update(y)
     check(2.0)
-    assert kalman.resets == 1
+    assert kalman.timeline.resets == 1
     y = _flows(rng, 10)
     feed.measure(2.1, y)                          # commands were cleared: initial (0) again
     core.step(u0, y)
@@ -318,21 +320,22 @@ def test_waits_for_the_command_an_overtaking_measurement_needs(harness):
     command_wait_s has passed (then holds the previous command)."""
     kalman, feed, core, u, y = _answered_three_samples(harness, command_wait_s=0.3, seed=4)
     feed.flow_pub.publish(rc.joint_state(rc.ns_to_stamp(300_000_000), LINES, velocity=y[3]))
-    harness.spin_until(lambda: len(kalman._pending) == 1, what="measurement held")
-    assert kalman.command_waits == 1 and kalman.measurements == 3
+    harness.spin_until(lambda: len(kalman.timeline.pending) == 1, what="measurement held")
+    assert kalman.timeline.command_waits == 1 and kalman.timeline.measurements == 3
     feed.command(0.2, u[2])                       # the late answer to y(0.2)
     core.step(u[2], y[3])
-    assert kalman.measurements == 4 and len(kalman._pending) == 0
+    assert kalman.timeline.measurements == 4 and len(kalman.timeline.pending) == 0
     np.testing.assert_allclose(kalman.kf.x, core.x, rtol=1e-12, atol=1e-300)
     # no answer to y(0.3) at all: after command_wait_s the held command is used
     feed.flow_pub.publish(rc.joint_state(rc.ns_to_stamp(400_000_000), LINES, velocity=y[4]))
-    harness.spin_until(lambda: kalman.measurements == 5, timeout_s=5, what="wait timeout")
+    harness.spin_until(lambda: kalman.timeline.measurements == 5, timeout_s=5,
+                       what="wait timeout")
     core.step(u[2], y[4])
     np.testing.assert_allclose(kalman.kf.x, core.x, rtol=1e-12, atol=1e-300)
-    assert kalman.late_commands == 1 and kalman.command_waits == 2
+    assert kalman.timeline.late_commands == 1 and kalman.timeline.command_waits == 2
     # no controller answering any more: the next measurement does not wait
     feed.measure(0.5, y[0])
-    assert kalman.command_waits == 2
+    assert kalman.timeline.command_waits == 2
 
 
 def test_several_overtaking_measurements_wait_in_order(harness):
@@ -343,15 +346,15 @@ def test_several_overtaking_measurements_wait_in_order(harness):
     for k in (3, 4):
         feed.flow_pub.publish(rc.joint_state(rc.ns_to_stamp(k * 100_000_000), LINES,
                                              velocity=y[k]))
-    harness.spin_until(lambda: len(kalman._pending) == 2, what="two measurements held")
-    assert kalman.measurements == 3
+    harness.spin_until(lambda: len(kalman.timeline.pending) == 2, what="two measurements held")
+    assert kalman.timeline.measurements == 3
     feed.command(0.2, u[2])                 # answers y(0.2): y(0.3) goes, y(0.4) waits
     core.step(u[2], y[3])
-    assert kalman.measurements == 4 and len(kalman._pending) == 1
+    assert kalman.timeline.measurements == 4 and len(kalman.timeline.pending) == 1
     feed.command(0.3, u[3])                 # answers y(0.3): y(0.4) goes
     core.step(u[3], y[4])
-    assert kalman.measurements == 5 and len(kalman._pending) == 0
-    assert kalman.late_commands == 0
+    assert kalman.timeline.measurements == 5 and len(kalman.timeline.pending) == 0
+    assert kalman.timeline.late_commands == 0
     np.testing.assert_allclose(kalman.kf.x, core.x, rtol=1e-12, atol=1e-300)
 
 
@@ -360,7 +363,7 @@ def test_malformed_commands_are_dropped_and_counted(harness):
     feed = Feeder(harness, kalman)
     feed.command(0.0, [1.0, 2.0])
     feed.command(0.0, [1.0, float("inf"), 2.0])
-    assert kalman.rejected_commands == 2 and kalman.commands_received == 0
+    assert kalman.rejected_commands == 2 and kalman.timeline.commands_received == 0
 
 
 def test_measurement_gap_goes_warn_then_error_then_recovers(harness):
@@ -398,14 +401,16 @@ def test_measurement_gap_goes_warn_then_error_then_recovers(harness):
 # ----------------------------------------------------------------- parameters
 @pytest.mark.parametrize("name, value, match", [
     ("beta", 0.0, "beta must be finite and > 0"),
-    ("r_diag_m6_s2", [1e-20, 1e-20], "r_diag .* must be 3 numbers"),
+    ("r_diag_m6_s2", [1e-20, 1e-20], r"'r_diag_m6_s2' has 2 values, expected 3 \(one per line"),
     ("r_diag_m6_s2", [1e-20, -1e-20, 1e-20], "must be > 0"),
     ("q_flow_diag_m6_s2", [1e-20, 1e-20, 1e-20], "q_flow_diag .* must be 4 numbers"),
     ("q_pressure_diag", [-1.0] * 9, "must be >= 0"),
-    ("q_pressure_diag", "paper", "q_pressure_diag must be a list of numbers"),
+    ("q_pressure_diag", "paper", "'q_pressure_diag' must be a list of numbers"),
+    ("measurement_timeout_warn_s", "0.5", "'measurement_timeout_warn_s' must be a number"),
     ("initial_flow_variance_m6_s2", -1e-18, "initial flow_variance must be finite and > 0"),
     ("measurement_timeout_error_s", 0.1, "measurement_timeout_warn_s .* <= "),
-    ("initial_command_pa", [1.0, 2.0], "initial_command_pa must be 3 finite"),
+    ("initial_command_pa", [1.0, 2.0], "'initial_command_pa' has 2 values, expected 3"),
+    ("initial_command_pa", [1.0, float("nan"), 2.0], "'initial_command_pa' entry must be"),
 ])
 def test_invalid_tuning_is_rejected_and_nothing_changes(harness, name, value, match):
     kalman = harness.add(KalmanNode, parameters={"bench_file": BENCH_FILE})
@@ -462,10 +467,10 @@ def test_params_file_tuning_is_the_papers(harness):
     kalman = harness.add(KalmanNode, parameters={"bench_file": BENCH_FILE, **params})
     np.testing.assert_array_equal(kalman.kf.q, paper_process_noise(MODEL, 1e-4))
     np.testing.assert_array_equal(kalman.kf.r, np.eye(3) * 1e-20)
-    assert kalman.sample_time_s == BENCH.controller.sample_time_s
+    assert kalman.sample_time_s == T
 
 
 def test_bad_startup_parameters_fail_with_a_reason(harness):
-    with pytest.raises(ValueError, match=r"r_diag .* must be 3 numbers"):
+    with pytest.raises(ValueError, match=r"'r_diag_m6_s2' has 2 values, expected 3"):
         harness.add(KalmanNode, parameters={"bench_file": BENCH_FILE,
                                             "r_diag_m6_s2": [1e-20, 1e-20]})

@@ -1,0 +1,139 @@
+"""``kalman_node``'s parameters, listed once (:data:`TABLE`), and the
+cross-parameter rules that turn checked values into the filter's tuning
+(:func:`tuning`).  No rclpy.
+
+The defaults are the paper's simulation tuning (section "State observer");
+its real-rig tuning is in :data:`REAL_RIG_TUNING` and in the params file's
+header.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping
+
+import numpy as np
+
+from microflu_common.params import Param, ParamTable, PerLine
+
+from .kalman import (DEFAULT_INITIAL_FLOW_VARIANCE_M6_S2, DEFAULT_INITIAL_PRESSURE_VARIANCE,
+                     PAPER_BETA, PAPER_R_M6_S2, initial_covariance, paper_measurement_noise,
+                     paper_process_noise)
+
+#: the paper's real-rig Q_KF (three lines), as the params file's header shows it
+REAL_RIG_TUNING = (
+    "q_flow_diag_m6_s2: [50.0e-20, 1.0e-20, 10.0e-20, 100.0e-20]   # Q_1..Q_3, Q_out\n"
+    "q_pressure_diag: [10.0e+5, 10.0e+5, 10.0e+5, 10.0e+5, 1.0e+5, 1.0e+5, 1.0e+5, 1.0e+5, "
+    "1.0e+5]")
+
+TABLE = ParamTable("kalman", (
+    "kalman_node parameters (the paper's simulation tuning, section \"State observer\")\n"
+    "scripts/kalman.sh, or: ros2 run microflu_estimator kalman_node --ros-args "
+    "--params-file config/kalman.yaml\n"
+    "Explicit Q_KF diagonals replace the beta form of their block; the paper's real-rig "
+    "tuning:\n" + REAL_RIG_TUNING), [
+    Param("sample_time_s", "float", 0.1, "s",
+          "Filter sample time; must equal the flow-meter period of flow_rates; structural",
+          range=(1.0e-4, 100.0), read_only=True,
+          yaml_comment="s, = flow-meter period (plant sensor_rate_hz 10)"),
+    Param("beta", "float", PAPER_BETA, "-",
+          "Process-noise factor of the paper: Q_Q = beta*diag(1,..,1,N^2)*1e-18 (m^3/s)^2, "
+          "Q_P = beta*1e8; > 0; not applied to a block given explicitly",
+          range=(0.0, 1.0e6), yaml_comment="Q_Q = beta*diag(1,..,1,N^2)*1e-18, Q_P = beta*I*1e8"),
+    Param("r_diag_m6_s2", "floats", PerLine(PAPER_R_M6_S2), "(m^3/s)^2",
+          "R_KF diagonal: flow-meter noise variances, > 0, in line order", per_line=True,
+          yaml_comment="(m^3/s)^2, R_KF = I*1e-20 (+-0.3 uL/s at 3 sigma)"),
+    Param("q_flow_diag_m6_s2", "floats", [], "(m^3/s)^2",
+          "Explicit Q_KF flow-block diagonal: N + 1 values >= 0 (the line flows, then q_out); "
+          "empty = the paper's beta form (paper real rig: [50, 1, 10, 100]*1e-20)",
+          in_yaml=False, yaml_comment="(m^3/s)^2, empty = beta form"),
+    Param("q_pressure_diag", "floats", [], "Pa^2, (Pa/s^k)^2",
+          "Explicit Q_KF pressure-block diagonal: values >= 0 for p_junction and the regulator "
+          "states in state order (Pa^2 for pressures, (Pa/s^k)^2 for k-th derivatives); "
+          "empty = the paper's beta form (paper real rig: [10, 10, 10, 10, 1, 1, 1, 1, 1]*1e5)",
+          in_yaml=False, yaml_comment="Pa^2, (Pa/s^k)^2, empty = beta form"),
+    Param("initial_flow_variance_m6_s2", "float", DEFAULT_INITIAL_FLOW_VARIANCE_M6_S2,
+          "(m^3/s)^2", "Initial covariance P0 of each flow state (> 0); used at start and at "
+          "every reset", yaml_comment="(m^3/s)^2, P0 flows ((1 uL/s)^2)"),
+    Param("initial_pressure_variance", "float", DEFAULT_INITIAL_PRESSURE_VARIANCE,
+          "Pa^2, (Pa/s^k)^2", "Initial covariance P0 of each pressure state (> 0; (Pa/s^k)^2 "
+          "for k-th derivatives); used at start and at every reset",
+          yaml_comment="Pa^2 / (Pa/s^k)^2, P0 pressures ((10 kPa)^2)"),
+    Param("measurement_timeout_warn_s", "float", 0.5, "s",
+          "Wall seconds without a measurement before diagnostics go WARN (> 0)",
+          range=(1.0e-3, 3600.0), yaml_comment="s wall without flow_rates -> WARN"),
+    Param("measurement_timeout_error_s", "float", 2.0, "s",
+          "Wall seconds without a measurement before diagnostics go ERROR "
+          "(>= measurement_timeout_warn_s)",
+          range=(1.0e-3, 3600.0), yaml_comment="s wall without flow_rates -> ERROR"),
+    Param("command_wait_s", "float", 0.05, "s",
+          "Wall seconds a measurement may wait for the command answering the previous one "
+          "once a controller has answered every sample (lockstep simulation, see "
+          "microflu_common.lockstep); then the previous command is held. 0 = never wait; "
+          "structural", range=(0.0, 10.0), read_only=True,
+          yaml_comment="s wall; the experiment runner passes 1.0"),
+    Param("initial_command_pa", "floats", PerLine(0.0), "Pa",
+          "Pressure references (Pa gauge) assumed applied before the first pressure_commands "
+          "message (and after a reset)", per_line=True,
+          yaml_comment="Pa gauge, assumed until the first command"),
+])
+
+#: the parameters that retune the running filter (the rest are structural)
+TUNING_PARAMETERS = tuple(p.name for p in TABLE if not p.read_only)
+
+
+@dataclass(frozen=True, eq=False)
+class KalmanTuning:
+    """The filter's tuning built from one consistent set of parameter values.
+
+    Attributes
+    ----------
+    q, r, p0 : ndarray
+        ``Q_KF`` (n, n), ``R_KF`` (p, p), ``P0`` (n, n).
+    timeout_warn_s, timeout_error_s : float
+        Wall seconds without a measurement before WARN / ERROR.
+    initial_command : (m,) ndarray
+        Pressure references (Pa gauge) assumed before the first command.
+    """
+    q: np.ndarray
+    r: np.ndarray
+    p0: np.ndarray
+    timeout_warn_s: float
+    timeout_error_s: float
+    initial_command: np.ndarray
+
+
+def tuning(model, values: Mapping) -> KalmanTuning:
+    """Build :class:`KalmanTuning` from values checked by :data:`TABLE`.
+
+    Parameters
+    ----------
+    model : SimplifiedModel
+        Gives the block sizes (lines, regulator orders).
+    values : mapping
+        Every parameter of :data:`TABLE` (``TABLE.check`` output).
+
+    Raises
+    ------
+    ValueError
+        A rule across values or against the model: ``beta`` > 0, block
+        lengths of the explicit diagonals, variances > 0, ``0 <
+        measurement_timeout_warn_s <= measurement_timeout_error_s``, one
+        initial command per input; the message names the key and the
+        expected value.
+    """
+    q = paper_process_noise(model, values["beta"], values["q_flow_diag_m6_s2"],
+                            values["q_pressure_diag"])
+    r = paper_measurement_noise(model, values["r_diag_m6_s2"])
+    p0 = initial_covariance(model, float(values["initial_flow_variance_m6_s2"]),
+                            float(values["initial_pressure_variance"]))
+    warn = float(values["measurement_timeout_warn_s"])
+    error = float(values["measurement_timeout_error_s"])
+    if not (warn > 0 and error >= warn):
+        raise ValueError(f"need 0 < measurement_timeout_warn_s ({warn}) <= "
+                         f"measurement_timeout_error_s ({error})")
+    u0 = np.asarray(values["initial_command_pa"], dtype=float)
+    if u0.shape != (model.n_inputs,) or not np.all(np.isfinite(u0)):
+        raise ValueError(f"initial_command_pa must be {model.n_inputs} finite pressures "
+                         f"(Pa gauge), one per line, got {u0.tolist()}")
+    return KalmanTuning(q, r, p0, warn, error, u0)
