@@ -112,14 +112,14 @@ def test_subscriptions_follow_the_offers(tmp_path):
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         probe.create_publisher(JointState, rc.FLOW_SETPOINTS, latched)
         h.spin_until(lambda: {"/flow_rates", "/pressure_commands", "/flow_setpoints"}
-                     <= set(rec.subscriptions_by_topic), what="three subscriptions")
-        got = {t: rec.subscriptions_by_topic[t][1] for t in rec.subscriptions_by_topic}
+                     <= set(rec.subs), what="three subscriptions")
+        got = {t: sub.qos_profile for t, sub in rec.subs.items()}
         assert got["/flow_rates"].reliability == ReliabilityPolicy.BEST_EFFORT
         assert got["/pressure_commands"].reliability == ReliabilityPolicy.RELIABLE
         assert got["/flow_setpoints"].durability == DurabilityPolicy.TRANSIENT_LOCAL
         # a best-effort publisher joins a reliable topic: re-subscribe best effort
         probe.create_publisher(JointState, rc.PRESSURE_COMMANDS, rc.SENSOR_QOS)
-        h.spin_until(lambda: rec.subscriptions_by_topic["/pressure_commands"][1].reliability
+        h.spin_until(lambda: rec.subs["/pressure_commands"].qos_profile.reliability
                      == ReliabilityPolicy.BEST_EFFORT, what="re-subscription")
         rec.close()
 
@@ -141,18 +141,18 @@ def test_messages_wait_for_a_batch_and_keep_their_reception_time(tmp_path):
                                               "idle_drain_period_s": 0.3})
         probe = h.node("probe")
         pub = probe.create_publisher(JointState, rc.FLOW_RATES, rc.SENSOR_QOS)
-        h.spin_until(lambda: "/flow_rates" in rec.subscriptions_by_topic and
+        h.spin_until(lambda: "/flow_rates" in rec.subs and
                      pub.get_subscription_count() > 0, what="recorder subscribed")
-        batches0 = rec.batches
+        batches0 = rec.recording.batches
         for _ in range(30):                               # 30 samples at ~20 Hz
             pub.publish(rc.joint_state(probe.get_clock().now().to_msg(), ["a"],
                                        velocity=[1.0]))
             end = time.monotonic() + 0.05
             while time.monotonic() < end:
                 h.executor.spin_once(timeout_sec=0.01)
-        h.spin_until(lambda: rec.writer.counts.get("/flow_rates", 0) == 30,
+        h.spin_until(lambda: rec.recording.writer.counts.get("/flow_rates", 0) == 30,
                      what="30 samples recorded")
-        assert rec.batches - batches0 < 15              # batches of several, not one each
+        assert rec.recording.batches - batches0 < 15              # batches of several, not one each
         rec.close()
     msgs = list(BagReader(tmp_path / "b").messages(["/flow_rates"]))
     delay_s = np.array([m.log_time_ns - m.publish_time_ns for m in msgs]) * 1e-9
@@ -173,11 +173,12 @@ def test_sim_time_messages_before_the_first_clock_wait_for_it(tmp_path):
         pub.publish(rc.joint_state(rc.ns_to_stamp(42 * 10**9), ["a"], velocity=[1.0]))
         rec = h.add(RecorderNode, parameters={"bag_path": str(tmp_path / "b"),
                                               "use_sim_time": True})
-        h.spin_until(lambda: rec._held, what="the latched sample held")
-        assert rec.writer.counts["/flow_setpoints"] == 0
+        h.spin_until(lambda: rec.recording.held, what="the latched sample held")
+        assert rec.recording.writer.counts["/flow_setpoints"] == 0
         clock = probe.create_publisher(ClockMsg, "/clock", rc.CLOCK_QOS)
         clock.publish(ClockMsg(clock=rc.ns_to_stamp(42 * 10**9)))
-        h.spin_until(lambda: rec.writer.counts["/flow_setpoints"] == 1, what="written")
+        h.spin_until(lambda: rec.recording.writer.counts["/flow_setpoints"] == 1,
+                     what="written")
         rec.close()
     (m,) = BagReader(tmp_path / "b").messages(["/flow_setpoints"])
     assert m.log_time_ns == 42 * 10**9
@@ -286,19 +287,20 @@ def test_full_disk_is_reported_and_never_silent(tmp_path):
         rec = h.add(RecorderNode, parameters={"bag_path": str(bag)})
         diags, logs = _listen(h)
         _wall_loop(h)
-        h.spin_until(lambda: rec.writer is not None and rec.writer.flushes >= 2,
+        r = rec.recording
+        h.spin_until(lambda: r.writer is not None and r.writer.flushes >= 2,
                      timeout_s=30, what="two flushed chunks")
-        kept = rec.writer.message_count - rec.writer.unflushed
+        kept = r.writer.message_count - r.writer.unflushed
         dev_full = os.open("/dev/full", os.O_WRONLY)
-        os.dup2(dev_full, rec.writer._file.fileno())     # the disk fills up
+        os.dup2(dev_full, r.writer._file.fileno())     # the disk fills up
         os.close(dev_full)
-        h.spin_until(lambda: rec.error is not None, timeout_s=30, what="the write error")
+        h.spin_until(lambda: r.error is not None, timeout_s=30, what="the write error")
         h.spin_until(lambda: any(_level(s) == ERROR_LEVEL and "No space left on device"
                                  in s.message for s in diags), timeout_s=10,
                      what="ERROR on /diagnostics")
         h.spin_until(lambda: any("No space left on device" in m.msg and m.level >= 40
                                  for m in logs), timeout_s=10, what="ERROR in the log")
-        h.spin_until(lambda: rec.dropped > 5, timeout_s=10, what="drops counted")
+        h.spin_until(lambda: r.dropped > 5, timeout_s=10, what="drops counted")
         h.spin_until(lambda: any(_level(s) == ERROR_LEVEL and dict(
             (kv.key, kv.value) for kv in s.values).get("dropped", "0") != "0" for s in diags),
             timeout_s=10, what="drops reported")
@@ -315,7 +317,7 @@ def test_unwritable_path_is_reported(tmp_path, where):
     with RosHarness() as h:
         diags, logs = _listen(h)
         rec = h.add(RecorderNode, parameters={"bag_path": str(path)})
-        assert rec.error and reason in rec.error
+        assert rec.recording.error and reason in rec.recording.error
         h.spin_until(lambda: any(_level(s) == ERROR_LEVEL and reason in s.message
                                  for s in diags), timeout_s=10, what="ERROR on /diagnostics")
         h.spin_until(lambda: any(reason in m.msg for m in logs), timeout_s=10,

@@ -19,11 +19,14 @@ under ``share/<pkg>/msg/`` of the ament prefixes, so a bag written here carries
 the same schema as one written by ``ros2 bag record`` and any reader (rosbags,
 mcap-ros2-support, Foxglove, PlotJuggler) can decode it without the packages.
 
-No rclpy here.
+:func:`message_class` finds a type's generated Python class, which the
+recorder and the replay hand to their raw subscriptions and publishers.  No
+rclpy here.
 """
 
 from __future__ import annotations
 
+import importlib
 import os
 import re
 from functools import lru_cache
@@ -56,6 +59,22 @@ def split_type(msgtype: str) -> tuple[str, str]:
     if not m:
         raise DefinitionError(f"message type '{msgtype}' is not of the form pkg/msg/Type")
     return m.group(1), m.group(3)
+
+
+def message_class(msgtype: str):
+    """The Python class of ``pkg/msg/Type`` (imports the generated ``pkg.msg``
+    module; no rclpy).
+
+    Raises
+    ------
+    DefinitionError
+        If the name is malformed or the package / type is not installed.
+    """
+    pkg, name = split_type(msgtype)
+    try:
+        return getattr(importlib.import_module(f"{pkg}.msg"), name)
+    except (ImportError, AttributeError) as exc:
+        raise DefinitionError(f"message type '{msgtype}' is not importable: {exc}") from None
 
 
 def _prefixes() -> list[Path]:

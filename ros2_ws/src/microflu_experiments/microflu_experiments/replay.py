@@ -39,9 +39,8 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from microflu_common import ros_edge as rc
 
 from .bag import BagError, BagReader
-from .msgdefs import DefinitionError
+from .msgdefs import DefinitionError, message_class
 from .playback import Player
-from .recorder_node import message_class
 
 WAIT_POLL_S = 0.02      # s, while waiting to start
 MAX_SLEEP_S = 0.05      # s, longest sleep of the playback thread
