@@ -15,7 +15,7 @@ to its own infinity.
 Every back-end reports one status vocabulary, :class:`QPStatus` (OSQP's
 status texts), so the controller does not depend on the solver.  Adding a
 solver is one class (a :class:`QPBackend` subclass) and one entry in
-:data:`BACKENDS`.
+:data:`BACKENDS`; ``MPCSettings(solver=name)`` then selects it.
 
 Examples
 --------
@@ -148,8 +148,8 @@ class QPBackend(abc.ABC):
         """Solve; never raises on a solver failure (the status says it)."""
 
 
-#: back-end name -> "module:Class", imported when first used
-BACKENDS = {
+#: back-end name -> "module:Class" (imported when first used) or the class itself
+BACKENDS: dict[str, str | type[QPBackend]] = {
     "osqp": "microflu_mpc.qp_osqp:OSQPBackend",
 }
 
@@ -164,5 +164,8 @@ def make_backend(name: str) -> QPBackend:
     """
     if name not in BACKENDS:
         raise ValueError(f"solver must be one of {sorted(BACKENDS)}, got {name!r}")
-    module, cls = BACKENDS[name].split(":")
-    return getattr(importlib.import_module(module), cls)()
+    cls = BACKENDS[name]
+    if isinstance(cls, str):
+        module, attr = cls.split(":")
+        cls = getattr(importlib.import_module(module), attr)
+    return cls()

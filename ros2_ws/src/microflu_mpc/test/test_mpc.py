@@ -18,7 +18,8 @@ import cvxpy as cp
 import numpy as np
 import pytest
 
-from microflu_mpc.mpc import UL_S_PER_M3_S, MPCController, MPCSettings
+from microflu_common.units import UL_S_PER_M3_S
+from microflu_mpc.mpc import MPCController, MPCSettings
 from microflu_plant.bench import load_bench
 from microflu_plant.simplified_model import DiscreteModel, SimplifiedModel
 
@@ -300,6 +301,7 @@ def test_bounds_change_takes_effect_without_rebuild():
     ({"u_max": [1.0, 2.0]}, r"u_max must be a number or have one value per line \(shape \(3,\)"),
     ({"u_max": float("inf")}, "u_max must be finite"),
     ({"soft_penalty": 0.0}, "soft_penalty must be a finite number > 0"),
+    ({"solver": "daqp"}, r"solver must be one of \['osqp'\], got 'daqp'"),
 ])
 def test_invalid_settings_are_refused_and_nothing_changes(changes, match):
     ctrl = MPCController(DM, _settings())
