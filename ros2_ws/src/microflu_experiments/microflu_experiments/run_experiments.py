@@ -1,9 +1,11 @@
 """run_experiments: the paper's experiments through the real node graph.
 
-For each setpoint profile (``config/profiles.yaml``) and each controller
-(MPC with the Kalman filter, PI on the measured flows) it starts the graph as
-separate processes in simulated time -- recorder, estimator (MPC only),
-controller, reference player, plant -- runs the profile, stops everything
+For each setpoint profile (``config/profiles.yaml``) and each controller of
+the graph description (:mod:`microflu_common.graph`: the MPC with the Kalman
+filter, the PI on the measured flows) it starts the controller's simulated
+graph as separate processes in simulated time -- recorder, the estimator if
+the controller needs it, controller, reference player, plant
+(:mod:`microflu_experiments.sim_graph`) -- runs the profile, stops everything
 cleanly, and keeps one MCAP bag per run under the results folder.  Then it
 analyses the bags into the paper's Table 1 (RMSE of every line, MPC against
 PI, per profile), settling times and constraint checks, writes a figure per
@@ -25,15 +27,20 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .process_graph import NodeSpec, ProcessGraph, parse_override
+from microflu_common.graph import GRAPH, Composition, Graph
+from microflu_common.topics import FLOW_RATES
 
-CONTROLLERS = ("mpc", "pi")
+from .process_graph import ProcessGraph, parse_override
+from .sim_graph import SimRun, loop_listeners, node_specs, recorded_first
+
+CONTROLLERS = GRAPH.controllers()
 #: wall-clock budget of one run: generous, the machine may be shared
 RUN_TIMEOUT_FACTOR = 10.0
 RUN_TIMEOUT_MIN_S = 120.0
-#: wall seconds the plant waits, once the loop and the recorder listen, before
-#: time starts, so that the new subscriptions are matched
-START_WAIT_S = 0.5
+#: wall seconds the graph has to come up before time starts
+START_TIMEOUT_S = 60.0
+#: the controller parameter the reference sets (its first value = the graph is up)
+SETPOINT_PARAMETER = "flow_setpoints_ul_s"
 
 
 @dataclass
@@ -53,7 +60,7 @@ class RunResult:
     exit_codes: dict = field(default_factory=dict)
 
 
-def _parse_args(argv):
+def _parse_args(argv, controllers=CONTROLLERS):
     ap = argparse.ArgumentParser(prog="run_experiments", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config-dir", type=Path, default=None,
@@ -61,7 +68,8 @@ def _parse_args(argv):
                          "(default: the installed share/<package>/config folders)")
     ap.add_argument("--profiles", default="",
                     help="comma-separated profile names (default: all in profiles.yaml)")
-    ap.add_argument("--controllers", default="mpc,pi", help="comma-separated: mpc, pi")
+    ap.add_argument("--controllers", default=",".join(controllers),
+                    help="comma-separated: " + ", ".join(controllers))
     ap.add_argument("--results", type=Path, default=None,
                     help="results folder (default: results/<date-time>)")
     ap.add_argument("--set", dest="overrides", action="append", default=[],
@@ -104,183 +112,120 @@ def _config_file(config_dir: Path | None, package: str, name: str) -> Path:
     return path
 
 
-class _Watcher:
-    """A small rclpy node in the runner: sim time, graph readiness, setpoints."""
-
-    def __init__(self):
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.node import Node
-        from microflu_common.ros_edge import CLOCK_QOS
-        from rosgraph_msgs.msg import Clock
-
-        self._rclpy = rclpy
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.node = Node("experiment_runner", context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.sim_time_s = -1.0
-        self.node.create_subscription(Clock, "/clock", self._on_clock, CLOCK_QOS)
-        self._param_clients = {}
-
-    def _on_clock(self, msg) -> None:
-        self.sim_time_s = msg.clock.sec + msg.clock.nanosec * 1e-9
-
-    def spin(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while True:
-            self.executor.spin_once(timeout_sec=max(0.0, min(0.02, end - time.monotonic())))
-            if time.monotonic() >= end:
-                return
-
-    def subscribers(self, topic: str) -> int:
-        return self.node.count_subscribers(topic)
-
-    def subscribed_by(self, topic: str, node_names) -> bool:
-        """Whether one of ``node_names`` has a subscription on ``topic``."""
-        return any(i.node_name in node_names
-                   for i in self.node.get_subscriptions_info_by_topic(topic))
-
-    def parameter(self, node_name: str, param: str):
-        """Current value of a remote parameter, or None if not reachable yet."""
-        from rclpy.parameter_client import AsyncParameterClient
-        client = self._param_clients.get(node_name)
-        if client is None:
-            client = AsyncParameterClient(self.node, node_name)
-            self._param_clients[node_name] = client
-        if not client.services_are_ready():
+def _params_file(config_dir: Path | None):
+    """The params file of a graph entry (None if it has none)."""
+    def find(entry):
+        if entry.params_file is None:
             return None
-        future = client.get_parameters([param])
-        end = time.monotonic() + 2.0
-        while not future.done() and time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.02)
-        if not future.done() or future.result() is None or not future.result().values:
-            return None
-        from rclpy.parameter import parameter_value_to_python
-        return parameter_value_to_python(future.result().values[0])
-
-    def close(self) -> None:
-        self.node.destroy_node()
-        self.executor.shutdown()
-        self._rclpy.try_shutdown(context=self.context)
+        return _config_file(config_dir, entry.package, entry.params_file)
+    return find
 
 
-def _run_one(args, watcher: _Watcher, profile, controller: str, run_dir: Path,
-             overrides: dict, index: int, total: int) -> RunResult:
+def _sim_run(args, profile, duration: float, bag: Path) -> SimRun:
+    cfg = args.config_dir
+    nominal = _config_file(cfg, "microflu_plant", "bench.yaml")
+    return SimRun(bag=bag, duration_s=duration, seed=args.seed, nominal_bench=nominal,
+                  plant_bench=args.plant_bench or nominal,
+                  profile_file=_config_file(cfg, "microflu_mpc", "profiles.yaml"),
+                  profile_name=profile.name)
+
+
+def _run_one(args, watcher, profile, controller: str, run_dir: Path, overrides: dict,
+             index: int, total: int, graph: Graph = GRAPH) -> RunResult:
+    """Start the graph of ``controller``, play ``profile``, stop it; the bag
+    goes to ``run_dir/bag`` and the logs to ``run_dir/logs``."""
     duration = profile.duration_s if args.duration is None else min(args.duration,
                                                                      profile.duration_s)
-    bag = run_dir / "bag"
-    result = RunResult(profile=profile.name, controller=controller, bag=bag, sim_s=duration,
-                       kind=profile.kind)
-    cfg = args.config_dir
-    nominal_bench = _config_file(cfg, "microflu_plant", "bench.yaml")
-    plant_bench = args.plant_bench or nominal_bench
-    sim = {"use_sim_time": True}
-
-    def spec(package, executable, name, params_file, **params):
-        merged = dict(params)
-        merged.update(overrides.get(name, {}))
-        return NodeSpec(package, executable, name, params_file, merged)
-
-    specs = {
-        "recorder": spec("microflu_experiments", "recorder", "recorder",
-                         _config_file(cfg, "microflu_experiments", "recorder.yaml"),
-                         bag_path=str(bag), **sim),
-        "plant": spec("microflu_plant", "plant_node", "plant",
-                      _config_file(cfg, "microflu_plant", "plant.yaml"),
-                      bench_file=str(plant_bench), clock_mode="sim", lockstep=True,
-                      sim_duration_s=float(duration), seed=args.seed,
-                      start_wait_s=START_WAIT_S,
-                      # flow_rates: recorder + PI, or recorder + estimator + MPC
-                      min_listeners=3 if controller == "mpc" else 2, min_state_listeners=1,
-                      lockstep_ack_topics=["reference_ack"]),
-        controller: spec("microflu_mpc", f"{controller}_node", controller,
-                         _config_file(cfg, "microflu_mpc", f"{controller}.yaml"),
-                         bench_file=str(nominal_bench), **sim),
-        "reference": spec("microflu_mpc", "reference_node", "reference",
-                          _config_file(cfg, "microflu_mpc", "reference.yaml"),
-                          profile_file=str(_config_file(cfg, "microflu_mpc", "profiles.yaml")),
-                          profile_name=profile.name, controller_node=f"/{controller}",
-                          lockstep=True, bench_file=str(nominal_bench), **sim),
-    }
-    if controller == "mpc":
-        # in lockstep a measurement may overtake the command that produced
-        # it: let the filter wait for it as long as it takes (it never waits
-        # when the command is in)
-        specs["kalman"] = spec("microflu_estimator", "kalman_node", "kalman",
-                               _config_file(cfg, "microflu_estimator", "kalman.yaml"),
-                               bench_file=str(nominal_bench), command_wait_s=1.0, **sim)
-    graph = ProcessGraph(run_dir / "logs")
+    result = RunResult(profile=profile.name, controller=controller, bag=run_dir / "bag",
+                       sim_s=duration, kind=profile.kind)
+    comp = graph.sim(controller)
+    specs = node_specs(comp, _sim_run(args, profile, duration, result.bag),
+                       _params_file(args.config_dir), overrides)
+    procs = ProcessGraph(run_dir / "logs")
     watcher.sim_time_s = -1.0
     t_start = time.monotonic()
     label = f"[{index}/{total}] {profile.name} / {controller}"
     try:
-        order = ["recorder"] + (["kalman"] if controller == "mpc" else []) + [controller,
-                                                                                "reference"]
-        for name in order:
-            graph.start(specs[name])
-        # time starts only when the loop listens and the first setpoint is in;
-        # the recorder subscribes when it discovers the plant's publishers,
-        # which the plant's start_wait_s leaves time for
-        listeners = 1  # the estimator (MPC) or the PI controller
         initial = [float(v) for v in profile.setpoints_ul_s(0.0)]
-
-        # the recorder subscribes to a topic once it sees its publisher: the
-        # loop's topics must be in the bag from their first message
-        from .recorder_node import taps_node_name
-        recorder_nodes = {"recorder", taps_node_name("recorder")}
-        recorded_first = ["/pressure_commands", "/flow_setpoints"] + (
-            ["/state_estimate", "/flow_estimate"] if controller == "mpc" else [])
-
-        def ready() -> bool:
-            if watcher.subscribers("flow_rates") < listeners:
-                return False
-            if not all(watcher.subscribed_by(t, recorder_nodes) for t in recorded_first):
-                return False
-            value = watcher.parameter(f"/{controller}", "flow_setpoints_ul_s")
-            return value is not None and [round(float(v), 9) for v in value] == \
-                [round(v, 9) for v in initial]
-
-        deadline = time.monotonic() + 60.0
-        while not ready():
-            _raise_on_exit(graph)
-            if time.monotonic() > deadline:
-                raise RuntimeError("the graph did not come up within 60 s (see logs)")
-            watcher.spin(0.1)
-        graph.start(specs["plant"])
-        timeout = max(RUN_TIMEOUT_MIN_S, RUN_TIMEOUT_FACTOR * duration)
-        last_print = 0.0
-        t_sim0 = time.monotonic()
-        while watcher.sim_time_s < duration - 1e-6:
-            _raise_on_exit(graph)
-            now = time.monotonic()
-            if now - t_start > timeout:
-                raise RuntimeError(f"timed out after {timeout:.0f} s wall at simulated "
-                                   f"t = {watcher.sim_time_s:.2f} s")
-            if now - last_print > 1.0:
-                last_print = now
-                _progress(label, watcher.sim_time_s, duration, now - t_sim0)
-            watcher.spin(0.05)
-        _progress(label, duration, duration, time.monotonic() - t_sim0, final=True)
+        for entry in comp.nodes:
+            if entry.role == "plant":     # the clock: time starts once the loop is up
+                _wait_until_up(procs, watcher, comp, initial)
+            procs.start(specs[entry.name])
+        _follow(procs, watcher, duration, label, t_start)
         watcher.spin(0.5)  # let the last samples reach the recorder
-        stop_order = ["reference", controller] + (["kalman"] if controller == "mpc" else []) \
-            + ["plant", "recorder"]
-        result.exit_codes = graph.stop(stop_order)
+        result.exit_codes = procs.stop(list(comp.stop_order))
         bad = {k: v for k, v in result.exit_codes.items() if v not in (0, None)}
         if bad:
             raise RuntimeError(f"nodes exited with errors {bad}")
         result.ok = True
     except RuntimeError as exc:
         result.error = str(exc)
-        tails = "\n".join(f"--- {name}.log (last lines)\n{graph.log_tail(name)}"
-                          for name in graph.procs)
+        tails = "\n".join(f"--- {name}.log (last lines)\n{procs.log_tail(name)}"
+                          for name in procs.procs)
         print(f"{label}: FAILED: {exc}\n{tails}", file=sys.stderr, flush=True)
     finally:
-        graph.close()
+        procs.close()
         result.wall_s = time.monotonic() - t_start
     return result
+
+
+def _wait_until_up(procs: ProcessGraph, watcher, comp: Composition, initial) -> None:
+    """Until the loop listens on flow_rates, the recorder has subscribed to
+    the loop's topics (they must be in the bag from their first message) and
+    the controller holds the profile's first setpoints; the recorder
+    subscribes to the plant's topics once it sees their publishers, which the
+    plant's start_wait_s leaves time for.
+
+    Raises
+    ------
+    RuntimeError
+        A node exited, or the graph was not up within START_TIMEOUT_S.
+    """
+    listeners = loop_listeners(comp)
+    first = recorded_first(comp)
+    (recorder,) = comp.role("recorder")
+    wanted = [round(v, 9) for v in initial]
+
+    def ready() -> bool:
+        if watcher.subscribers(FLOW_RATES) < listeners:
+            return False
+        if not watcher.recorder_listens(first, recorder.name):
+            return False
+        value = watcher.parameter(f"/{comp.controller}", SETPOINT_PARAMETER)
+        return value is not None and [round(float(v), 9) for v in value] == wanted
+
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while not ready():
+        _raise_on_exit(procs)
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"the graph did not come up within {START_TIMEOUT_S:.0f} s "
+                               "(see logs)")
+        watcher.spin(0.1)
+
+
+def _follow(procs: ProcessGraph, watcher, duration: float, label: str,
+            t_start: float) -> None:
+    """Until simulated time reaches ``duration``, with a progress line.
+
+    Raises
+    ------
+    RuntimeError
+        A node exited, or the run took longer than its wall-clock budget.
+    """
+    timeout = max(RUN_TIMEOUT_MIN_S, RUN_TIMEOUT_FACTOR * duration)
+    last_print = 0.0
+    t_sim0 = time.monotonic()
+    while watcher.sim_time_s < duration - 1e-6:
+        _raise_on_exit(procs)
+        now = time.monotonic()
+        if now - t_start > timeout:
+            raise RuntimeError(f"timed out after {timeout:.0f} s wall at simulated "
+                               f"t = {watcher.sim_time_s:.2f} s")
+        if now - last_print > 1.0:
+            last_print = now
+            _progress(label, watcher.sim_time_s, duration, now - t_sim0)
+        watcher.spin(0.05)
+    _progress(label, duration, duration, time.monotonic() - t_sim0, final=True)
 
 
 def _raise_on_exit(graph: ProcessGraph) -> None:
@@ -298,8 +243,10 @@ def _progress(label: str, sim_s: float, duration: float, wall_s: float,
           f"{speed:5.1f}x real time   ", end=end, flush=True)
 
 
-def main(argv=None) -> int:
-    args = _parse_args(sys.argv[1:] if argv is None else argv)
+def _check_args(args, controllers) -> tuple[dict, list[str], list[str], dict]:
+    """Validate everything before anything starts: benches, profiles,
+    controllers, overrides, domain id.  Returns (profiles, profile names,
+    controllers, overrides); SystemExit with the reason otherwise."""
     from microflu_mpc.profiles import load_profiles
     from microflu_plant.bench import load_bench
 
@@ -318,9 +265,9 @@ def main(argv=None) -> int:
     if unknown:
         raise SystemExit(f"run_experiments: unknown profile(s) {unknown}; "
                          f"profiles.yaml has {list(profiles)}")
-    controllers = [c for c in args.controllers.split(",") if c]
-    if not controllers or any(c not in CONTROLLERS for c in controllers):
-        raise SystemExit(f"run_experiments: --controllers takes {CONTROLLERS}, "
+    chosen = [c for c in args.controllers.split(",") if c]
+    if not chosen or any(c not in controllers for c in chosen):
+        raise SystemExit(f"run_experiments: --controllers takes {controllers}, "
                          f"got '{args.controllers}'")
     overrides: dict = {}
     try:
@@ -333,6 +280,15 @@ def main(argv=None) -> int:
         if not 0 <= args.domain_id <= 232:
             raise SystemExit(f"run_experiments: --domain-id must be 0..232, got {args.domain_id}")
         os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
+    return profiles, names, chosen, overrides
+
+
+def main(argv=None, graph: Graph = GRAPH) -> int:
+    """The command (see the module docstring); ``graph`` is the node graph
+    to run (the product's, or one with extra entries, e.g. a controller under
+    test)."""
+    args = _parse_args(sys.argv[1:] if argv is None else argv, graph.controllers())
+    profiles, names, controllers, overrides = _check_args(args, graph.controllers())
     if args.reanalyse is not None:
         results, results_dir, runs_wall = _recorded_runs(args.reanalyse, names, controllers,
                                                          profiles, args)
@@ -341,25 +297,23 @@ def main(argv=None) -> int:
     results_dir.mkdir(parents=True, exist_ok=True)
     print(f"run_experiments: {len(names)} profiles x {len(controllers)} controllers -> "
           f"{results_dir}", flush=True)
-
-    watcher = _Watcher()
+    from .graph_watch_node import GraphWatch
+    watcher = GraphWatch()
     results: list[RunResult] = []
     t0 = time.monotonic()
     try:
         total = len(names) * len(controllers)
         for profile_name in names:
             for controller in controllers:
-                index = len(results) + 1
                 run_dir = results_dir / f"{profile_name}_{controller}"
                 if run_dir.exists():
                     raise SystemExit(f"run_experiments: {run_dir} exists; choose a new "
                                      "--results folder")
                 results.append(_run_one(args, watcher, profiles[profile_name], controller,
-                                        run_dir, overrides, index, total))
+                                        run_dir, overrides, len(results) + 1, total, graph))
     finally:
         watcher.close()
-    runs_wall = time.monotonic() - t0
-    return _report(results, results_dir, runs_wall, args)
+    return _report(results, results_dir, time.monotonic() - t0, args)
 
 
 def _recorded_runs(results_dir: Path, names, controllers, profiles, args):
