@@ -118,18 +118,18 @@ class Param:
             return out
         return self._scalar(value, f"'{self.name}'")
 
-    def _expected(self) -> str:
+    def _expected(self, entry: bool = False) -> str:
         kind = {"float": "number", "floats": "number", "int": "integer", "ints": "integer",
                 "bool": "true/false", "str": "string", "strs": "string"}[self.type]
         unit = "" if self.unit == "-" else f" in {self.unit}"
         rng = "" if self.range is None else f" in [{_fmt(self.range[0])}, {_fmt(self.range[1])}]"
         if self.choices:
             rng = f" one of {list(self.choices)}"
-        return f"{kind}s{unit}{rng}" if self.is_list else f"a {kind}{unit}{rng}"
+        return f"{kind}s{unit}{rng}" if self.is_list and not entry else f"a {kind}{unit}{rng}"
 
     def _scalar(self, v, what: str):
         base = self.type.rstrip("s") if self.is_list else self.type
-        bad = ValueError(f"{what} must be {self._expected()}, got {v!r}")
+        bad = ValueError(f"{what} must be {self._expected(entry=self.is_list)}, got {v!r}")
         if base == "bool":
             if not isinstance(v, bool):
                 raise bad

@@ -24,6 +24,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 ParameterType)
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile,
                        QoSReliabilityPolicy, qos_profile_sensor_data)
 from sensor_msgs.msg import JointState
@@ -166,12 +167,32 @@ def declare_table(node: Node, table: ParamTable, *, bench=None,
     defaults = table.defaults(bench, n_lines)
     for p in table:
         try:
-            node.declare_parameter(p.name, defaults[p.name], describe_param(p))
+            _declare(node, p, defaults[p.name])
         except rclpy.exceptions.ParameterException as exc:
             raise ValueError(f"parameter '{p.name}': {exc}") from None
     return table.check({p.name: node.get_parameter(p.name).value for p in table},
                        n_lines if n_lines is not None else
                        (bench.n_lines if bench is not None else None))
+
+
+_ARRAY_TYPES = {"floats": Parameter.Type.DOUBLE_ARRAY, "ints": Parameter.Type.INTEGER_ARRAY,
+                "strs": Parameter.Type.STRING_ARRAY}
+
+
+def _declare(node: Node, p: Param, default) -> None:
+    """Declare one entry.  An empty list has no type of its own (rclpy would
+    make it a byte array and refuse ``-p topics:=[a, b]``): it is declared by
+    the table's type, then set to the typed empty list unless overridden."""
+    if not (p.is_list and default == []):
+        node.declare_parameter(p.name, default, describe_param(p))
+        return
+    descriptor = describe_param(p)
+    descriptor.dynamic_typing = False   # rclpy: a declared type excludes dynamic typing
+    node.declare_parameter(p.name, _ARRAY_TYPES[p.type], descriptor)
+    try:
+        node.get_parameter(p.name)
+    except rclpy.exceptions.ParameterUninitializedException:
+        node.set_parameters([Parameter(p.name, _ARRAY_TYPES[p.type], [])])
 
 
 def table_values(node: Node, table: ParamTable, changes=(), n_lines: int | None = None) -> dict:

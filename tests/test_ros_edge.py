@@ -1,0 +1,76 @@
+"""ros_edge.declare_table / table_values on a real rclpy node (no other process)."""
+
+import math
+
+import pytest
+import rclpy
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from microflu_common import ros_edge as rc
+from microflu_common.params import Param, ParamTable, PerLine
+
+TABLE = ParamTable("demo", "A demo node.", [
+    Param("topics", "strs", [], "-", "Topics to record"),
+    Param("gain", "float", 1.0, "Pa/s", "Gain", range=(0.0, 10.0)),
+    Param("flows_ul_s", "floats", PerLine(math.inf), "uL/s", "Per line", per_line=True,
+          allow_inf=True),
+    Param("diag", "floats", [], "Pa^2", "Explicit diagonal (empty = default form)"),
+    Param("bench_file", "str", "", "-", "Bench", read_only=True),
+])
+
+
+@pytest.fixture
+def context():
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+def _node(context, **overrides):
+    params = [Parameter(k, value=v) for k, v in overrides.items()]
+    return Node("demo", context=context, parameter_overrides=params)
+
+
+def test_declares_every_entry_with_its_descriptor(context):
+    node = _node(context)
+    values = rc.declare_table(node, TABLE, n_lines=2)
+    assert values == {"topics": [], "gain": 1.0, "flows_ul_s": [math.inf, math.inf],
+                      "diag": [], "bench_file": ""}
+    d = node.describe_parameter("gain")
+    assert d.description == "Gain [Pa/s]" and d.floating_point_range[0].to_value == 10.0
+    assert node.describe_parameter("bench_file").read_only
+    # empty lists are typed by the table, not byte arrays
+    assert node.get_parameter("topics").type_ == Parameter.Type.STRING_ARRAY
+    assert node.get_parameter("diag").type_ == Parameter.Type.DOUBLE_ARRAY
+    node.destroy_node()
+
+
+def test_overrides_of_empty_lists_and_integers_for_floats(context):
+    node = _node(context, topics=["flow_rates"], gain=3, diag=[1.0e-20, 2.0e-20])
+    values = rc.declare_table(node, TABLE, n_lines=2)
+    assert values["topics"] == ["flow_rates"] and values["gain"] == 3.0
+    assert isinstance(values["gain"], float) and values["diag"] == [1.0e-20, 2.0e-20]
+    node.destroy_node()
+
+
+def test_bad_start_values_name_the_key(context):
+    node = _node(context, flows_ul_s=[1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match=r"'flows_ul_s' has 3 values, expected 2"):
+        rc.declare_table(node, TABLE, n_lines=2)
+    node.destroy_node()
+    node = _node(context, gain=11.0)
+    with pytest.raises(ValueError, match="gain"):
+        rc.declare_table(node, TABLE, n_lines=2)
+    node.destroy_node()
+
+
+def test_table_values_checks_a_proposed_change(context):
+    node = _node(context)
+    rc.declare_table(node, TABLE, n_lines=2)
+    ok = rc.table_values(node, TABLE, [Parameter("gain", value=4)], n_lines=2)
+    assert ok["gain"] == 4.0 and node.get_parameter("gain").value == 1.0
+    with pytest.raises(ValueError, match=r"'gain' must be a number in Pa/s"):
+        rc.table_values(node, TABLE, [Parameter("gain", value="fast")], n_lines=2)
+    node.destroy_node()
