@@ -7,7 +7,10 @@ the safety clamp.  The estimates are realistic: the full nonlinear plant with
 flow-meter noise, the paper's Kalman filter, the ``different_steps`` profile
 (setpoint changes every 10 s) with the default limits, so the timings include
 the transients after each step, not only the quiet steady state.  Set-up
-(matrix build, OSQP factorisation) is timed separately.
+(matrix build, QP back-end set-up and factorisation) is timed separately.
+Tuning: the defaults of mpc_node's parameter table (T, alpha) and the paper's
+filter tuning; limits from the bench file.  ``--solver`` picks the QP
+back-end (a key of ``microflu_mpc.qp.BACKENDS``).
 
 Usage:  . scripts/env.sh && python scripts/bench_mpc_step.py [--seconds 30] [--repeat 3]
 Prints p50 / p99 / max (ms), the OSQP iterations, and the p99 as a fraction of
@@ -32,6 +35,7 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=30.0, help="simulated seconds per run")
     ap.add_argument("--repeat", type=int, default=3, help="runs per horizon (pooled)")
     ap.add_argument("--horizons", type=int, nargs="+", default=[10, 20, 50])
+    ap.add_argument("--solver", default="osqp", help="QP back-end (default osqp)")
     args = ap.parse_args()
 
     from microflu_estimator.kalman import (KalmanFilter, paper_measurement_noise,
@@ -41,34 +45,37 @@ def main() -> int:
     from microflu_plant.simplified_model import SimplifiedModel
     from microflu_plant.simulator import SimulatedBench
 
+    from microflu_common.units import M3_S_PER_UL_S
     from microflu_mpc.mpc import MPCController, MPCSettings
+    from microflu_mpc.mpc_params import TABLE
     from microflu_mpc.profiles import load_profile
 
     bench = load_bench(ROOT / "config" / "bench.yaml")
-    tune, lim = bench.controller, bench.limits
-    dt = tune.sample_time_s
+    tune, lim = TABLE.defaults(bench), bench.limits
+    dt, alpha = tune["sample_time_s"], tune["alpha"]
     model = SimplifiedModel(bench)
     discrete = model.discretize(dt)
     profile = load_profile(ROOT / "config" / "profiles.yaml", "different_steps", bench.n_lines)
     k_total = int(round(args.seconds / dt))
-    setpoints = profile.setpoints_ul_s(np.arange(k_total) * dt % profile.duration_s) * 1e-9
+    setpoints = (profile.setpoints_ul_s(np.arange(k_total) * dt % profile.duration_s)
+                 * M3_S_PER_UL_S)
 
     print(f"one MPC step on {bench.n_lines} lines, {model.n_states} states, T = {dt:g} s, "
-          f"alpha = {tune.alpha:g}; {args.repeat} x {k_total} steps per horizon "
+          f"alpha = {alpha:g}, {args.solver}; {args.repeat} x {k_total} steps per horizon "
           f"(different_steps profile, noise {bench.flowmeter_noise_std_m3_s:g} m^3/s)")
     print(f"{'N':>4} {'setup ms':>9} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8} "
           f"{'iter p50':>9} {'iter p99':>9} {'p99/T':>7} {'fallbacks':>9}")
     for horizon in args.horizons:
         times, iters, fallbacks, setups = [], [], 0, []
         for rep in range(args.repeat):
-            settings = MPCSettings(horizon=horizon, alpha=tune.alpha, u_min=lim.pressure_min_pa,
+            settings = MPCSettings(horizon=horizon, alpha=alpha, u_min=lim.pressure_min_pa,
                                    u_max=lim.pressure_max_pa,
-                                   du_max=lim.pressure_rate_max_pa_s * dt)
+                                   du_max=lim.pressure_rate_max_pa_s * dt, solver=args.solver)
             t0 = time.perf_counter()
             mpc = MPCController(discrete, settings)
             setups.append(time.perf_counter() - t0)
-            kf = KalmanFilter(discrete, paper_process_noise(model, tune.kalman_beta),
-                              paper_measurement_noise(model, tune.kalman_r))
+            kf = KalmanFilter(discrete, paper_process_noise(model),
+                              paper_measurement_noise(model))
             sim = SimulatedBench(FullModel(bench), bench.flowmeter_noise_std_m3_s, seed=rep)
             u = np.full(bench.n_lines, lim.pressure_min_pa)
             for k in range(k_total):
