@@ -405,7 +405,8 @@ def test_measurement_gap_goes_warn_then_error_then_recovers(harness):
     ("r_diag_m6_s2", [1e-20, -1e-20, 1e-20], "must be > 0"),
     ("q_flow_diag_m6_s2", [1e-20, 1e-20, 1e-20], "q_flow_diag .* must be 4 numbers"),
     ("q_pressure_diag", [-1.0] * 9, "must be >= 0"),
-    ("q_pressure_diag", "paper", "'q_pressure_diag' must be a list of numbers"),
+    # refused by the table, or by rclpy's type check when the list is declared typed
+    ("q_pressure_diag", "paper", "'q_pressure_diag' must be a list of numbers|Wrong parameter"),
     ("measurement_timeout_warn_s", "0.5", "'measurement_timeout_warn_s' must be a number"),
     ("initial_flow_variance_m6_s2", -1e-18, "initial flow_variance must be finite and > 0"),
     ("measurement_timeout_error_s", 0.1, "measurement_timeout_warn_s .* <= "),
@@ -450,7 +451,8 @@ def test_live_retuning_takes_effect_at_the_next_step(harness):
         [Parameter("q_flow_diag_m6_s2", value=rig_q),
          Parameter("q_pressure_diag", value=rig_p)]))
     np.testing.assert_array_equal(np.diag(kalman.kf.q), rig_q + rig_p)
-    assert kalman.set_parameters([Parameter("q_flow_diag_m6_s2", value=[])])[0].successful
+    back = Parameter("q_flow_diag_m6_s2", Parameter.Type.DOUBLE_ARRAY, [])   # a typed []
+    assert kalman.set_parameters([back])[0].successful
     np.testing.assert_array_equal(np.diag(kalman.kf.q)[:4], 1e-2 * np.r_[1, 1, 1, 9] * 1e-18)
 
 
