@@ -22,7 +22,8 @@ Examples
 >>> from scipy import sparse
 >>> qp = make_backend("osqp")
 >>> qp.setup(sparse.csc_matrix([[2.0]]), np.array([-2.0]), sparse.csc_matrix([[1.0]]),
-...          np.array([-np.inf]), np.array([0.5]), QPSettings())
+...          np.array([-np.inf]), np.array([0.5]),
+...          QPSettings(1e-6, 1e-6, 1e-9, max_iter=4000, polish=True, time_limit_s=0.0))
 >>> res = qp.solve()
 >>> res.status is QPStatus.SOLVED, round(float(res.x[0]), 6)
 (True, 0.5)
@@ -63,6 +64,9 @@ class QPStatus(str, enum.Enum):
 class QPSettings:
     """Solver settings every back-end understands (it ignores what it lacks).
 
+    The MPC's defaults are those of :class:`microflu_mpc.mpc_settings.MPCSettings`
+    (``MPCSettings().qp_settings()``).
+
     Parameters
     ----------
     eps_abs, eps_rel : float
@@ -79,12 +83,12 @@ class QPSettings:
         Time limit per solve (s), 0 for none.
     """
 
-    eps_abs: float = 1.0e-4
-    eps_rel: float = 1.0e-4
-    eps_refine: float = 1.0e-7
-    max_iter: int = 4000
-    polish: bool = True
-    time_limit_s: float = 0.0
+    eps_abs: float
+    eps_rel: float
+    eps_refine: float
+    max_iter: int
+    polish: bool
+    time_limit_s: float
 
 
 @dataclass

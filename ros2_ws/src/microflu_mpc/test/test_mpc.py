@@ -362,7 +362,8 @@ def test_paper_tuning_settles_like_the_reference_implementation():
 def test_integral_action_removes_a_gain_error():
     """The plant's flows are 25 % below the model's (its state fed back as the
     estimate): the dU formulation still reaches the setpoints exactly."""
-    plant = DiscreteModel(f=DM.f, g=DM.g, h_ctrl=DM.h_ctrl * 0.75, dt=0.1, state_names=DM.state_names)
+    plant = DiscreteModel(f=DM.f, g=DM.g, h_ctrl=DM.h_ctrl * 0.75, dt=0.1,
+                          state_names=DM.state_names)
     ctrl = MPCController(DM, _settings())
     x = np.zeros(SM.n_states)
     u = np.zeros(3)

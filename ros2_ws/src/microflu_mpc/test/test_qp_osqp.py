@@ -1,16 +1,25 @@
 """The OSQP back-end on QPs with known answers, and against CVXPY + Clarabel."""
 
+import dataclasses
+
 import cvxpy as cp
 import numpy as np
 import osqp
 import pytest
 from scipy import sparse
 
-from microflu_mpc.qp import QPSettings, QPStatus, make_backend
+from microflu_mpc.mpc_settings import MPCSettings
+from microflu_mpc.qp import QPStatus, make_backend
 from microflu_mpc.qp_osqp import STATUS, OSQPBackend
 
 INF = np.inf
-TIGHT = QPSettings(eps_abs=1e-9, eps_rel=1e-9)
+DEFAULT = MPCSettings().qp_settings()          # eps 1e-4, polish, 4000 iterations
+TIGHT = dataclasses.replace(DEFAULT, eps_abs=1e-9, eps_rel=1e-9)
+
+
+def _settings(**changes):
+    """The MPC's solver settings with ``changes``."""
+    return dataclasses.replace(DEFAULT, **changes)
 
 
 def _box(settings=TIGHT, q=(-2.0, -4.0), u_sum=1.0) -> OSQPBackend:
@@ -60,9 +69,9 @@ def test_matrices_must_keep_their_sparsity():
 
 
 def test_warm_start_from_the_solution_needs_few_iterations():
-    qp = _box(QPSettings())
+    qp = _box(_settings())
     x = qp.solve().x
-    cold = _box(QPSettings())
+    cold = _box(_settings())
     cold.warm_start(x)
     res = cold.solve()
     np.testing.assert_allclose(res.x, x, atol=1e-6)
@@ -70,7 +79,7 @@ def test_warm_start_from_the_solution_needs_few_iterations():
 
 
 def test_without_polish_every_solve_takes_the_tight_second_pass():
-    qp = _box(QPSettings(polish=False))
+    qp = _box(_settings(polish=False))
     res = qp.solve()
     assert res.refined and res.status is QPStatus.SOLVED
     np.testing.assert_allclose(res.x, [0.0, 1.0], atol=1e-6)
@@ -82,7 +91,7 @@ def test_primal_infeasible():
     qp = OSQPBackend()
     qp.setup(sparse.eye(2, format="csc"), np.zeros(2), sparse.csc_matrix(
         [[1.0, 1.0], [1.0, 0.0], [0.0, 1.0]]), np.array([-INF, 2.0, 0.0]),   # x + y <= 1, x >= 2,
-             np.array([1.0, INF, INF]), QPSettings())                       # y >= 0
+             np.array([1.0, INF, INF]), _settings())                       # y >= 0
     res = qp.solve()
     assert res.status is QPStatus.PRIMAL_INFEASIBLE and not res.status.usable
     assert res.status.value == _raw_status(qp)
@@ -91,18 +100,18 @@ def test_primal_infeasible():
 def test_dual_infeasible():
     qp = OSQPBackend()
     qp.setup(sparse.csc_matrix((2, 2)), np.array([-1.0, 0.0]), sparse.eye(2, format="csc"),
-             np.array([-INF, -1.0]), np.array([INF, 1.0]), QPSettings())
+             np.array([-INF, -1.0]), np.array([INF, 1.0]), _settings())
     res = qp.solve()
     assert res.status is QPStatus.DUAL_INFEASIBLE and not res.status.usable
     assert res.status.value == _raw_status(qp)
 
 
 def test_max_iterations_and_time_limit_setting():
-    qp = _box(QPSettings(max_iter=1, polish=False))
+    qp = _box(_settings(max_iter=1, polish=False))
     res = qp.solve()
     assert res.status is QPStatus.MAX_ITER and not res.status.usable
     assert res.status.value == _raw_status(qp) == "maximum iterations reached"
-    assert _box(QPSettings(time_limit_s=0.25)).solver.settings.time_limit == 0.25
+    assert _box(_settings(time_limit_s=0.25)).solver.settings.time_limit == 0.25
 
 
 def test_every_osqp_status_has_a_word():
