@@ -41,8 +41,6 @@ import time
 import numpy as np
 
 from microflu_common.clamp import clamp_command
-#: flows inside the cost are in uL/s (see microflu_mpc.mpc_qp)
-from microflu_common.units import UL_S_PER_M3_S
 from microflu_plant.simplified_model import DiscreteModel
 
 from .active_set import active_masks, summarize
@@ -52,7 +50,7 @@ from .mpc_settings import STRUCTURAL, MPCSettings, MPCStatus, resolve_bounds
 from .prediction import Prediction, check_model, same_model
 from .qp import QPResult, QPStatus, make_backend
 
-__all__ = ["MPCController", "MPCSettings", "MPCStatus", "UL_S_PER_M3_S"]
+__all__ = ["MPCController", "MPCSettings", "MPCStatus"]
 
 
 class MPCController:
