@@ -41,9 +41,9 @@ def test_declares_every_entry_with_its_descriptor(context):
     d = node.describe_parameter("gain")
     assert d.description == "Gain [Pa/s]" and d.floating_point_range[0].to_value == 10.0
     assert node.describe_parameter("bench_file").read_only
-    # empty lists are typed by the table, not byte arrays
-    assert node.get_parameter("topics").type_ == Parameter.Type.STRING_ARRAY
-    assert node.get_parameter("diag").type_ == Parameter.Type.DOUBLE_ARRAY
+    # empty lists are dynamically typed: any list type may replace them
+    assert node.describe_parameter("topics").dynamic_typing
+    assert not node.describe_parameter("bench_file").dynamic_typing
     node.destroy_node()
 
 
@@ -63,6 +63,17 @@ def test_bad_start_values_name_the_key(context):
     node = _node(context, gain=11.0)
     with pytest.raises(ValueError, match="gain"):
         rc.declare_table(node, TABLE, n_lines=2)
+    node.destroy_node()
+
+
+def test_an_empty_list_can_be_set_and_emptied_again(context):
+    node = _node(context)
+    rc.declare_table(node, TABLE, n_lines=2)
+    assert node.set_parameters([Parameter("diag", value=[1.0, 2.0])])[0].successful
+    assert node.set_parameters([Parameter("diag", Parameter.Type.BOOL_ARRAY, [])])[0].successful
+    assert rc.table_values(node, TABLE, n_lines=2)["diag"] == []
+    with pytest.raises(ValueError, match=r"'diag' entry must be a number in Pa\^2"):
+        rc.table_values(node, TABLE, [Parameter("diag", value=["a"])], n_lines=2)
     node.destroy_node()
 
 

@@ -24,7 +24,6 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 ParameterType)
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile,
                        QoSReliabilityPolicy, qos_profile_sensor_data)
 from sensor_msgs.msg import JointState
@@ -175,24 +174,15 @@ def declare_table(node: Node, table: ParamTable, *, bench=None,
                        (bench.n_lines if bench is not None else None))
 
 
-_ARRAY_TYPES = {"floats": Parameter.Type.DOUBLE_ARRAY, "ints": Parameter.Type.INTEGER_ARRAY,
-                "strs": Parameter.Type.STRING_ARRAY}
-
-
 def _declare(node: Node, p: Param, default) -> None:
-    """Declare one entry.  An empty list has no type of its own (rclpy would
-    make it a byte array and refuse ``-p topics:=[a, b]``): it is declared by
-    the table's type, then set to the typed empty list unless overridden."""
-    if not (p.is_list and default == []):
-        node.declare_parameter(p.name, default, describe_param(p))
-        return
+    """Declare one entry.  An empty list has no type of its own (rclpy takes
+    it for a byte array and would refuse ``-p topics:=[a, b]``, and ``ros2
+    param set ... "[]"`` sends a bool array): it is dynamically typed, and
+    :meth:`Param.check` enforces the table's type."""
     descriptor = describe_param(p)
-    descriptor.dynamic_typing = False   # rclpy: a declared type excludes dynamic typing
-    node.declare_parameter(p.name, _ARRAY_TYPES[p.type], descriptor)
-    try:
-        node.get_parameter(p.name)
-    except rclpy.exceptions.ParameterUninitializedException:
-        node.set_parameters([Parameter(p.name, _ARRAY_TYPES[p.type], [])])
+    if p.is_list and default == []:
+        descriptor.dynamic_typing = True
+    node.declare_parameter(p.name, default, descriptor)
 
 
 def table_values(node: Node, table: ParamTable, changes=(), n_lines: int | None = None) -> dict:
