@@ -18,9 +18,13 @@ it never leaves the pressure range, and whenever the command is clamped
 it, ``I_k = clip(u_k - k_p e_k, u_min, u_max)``, so the loop comes off a limit
 as soon as the error changes sign.
 
+The rate-limit-then-bound window is :func:`microflu_common.clamp.clamp_command`
+(the bounds win when the last command lies outside bounds just moved).
+
 Gains are SI: ``kp`` in Pa/(m^3/s), ``ki`` in Pa/m^3 (= Pa/(m^3/s)/s).  The
-paper's gains (Matlab PID Tuner on the real rig) are the bench file's
-``pi_baseline``.  Everything is vectorised over the N lines of the bench.
+paper's gains (Matlab PID Tuner on the real rig) are
+:data:`microflu_mpc.pi_params.PAPER_GAINS` (``config/pi.yaml``).  Everything
+is vectorised over the N lines of the bench.
 
 This is a core module: no rclpy.
 """
@@ -30,8 +34,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from microflu_plant.bench import Bench
 from microflu_common.checks import per_line_array
+from microflu_common.clamp import clamp_command
+from microflu_plant.bench import Bench
+
+from . import pi_params
 
 
 class PIController:
@@ -74,29 +81,23 @@ class PIController:
         self.reset(initial_command_pa)
 
     @classmethod
-    def from_bench(cls, bench: Bench, sample_time_s: float | None = None,
-                   **kwargs) -> "PIController":
-        """The paper's PI baseline of ``bench``: gains from ``pi_baseline``, limits
-        and sample time from ``limits`` and ``controller`` unless given.
+    def from_bench(cls, bench: Bench, kp_pa_s_m3=None, ki_pa_m3=None,
+                   sample_time_s: float | None = None, **kwargs) -> "PIController":
+        """A PI on ``bench``: what ``pi_node`` runs without overrides.
 
-        Raises
-        ------
-        ValueError
-            If the bench has no ``pi_baseline`` (or no sample time to use).
+        Gains and sample time default to :data:`microflu_mpc.pi_params.TABLE`'s
+        defaults (pass ``**PAPER_GAINS`` for the paper's per-line gains), the
+        limits to the bench's ``limits`` unless given in ``kwargs``.
         """
-        if not bench.pi_baseline:
-            raise ValueError(f"bench '{bench.source}' has no 'pi_baseline' section: give the "
-                             "PI gains (kp in Pa/(m^3/s), ki in Pa/m^3) per line there")
+        defaults = pi_params.TABLE.defaults(bench)
+        kp = defaults["kp_pa_s_m3"] if kp_pa_s_m3 is None else kp_pa_s_m3
+        ki = defaults["ki_pa_m3"] if ki_pa_m3 is None else ki_pa_m3
         if sample_time_s is None:
-            if bench.controller is None:
-                raise ValueError(f"bench '{bench.source}' has no 'controller.sample_time': "
-                                 "pass sample_time_s")
-            sample_time_s = bench.controller.sample_time_s
+            sample_time_s = defaults["sample_time_s"]
         kwargs.setdefault("pressure_min_pa", bench.limits.pressure_min_pa)
         kwargs.setdefault("pressure_max_pa", bench.limits.pressure_max_pa)
         kwargs.setdefault("pressure_rate_max_pa_s", bench.limits.pressure_rate_max_pa_s)
-        return cls([g.kp_pa_s_m3 for g in bench.pi_baseline],
-                   [g.ki_pa_m3 for g in bench.pi_baseline], sample_time_s, **kwargs)
+        return cls(kp, ki, sample_time_s, **kwargs)
 
     # ------------------------------------------------------------ settings
     def set_gains(self, kp_pa_s_m3, ki_pa_m3) -> None:
@@ -170,13 +171,8 @@ class PIController:
         proportional = self.kp * e
         integral = np.clip(self.integral + self.ki * t * e, self.u_min, self.u_max)
         raw = proportional + integral
-        step = self.rate_max * t
-        lower = np.maximum(self.u_min, self.last_command - step)
-        upper = np.minimum(self.u_max, self.last_command + step)
-        # a previous command outside new limits: the rate window may be empty
-        lower = np.minimum(lower, self.u_max)
-        upper = np.maximum(upper, self.u_min)
-        u = np.clip(raw, lower, upper)
+        u = clamp_command(raw, self.last_command, u_min_pa=self.u_min, u_max_pa=self.u_max,
+                          du_max_pa=self.rate_max * t)
         self.limited = u != raw
         integral = np.where(self.limited, np.clip(u - proportional, self.u_min, self.u_max),
                             integral)

@@ -3,7 +3,6 @@ function kp + ki T z/(z - 1) (checked with scipy.signal); saturated, the
 integral is limited and the command never leaves the pressure and rate
 limits; on the full plant it tracks steps with zero steady-state error."""
 
-import dataclasses
 import math
 from pathlib import Path
 
@@ -15,6 +14,7 @@ from microflu_plant.simulator import SimulatedBench
 from scipy import signal
 
 from microflu_mpc.pi import PIController
+from microflu_mpc.pi_params import PAPER_GAINS
 
 CONFIG = Path(__file__).resolve().parents[4] / "config"
 BENCH = load_bench(CONFIG / "bench.yaml")
@@ -22,7 +22,7 @@ UL = 1.0e-9
 
 
 def test_gains_are_the_papers():
-    pi = PIController.from_bench(BENCH)
+    pi = PIController.from_bench(BENCH, **PAPER_GAINS)
     np.testing.assert_array_equal(pi.kp, [5.0e11, 8.5e10, 5.0e11])
     np.testing.assert_array_equal(pi.ki, [2.5e12, 1.5e12, 2.5e12])
     assert pi.sample_time_s == 0.1
@@ -148,16 +148,44 @@ def test_bad_step_inputs_are_refused_and_nothing_changes():
 
 
 def test_bad_gain_update_changes_nothing():
-    pi = PIController.from_bench(BENCH)
+    pi = PIController.from_bench(BENCH, **PAPER_GAINS)
     with pytest.raises(ValueError, match="ki_pa_m3 must be >= 0"):
         pi.set_gains([1.0] * 3, [1.0, -1.0, 1.0])
     np.testing.assert_array_equal(pi.kp, [5.0e11, 8.5e10, 5.0e11])
 
 
-def test_bench_without_pi_baseline():
-    bench = dataclasses.replace(BENCH, pi_baseline=())
-    with pytest.raises(ValueError, match="has no 'pi_baseline' section"):
-        PIController.from_bench(bench)
+def test_from_bench_defaults_are_the_node_table_defaults():
+    """Without gains, from_bench runs what pi_node runs without a params
+    file: the table's defaults (the paper's line-1 gains on every line)."""
+    pi = PIController.from_bench(BENCH)
+    np.testing.assert_array_equal(pi.kp, [5.0e11] * 3)
+    np.testing.assert_array_equal(pi.ki, [2.5e12] * 3)
+    assert pi.sample_time_s == 0.1
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_rate_then_bound_window_is_the_former_inline_window(seed):
+    """The step's window is microflu_common.clamp.clamp_command; it gives
+    bit for bit what the former inline window (rate window around the last
+    command, intersected with the bounds, bounds winning) gave, also when new
+    limits leave the last command outside them."""
+    rng = np.random.default_rng(seed)
+    pi = PIController(rng.uniform(1e10, 1e12, 3), rng.uniform(1e11, 1e13, 3), 0.1,
+                      0.0, 20000.0, 30000.0)
+    for k in range(300):
+        if k % 50 == 49:                      # limits moved past the running command
+            lo = rng.uniform(0.0, 10000.0)
+            pi.set_limits(lo, lo + rng.uniform(100.0, 15000.0), rng.uniform(1e3, 5e4))
+        last, integral = pi.last_command.copy(), pi.integral.copy()
+        y, r = rng.uniform(0, 8, 3) * UL, rng.uniform(0, 8, 3) * UL
+        u = pi.step(y, r)
+        # the former code, verbatim
+        e = r - y
+        raw = pi.kp * e + np.clip(integral + pi.ki * 0.1 * e, pi.u_min, pi.u_max)
+        step = pi.rate_max * 0.1
+        lower = np.minimum(np.maximum(pi.u_min, last - step), pi.u_max)
+        upper = np.maximum(np.minimum(pi.u_max, last + step), pi.u_min)
+        np.testing.assert_array_equal(u, np.clip(raw, lower, upper))
 
 
 def test_reset_to_a_running_command_is_bumpless():
