@@ -28,25 +28,18 @@ import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
 from microflu_common import ros_edge as rc
 from microflu_common.lockstep import PlantLockstep, StartGate
-from microflu_common.params import ParamTable
 from .bench import load_bench
 from .full_model import FullModel
 from .plant_core import SimSchedule, plant_status, timeout_message, timeout_to_log
 from .plant_params import TABLE
 from .simulator import SimulatedBench
 
-# rclpy declares an empty-list default as a BYTE_ARRAY, which then refuses the
-# string-array override (lockstep_ack_topics:=[reference_ack]): this one entry
-# is declared by its type, the rest of the table by ros_edge.declare_table
-_ACKS = TABLE["lockstep_ack_topics"]
-_DECLARED = ParamTable(TABLE.node, TABLE.doc, [p for p in TABLE if p is not _ACKS])
 #: parameters applied live (the others are read-only)
 _LIVE = ("noise_std_m3_s", "lockstep_timeout_s", "sim_duration_s", "real_time_factor")
 
@@ -101,15 +94,11 @@ class PlantNode(Node):
 
     # ------------------------------------------------------------ parameters
     def _declare(self, bench) -> dict:
-        acks = self.declare_parameter(_ACKS.name, Parameter.Type.STRING_ARRAY,
-                                      rc.describe_param(_ACKS)).value
-        values = rc.declare_table(self, _DECLARED, bench=bench)
-        values.update(TABLE.check({_ACKS.name: acks or []}))
-        return values
+        return rc.declare_table(self, TABLE, bench=bench)
 
     def _validate_parameters(self, params) -> SetParametersResult:
         try:
-            rc.table_values(self, _DECLARED, params, n_lines=len(self.line_names))
+            rc.table_values(self, TABLE, params, n_lines=len(self.line_names))
         except ValueError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)

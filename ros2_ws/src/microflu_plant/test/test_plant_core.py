@@ -125,7 +125,7 @@ def test_the_table_keeps_every_name_default_range_and_read_only_flag():
     ({"initial_command_pa": [1.0, 2.0]}, r"'initial_command_pa' has 2 values, expected 3 "
                                          r"\(one per line, Pa gauge\)"),
     ({"initial_command_pa": [1.0, float("nan"), 2.0]},
-     r"'initial_command_pa' entry must be numbers in Pa gauge, got nan"),
+     r"'initial_command_pa' entry must be a number in Pa gauge, got nan"),
     ({"lockstep_timeout_s": 0.0}, r"'lockstep_timeout_s' must be a number in s in "
                                   r"\[0\.001, 60\.0\], got 0\.0"),
     ({"real_time_factor": -1.0}, r"'real_time_factor' must be a number in \[0\.0, "),
