@@ -40,6 +40,7 @@ LEVELS = {0: rc.OK, 1: rc.WARN, 2: rc.ERROR}
 
 
 def qos_for(request, depth: int) -> QoSProfile:
+    """The keep-last QoS of a :class:`~.discovery.Request` (recorder and replay)."""
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=(ReliabilityPolicy.RELIABLE if request.reliable
                                    else ReliabilityPolicy.BEST_EFFORT),
