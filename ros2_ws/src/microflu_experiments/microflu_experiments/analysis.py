@@ -48,14 +48,17 @@ from typing import Callable
 
 import numpy as np
 
+from microflu_common.topics import (FLOW_ESTIMATE, FLOW_RATES, FLOW_SETPOINTS, PLANT_STATE,
+                                    PRESSURE_COMMANDS)
+from microflu_common.units import M3_S_PER_UL_S as UL  # m^3/s per uL/s
+
 from .bag import BagError
 from .bagdata import BagData, load_bag
 
-from microflu_common.units import M3_S_PER_UL_S as UL  # noqa: E402 (m^3/s per uL/s)
 SOURCES = {
-    "flow_rates": "measured flows (flow_rates velocity)",
-    "plant_state": "true flows (plant_state position <line>.q_line)",
-    "flow_estimate": "estimated flows (flow_estimate velocity)",
+    FLOW_RATES: f"measured flows ({FLOW_RATES} velocity)",
+    PLANT_STATE: f"true flows ({PLANT_STATE} position <line>.q_line)",
+    FLOW_ESTIMATE: f"estimated flows ({FLOW_ESTIMATE} velocity)",
 }
 LIMIT_PARAMETERS = ("pressure_min_pa", "pressure_max_pa", "pressure_rate_max_pa_s")
 SOLVE_TIME_KEY = "solve_time_ms"
@@ -381,7 +384,7 @@ class BagAnalysis:
                 out.append(f"  {s.line:<10} t={s.t_change_s:7.2f} s  {s.from_m3_s / UL:6.2f} ->"
                            f" {s.to_m3_s / UL:6.2f} uL/s  settling {settle:<12} overshoot "
                            f"{s.overshoot_pct:5.1f} %  (band {s.band_m3_s / UL:.3f} uL/s)")
-        out += ["", "constraint violations of pressure_commands"
+        out += ["", f"constraint violations of {PRESSURE_COMMANDS}"
                 + (f": {self.limits.describe()}" if self.limits else "")]
         if self.limits is None:
             out.append(f"  not checked: {self.limits_note}")
@@ -475,7 +478,7 @@ def resolve_limits(data: BagData, node: str | None = None, bench_file: str | Non
                   series["pressure_rate_max_pa_s"], "; ".join(parts)), note
 
 
-def analyze_bag(path, *, source: str = "flow_rates", t_start_s: float | None = None,
+def analyze_bag(path, *, source: str = FLOW_RATES, t_start_s: float | None = None,
                 t_end_s: float | None = None, settling_band: float = 0.02,
                 settling_abs_tol_m3_s: float = 0.0, min_hold_s: float = 1.0,
                 limits: Limits | None = None, limits_node: str | None = None,
@@ -509,102 +512,20 @@ def analyze_bag(path, *, source: str = "flow_rates", t_start_s: float | None = N
     ValueError
         Unknown source or bad option values.
     """
-    if source not in SOURCES:
-        raise ValueError(f"source must be one of {sorted(SOURCES)}, got '{source}'")
-    if not 0 < settling_band < 1:
-        raise ValueError(f"settling_band must be in (0, 1), got {settling_band}")
-    if settling_abs_tol_m3_s < 0 or min_hold_s < 0:
-        raise ValueError("settling_abs_tol_m3_s and min_hold_s must be >= 0")
+    _check_options(source, settling_band, settling_abs_tol_m3_s, min_hold_s)
     if data is None:
         data = load_bag(path, namespace=namespace, progress=progress)
     warnings: list[str] = []
-    sp = data.series("flow_setpoints")
-    if sp is None or not len(sp):
-        raise BagError(f"{data.path} has no flow_setpoints messages: the tracking metrics "
-                       "need the setpoints (record flow_setpoints)")
+    sp = _setpoints(data, warnings)
     line_names = [n for n in sp.names]
-    if source == "plant_state":
-        ps = data.series("plant_state")
-        if ps is None or not len(ps):
-            raise BagError(f"{data.path} has no plant_state messages: true flows exist only "
-                           "in simulation (use source='flow_rates')")
-        try:
-            y_all = ps.columns("position", [f"{n}.q_line" for n in line_names])
-        except KeyError as exc:
-            raise BagError(f"plant_state lacks the true line flows: {exc.args[0]}") from None
-        t_all = ps.t
-    else:
-        s = data.series(source)
-        if s is None or not len(s):
-            raise BagError(f"{data.path} has no {source} messages")
-        try:
-            y_all = s.columns("velocity", line_names)
-        except KeyError as exc:
-            raise BagError(f"{source} and flow_setpoints name different lines: "
-                           f"{exc.args[0]}") from None
-        t_all = s.t
-    r_sp = sp.velocity
-    if sp.skipped:
-        warnings.append(f"{sp.skipped} flow_setpoints messages with other line names skipped")
-    t0 = float(sp.t[0]) if t_start_s is None else float(t_start_s)
-    t1 = float(t_all[-1]) if t_end_s is None else float(t_end_s)
-    if t1 <= t0:
-        raise BagError(f"empty analysis window: start {t0:.3f} s >= end {t1:.3f} s")
-    win = (t_all >= t0) & (t_all <= t1)
-    t_w, y_w = t_all[win], y_all[win]
-    r_w = zero_order_hold(t_w, sp.t, r_sp)
-    lines: dict[str, LineMetrics] = {}
-    for i, name in enumerate(line_names):
-        err = y_w[:, i] - r_w[:, i]
-        m = LineMetrics(name, rmse(err), int(np.isfinite(err).sum()))
-        sp_sel = (sp.t >= t0) & (sp.t <= t1)
-        t_sp, r_line = sp.t[sp_sel], r_sp[sp_sel, i]
-        if t_start_s is not None:      # the setpoint in effect at the window start
-            r0 = zero_order_hold(np.array([t0]), sp.t, r_sp[:, i])
-            if np.isfinite(r0[0]) and (not len(t_sp) or t_sp[0] > t0):
-                t_sp, r_line = np.r_[t0, t_sp], np.r_[r0[0], r_line]
-        for (tc, tn, r_from, r_to) in setpoint_changes(t_sp, r_line, t1 + 1e-9,
-                                                       min_hold_s=min_hold_s):
-            if r_from is None:
-                first = y_w[(t_w >= tc) & np.isfinite(y_w[:, i]), i]
-                if not len(first):
-                    continue
-                r_from = float(first[0])
-            if abs(r_to - r_from) <= max(1e-3 * abs(r_to), 1e-15):
-                continue
-            settle, over, band = step_response(t_w, y_w[:, i], tc, tn, r_from, r_to,
-                                               band=settling_band,
-                                               abs_tol=settling_abs_tol_m3_s)
-            m.steps.append(StepMetrics(name, tc - t0, r_from, r_to, tn - tc, settle, over,
-                                       band))
-        lines[name] = m
-
-    # ----------------------------------------------------------- constraints
-    limits_note = "given by the caller"
-    if limits is None:
-        limits, limits_note = resolve_limits(data, limits_node, bench_file)
-    cmd = data.series("pressure_commands")
-    if cmd is None or not len(cmd):
-        warnings.append("no pressure_commands recorded: constraints not checked")
-    elif limits is not None:
-        try:
-            u = cmd.columns("effort", line_names)
-        except KeyError as exc:
-            warnings.append(f"pressure_commands: {exc.args[0]}; constraints not checked")
-        else:
-            sel = (cmd.t >= t0) & (cmd.t <= t1)
-            for name, v in zip(line_names, pressure_violations(cmd.t[sel], u[sel], limits,
-                                                               t0)):
-                lines[name].violations = v
-
-    # ----------------------------------------------------------- solve times
-    samples = []
-    for d in data.diagnostics:
-        if SOLVE_TIME_KEY in d.values:
-            try:
-                samples.append((d.name, float(d.values[SOLVE_TIME_KEY])))
-            except ValueError:
-                pass
+    t_all, y_all = _source_flows(data, source, line_names)
+    (t0, t1), t_w, y_w, r_w = _window(sp, t_all, y_all, t_start_s, t_end_s)
+    lines = {name: _line_metrics(sp, i, name, t_w, y_w, r_w, (t0, t1), t_start_s is not None,
+                                 (settling_band, settling_abs_tol_m3_s, min_hold_s))
+             for i, name in enumerate(line_names)}
+    limits, limits_note = (limits, "given by the caller") if limits is not None else \
+        resolve_limits(data, limits_node, bench_file)
+    _check_commands(data, limits, line_names, (t0, t1), lines, warnings)
     if not data.complete:
         warnings.append(f"bag was not closed cleanly; analysed what was recovered "
                         f"({data.recovery_note})")
@@ -613,5 +534,124 @@ def analyze_bag(path, *, source: str = "flow_rates", t_start_s: float | None = N
         source=source, source_description=f"{SOURCES[source]} on "
         f"{data.topics.get(source, source)}", line_names=line_names, t_start=t0, t_end=t1,
         lines=lines, limits=limits, limits_note=limits_note,
-        solve_times=solve_time_stats(samples), warnings=warnings, data=data,
+        solve_times=solve_time_stats(_solve_samples(data)), warnings=warnings, data=data,
         flows=y_w, flow_t=t_w, setpoints_held=r_w)
+
+
+def _check_options(source: str, settling_band: float, settling_abs_tol_m3_s: float,
+                   min_hold_s: float) -> None:
+    if source not in SOURCES:
+        raise ValueError(f"source must be one of {sorted(SOURCES)}, got '{source}'")
+    if not 0 < settling_band < 1:
+        raise ValueError(f"settling_band must be in (0, 1), got {settling_band}")
+    if settling_abs_tol_m3_s < 0 or min_hold_s < 0:
+        raise ValueError("settling_abs_tol_m3_s and min_hold_s must be >= 0")
+
+
+def _setpoints(data: BagData, warnings: list[str]):
+    sp = data.series(FLOW_SETPOINTS)
+    if sp is None or not len(sp):
+        raise BagError(f"{data.path} has no {FLOW_SETPOINTS} messages: the tracking metrics "
+                       f"need the setpoints (record {FLOW_SETPOINTS})")
+    if sp.skipped:
+        warnings.append(f"{sp.skipped} {FLOW_SETPOINTS} messages with other line names "
+                        "skipped")
+    return sp
+
+
+def _source_flows(data: BagData, source: str, line_names) -> tuple[np.ndarray, np.ndarray]:
+    """(times, flows (N, n)) of the analysed source, columns in line order."""
+    if source == PLANT_STATE:
+        ps = data.series(PLANT_STATE)
+        if ps is None or not len(ps):
+            raise BagError(f"{data.path} has no {PLANT_STATE} messages: true flows exist "
+                           f"only in simulation (use source='{FLOW_RATES}')")
+        try:
+            return ps.t, ps.columns("position", [f"{n}.q_line" for n in line_names])
+        except KeyError as exc:
+            raise BagError(f"{PLANT_STATE} lacks the true line flows: {exc.args[0]}") from None
+    s = data.series(source)
+    if s is None or not len(s):
+        raise BagError(f"{data.path} has no {source} messages")
+    try:
+        return s.t, s.columns("velocity", line_names)
+    except KeyError as exc:
+        raise BagError(f"{source} and {FLOW_SETPOINTS} name different lines: "
+                       f"{exc.args[0]}") from None
+
+
+def _window(sp, t_all, y_all, t_start_s, t_end_s):
+    """((t0, t1), times, flows and held setpoints) of the analysis window."""
+    t0 = float(sp.t[0]) if t_start_s is None else float(t_start_s)
+    t1 = float(t_all[-1]) if t_end_s is None else float(t_end_s)
+    if t1 <= t0:
+        raise BagError(f"empty analysis window: start {t0:.3f} s >= end {t1:.3f} s")
+    win = (t_all >= t0) & (t_all <= t1)
+    t_w, y_w = t_all[win], y_all[win]
+    return (t0, t1), t_w, y_w, zero_order_hold(t_w, sp.t, sp.velocity)
+
+
+def _line_metrics(sp, i: int, name: str, t_w, y_w, r_w, window, windowed: bool,
+                  options) -> LineMetrics:
+    """RMSE and steps of line ``i``; ``options`` = (settling band, its floor,
+    minimum hold)."""
+    err = y_w[:, i] - r_w[:, i]
+    return LineMetrics(name, rmse(err), int(np.isfinite(err).sum()),
+                       _line_steps(sp, i, name, t_w, y_w[:, i], window, windowed, *options))
+
+
+def _line_steps(sp, i: int, name: str, t_w, y_i, window, windowed: bool, settling_band,
+                settling_abs_tol_m3_s, min_hold_s) -> list[StepMetrics]:
+    """The setpoint changes of line ``i`` in the window and their responses."""
+    t0, t1 = window
+    r_sp = sp.velocity
+    sp_sel = (sp.t >= t0) & (sp.t <= t1)
+    t_sp, r_line = sp.t[sp_sel], r_sp[sp_sel, i]
+    if windowed:      # the setpoint in effect at the window start
+        r0 = zero_order_hold(np.array([t0]), sp.t, r_sp[:, i])
+        if np.isfinite(r0[0]) and (not len(t_sp) or t_sp[0] > t0):
+            t_sp, r_line = np.r_[t0, t_sp], np.r_[r0[0], r_line]
+    steps = []
+    for (tc, tn, r_from, r_to) in setpoint_changes(t_sp, r_line, t1 + 1e-9,
+                                                   min_hold_s=min_hold_s):
+        if r_from is None:
+            first = y_i[(t_w >= tc) & np.isfinite(y_i)]
+            if not len(first):
+                continue
+            r_from = float(first[0])
+        if abs(r_to - r_from) <= max(1e-3 * abs(r_to), 1e-15):
+            continue
+        settle, over, band = step_response(t_w, y_i, tc, tn, r_from, r_to,
+                                           band=settling_band, abs_tol=settling_abs_tol_m3_s)
+        steps.append(StepMetrics(name, tc - t0, r_from, r_to, tn - tc, settle, over, band))
+    return steps
+
+
+def _check_commands(data: BagData, limits, line_names, window, lines, warnings) -> None:
+    """The violations of the recorded commands in the window, per line."""
+    t0, t1 = window
+    cmd = data.series(PRESSURE_COMMANDS)
+    if cmd is None or not len(cmd):
+        warnings.append(f"no {PRESSURE_COMMANDS} recorded: constraints not checked")
+        return
+    if limits is None:
+        return
+    try:
+        u = cmd.columns("effort", line_names)
+    except KeyError as exc:
+        warnings.append(f"{PRESSURE_COMMANDS}: {exc.args[0]}; constraints not checked")
+        return
+    sel = (cmd.t >= t0) & (cmd.t <= t1)
+    for name, v in zip(line_names, pressure_violations(cmd.t[sel], u[sel], limits, t0)):
+        lines[name].violations = v
+
+
+def _solve_samples(data: BagData) -> list[tuple[str, float]]:
+    samples = []
+    for d in data.diagnostics:
+        if SOLVE_TIME_KEY in d.values:
+            try:
+                samples.append((d.name, float(d.values[SOLVE_TIME_KEY])))
+            except ValueError:
+                pass
+    return samples

@@ -22,6 +22,8 @@ import json
 import sys
 from pathlib import Path
 
+from microflu_common.topics import FLOW_RATES
+
 from .analysis import SOURCES, UL, Limits, analyze_bag
 from .bag import BagError, BagReader, Progress, repair_bag
 
@@ -44,8 +46,8 @@ def strip_ros_args(argv: list[str]) -> list[str]:
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="analyze", description=__doc__.split("\n\n")[0])
     ap.add_argument("bag", help="bag directory or .mcap file")
-    ap.add_argument("--source", choices=sorted(SOURCES), default="flow_rates",
-                    help="flows compared with the setpoints (default: flow_rates)")
+    ap.add_argument("--source", choices=sorted(SOURCES), default=FLOW_RATES,
+                    help=f"flows compared with the setpoints (default: {FLOW_RATES})")
     ap.add_argument("--png", help="figure file (default: <bag>.png)")
     ap.add_argument("--no-png", action="store_true", help="do not write the figure")
     ap.add_argument("--json", help="also write the metrics as JSON to this file")

@@ -17,6 +17,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from microflu_common.topics import FLOW_RATES, FLOW_SETPOINTS, PRESSURE_COMMANDS  # noqa: E402
+
 from .analysis import UL, BagAnalysis  # noqa: E402
 
 DEFAULT_SIZE_PX = (1400, 500)
@@ -41,9 +43,9 @@ def plot_analysis(analysis: BagAnalysis, path, *, size_px: tuple[int, int] = DEF
     t0, t1 = analysis.t_start, analysis.t_end
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     fig, (ax_p, ax_q) = plt.subplots(1, 2, figsize=(w / dpi, h / dpi), dpi=dpi)
-    cmd = data.series("pressure_commands")
-    meas = data.series("flow_rates")
-    sp = data.series("flow_setpoints")
+    cmd = data.series(PRESSURE_COMMANDS)
+    meas = data.series(FLOW_RATES)
+    sp = data.series(FLOW_SETPOINTS)
     for i, name in enumerate(analysis.line_names):
         c = colors[i % len(colors)]
         if cmd is not None and len(cmd) and name in cmd.names:
