@@ -12,8 +12,8 @@ pressure regulators.  Per channel ``i`` and step ``k`` at time ``t_k``:
         p^{safe} & \\text{otherwise (watchdog, or no command yet)}
     \\end{cases}
 
-    u_i(k) = u_i(k-1) + \\mathrm{clip}\\big(r_i(k) - u_i(k-1),
-             -\\dot p^{max} \\Delta t_k, \\dot p^{max} \\Delta t_k\\big),
+    u_i(k) = \\mathrm{clip}\\big(\\mathrm{clip}(r_i(k), u_i(k-1) - \\dot p^{max} \\Delta t_k,
+             u_i(k-1) + \\dot p^{max} \\Delta t_k), p^{min}_i, p^{max}_i\\big),
     \\qquad \\Delta t_k = \\min(t_k - t_{k-1}, \\Delta t^{max})
 
 so the regulator set point ``u`` never leaves ``[p_min, p_max]`` (the hard
@@ -21,6 +21,14 @@ maximum, default 150 kPa for the glass reservoirs), never moves faster than
 ``rate_max`` (including the watchdog ramp down to the safe pressure), and
 falls back to ``p_safe`` (default 0 Pa gauge) when the commander goes quiet.
 Commands outside the bounds are clamped and counted, never passed through.
+
+The step is :func:`microflu_common.clamp.clamp_command` (rate limit, then the
+bounds win), with the same precedence as the controllers' final clamp.  What
+differs is *when* a value is refused: the controllers' clamp holds the last
+command on a non-finite entry; the envelope never lets one in
+(:meth:`SafetyEnvelope.command` raises, the last valid command stays and the
+watchdog keeps running), and it clamps a command to the bounds on receipt
+already, so that the clamp is counted once per command rather than per step.
 """
 
 from __future__ import annotations
@@ -29,6 +37,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from microflu_common.clamp import clamp_command
 
 
 @dataclass(frozen=True)
@@ -203,13 +212,12 @@ class SafetyEnvelope:
         else:
             target = self._command
         max_move = lim.rate_max_pa_s * dt
-        move = target - self._output
-        limited = np.clip(move, -max_move, max_move)
-        if np.any(np.abs(move) > max_move):
+        if np.any(np.abs(target - self._output) > max_move):
             self.counters.rate_limited_steps += 1
-        out = self._output + limited
-        # the bounds hold even if they were narrowed while the output was outside
-        self._output = np.clip(out, lim.pressure_min_pa, lim.pressure_max_pa)
+        # rate limit, then the bounds win (they hold even if they were narrowed
+        # while the output was outside): the one command clamp
+        self._output = clamp_command(target, self._output, u_min_pa=lim.pressure_min_pa,
+                                     u_max_pa=lim.pressure_max_pa, du_max_pa=max_move)
         return self._output.copy()
 
     # ------------------------------------------------------------ state
