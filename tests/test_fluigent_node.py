@@ -4,23 +4,18 @@ reconnect, NaN and error codes, the counter wrap, start-up refusals, runtime
 parameters."""
 
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from fluigent_probe import Probe
+from fluigent_testing import fake_sdk, rig  # the fake SDK (conftest.py puts it on sys.path)
+from microflu_fluigent_driver.fluigent_node import FluigentNode
+from microflu_plant.bench import load_bench
 from rclpy.parameter import Parameter
-
-sys.path.insert(0, str(Path(__file__).parent / "fake_fluigent"))
-from fluigent_testing import Probe, fake_sdk, rig  # noqa: E402
-from microflu_fluigent_driver.fluigent_node import (FluigentNode,  # noqa: E402
-                                                    parse_simulated_instrument)
-from microflu_plant.bench import load_bench  # noqa: E402
-from ros_harness import CONFIG, RosHarness  # noqa: E402
+from ros_harness import CONFIG, RosHarness
 
 BENCH = load_bench(CONFIG / "bench.yaml")
 LINES = BENCH.line_names
-UL_MIN = 1e-9 / 60.0
 
 
 @pytest.fixture
@@ -73,7 +68,7 @@ def test_channels_map_to_lines_and_units_are_si_on_the_topics(harness):
     assert msg.position.tolist() == []
     # the hard maximum is programmed into every instrument channel (mbar)
     assert [c.limit_hi_mbar for c in rig.pressure_channels] == [1500.0] * 3
-    assert node.published > 0
+    assert node.driver.readback.published > 0
 
 
 def test_commands_beyond_the_envelope_are_clamped_never_passed_through(harness):
@@ -90,7 +85,7 @@ def test_commands_beyond_the_envelope_are_clamped_never_passed_through(harness):
         sent = _set_points(idx)
         assert max(sent) <= hi and min(sent) >= 0.0
     assert _set_points(1)[-1] == 0.0 and _set_points(2)[-1] == 1000.0
-    assert node.envelope.limits.pressure_max_pa.tolist() == [100e3] * 3
+    assert node.driver.envelope.limits.pressure_max_pa.tolist() == [100e3] * 3
 
 
 def test_rate_limit_holds_on_every_write(harness):
@@ -128,7 +123,7 @@ def test_watchdog_ramps_to_safe_and_reports_error(harness):
     assert np.all(np.diff(after) <= 1e-6)               # only down
     assert np.all(np.diff(after) >= -100e3 * 0.25 - 1e-6)  # at the rate limit, not a jump
     assert np.count_nonzero(np.diff(after) < 0) >= 2
-    assert node.envelope.tripped
+    assert node.driver.envelope.tripped
 
 
 def test_usb_loss_holds_safe_then_reconnects_with_backoff(harness):
@@ -139,16 +134,16 @@ def test_usb_loss_holds_safe_then_reconnects_with_backoff(harness):
     probe.command = [20e3, 20e3, 20e3]
     harness.spin_until(lambda: rig.pressure_channels[0].set_mbar == 200.0, what="20 kPa")
     rig.unplug()
-    harness.spin_until(lambda: not node.connected, what="USB loss noticed")
+    harness.spin_until(lambda: not node.driver.link.connected, what="USB loss noticed")
     level, message, _ = _wait_diag(harness, probe, lambda lv, m, v: "USB connection lost" in m,
                                    "USB ERROR")
     assert level == 2
-    assert np.all(node.envelope.output == 0.0)
+    assert np.all(node.driver.envelope.output == 0.0)
     n_flows = len(probe.flows)
-    harness.spin_until(lambda: node.reconnect_attempts >= 4, what="four reconnect attempts")
+    harness.spin_until(lambda: node.driver.link.reconnect_attempts >= 4, what="four reconnect attempts")
     assert len(probe.flows) <= n_flows + 1  # nothing published while disconnected
     rig.plug()
-    harness.spin_until(lambda: node.connected, what="reconnected")
+    harness.spin_until(lambda: node.driver.link.connected, what="reconnected")
     # back-off: loss -> 0.1 s -> attempt 1 -> 0.2 s -> attempt 2 -> 0.4 s (cap) -> ...
     detects = [e["t"] for e in rig.journal if e["call"] == "fgt_detect"][1:]  # [0]: start-up
     gaps = np.diff(detects)
@@ -160,7 +155,7 @@ def test_usb_loss_holds_safe_then_reconnects_with_backoff(harness):
     assert [e["value"] for e in after[3:6]] == [0.0, 0.0, 0.0]
     # the still-running controller takes over again, through the envelope
     harness.spin_until(lambda: rig.pressure_channels[0].set_mbar == 200.0, what="resumed")
-    assert node.usb_losses == 1 and node.envelope.counters.safe_holds >= 2
+    assert node.driver.link.usb_losses == 1 and node.driver.envelope.counters.safe_holds >= 2
 
 
 def test_nan_readings_are_skipped_and_counted(harness):
@@ -170,14 +165,14 @@ def test_nan_readings_are_skipped_and_counted(harness):
     probe = Probe(harness, LINES)
     harness.spin_until(lambda: len(probe.flows) >= 2, what="first flows")
     rig.inject_nan("fgt_get_sensorValue", channel=1, count=3)
-    harness.spin_until(lambda: node.nan_readings[1] == 3, what="three NaN flow readings")
+    harness.spin_until(lambda: node.driver.readback.nan_flow[1] == 3, what="three NaN flow readings")
     n = len(probe.flows)
     harness.spin_until(lambda: len(probe.flows) >= n + 3, what="flows again")
-    assert node.skipped_samples == 3
+    assert node.driver.readback.skipped == 3
     assert all(np.all(np.isfinite(m.velocity)) for m in probe.flows)
     # a NaN pressure: the flows still go out, with no effort rather than a NaN
     rig.inject_nan("fgt_get_pressure", channel=0, count=1)
-    harness.spin_until(lambda: node.nan_pressure_readings[0] == 1, what="NaN pressure")
+    harness.spin_until(lambda: node.driver.readback.nan_pressure[0] == 1, what="NaN pressure")
     harness.spin_until(lambda: any(len(m.effort) == 0 for m in probe.flows),
                        what="message without effort")
     assert all(len(m.effort) in (0, 3) and np.all(np.isfinite(m.effort)) for m in probe.flows)
@@ -200,8 +195,8 @@ def test_sdk_error_codes_become_named_diagnostics(harness, function, code, name)
     level, message, values = _wait_diag(harness, probe, lambda lv, m, v: name in m,
                                         f"{name} on /diagnostics")
     assert level == 2 and f"{name} from {function}(1)" in message
-    harness.spin_until(lambda: node.error_counts[name] == 5, what="five errors counted")
-    assert node.connected  # only USB_error means a lost link
+    harness.spin_until(lambda: node.driver.errors.counts[name] == 5, what="five errors counted")
+    assert node.driver.link.connected  # only USB_error means a lost link
     _wait_diag(harness, probe, lambda lv, m, v: f"{name}: 5" in v["sdk_errors"], "counts")
 
 
@@ -211,9 +206,9 @@ def test_16_bit_hardware_counter_wrap_is_unwrapped(harness):
     rig.epoch = __import__("time").monotonic()
     node = _node(harness)
     probe = Probe(harness, LINES)
-    harness.spin_until(lambda: node.flow_clocks[0].wraps == 1 and len(probe.flows) > 10,
+    harness.spin_until(lambda: node.driver.readback.clocks[0].wraps == 1 and len(probe.flows) > 10,
                        what="a counter wrap")
-    t_hw = [c.value for c in node.flow_clocks]
+    t_hw = [c.value for c in node.driver.readback.clocks]
     assert all(v > 65536 for v in t_hw)  # grew through the wrap, did not restart
     level, message, values = _wait_diag(harness, probe, lambda lv, m, v: True, "diagnostics")
     assert "not refreshing" not in message
@@ -230,14 +225,14 @@ def test_no_instrument_refuses_to_start_and_closes_the_session(harness):
 def test_simulated_instruments_parameter_creates_them(harness):
     node = _node(harness, simulated_instruments=["LineUP:1234:0:3,3"])
     assert [i.serial for i in rig.instruments if i.simulated] == [1234]
-    assert "LineUP SN 1234" in node.channel_text
-    assert node.connected
+    assert "LineUP SN 1234" in node.driver.session.channel_text
+    assert node.driver.link.connected
 
 
 @pytest.mark.parametrize("params, match", [
     ({"sensor_channels": [0, 1, 5]}, r"asks for channel\(s\) \[5\].*3 sensor channel"),
     ({"pressure_channels": [0, 0, 1]}, "lists a channel twice"),
-    ({"pressure_channels": [0, 1]}, "has 2 entries, expected 3"),
+    ({"pressure_channels": [0, 1]}, "has 2 values, expected 3"),
     ({"instrument_serials": [999]}, r"instruments \[999\].*not found"),
     ({"simulated_instruments": ["LineUP:x:0:3,3"]}, "TYPE:SERIAL:VERSION"),
     ({"safe_pressure_pa": 200000.0}, "safe_pressure_pa"),
@@ -253,13 +248,13 @@ def test_runtime_parameters_validated_and_applied(harness):
     _lineup()
     node = _node(harness)
     ok = node.set_parameters([Parameter("pressure_rate_max_pa_s", value=5000.0)])[0]
-    assert ok.successful and node.envelope.limits.rate_max_pa_s == 5000.0
+    assert ok.successful and node.driver.envelope.limits.rate_max_pa_s == 5000.0
     bad = node.set_parameters([Parameter("watchdog_timeout_s", value=-1.0)])[0]
     assert not bad.successful
     ro = node.set_parameters([Parameter("pressure_max_pa", value=300000.0)])[0]
     assert not ro.successful and "read-only" in ro.reason
-    assert node.envelope.limits.pressure_max_pa.tolist() == [150e3] * 3
-    assert node.envelope.limits.watchdog_timeout_s == 0.5
+    assert node.driver.envelope.limits.pressure_max_pa.tolist() == [150e3] * 3
+    assert node.driver.envelope.limits.watchdog_timeout_s == 0.5
 
 
 def test_malformed_commands_are_dropped(harness):
@@ -270,8 +265,8 @@ def test_malformed_commands_are_dropped(harness):
     probe.publish([1.0, 2.0])
     probe.publish([1.0, math.nan, 2.0])
     probe.publish([1.0, 2.0, 3.0], names=["a", "b", "c"])
-    harness.spin_until(lambda: node.rejected_commands == 3, what="three rejections")
-    assert not node.envelope.has_command
+    harness.spin_until(lambda: node.driver.rejected_commands == 3, what="three rejections")
+    assert not node.driver.envelope.has_command
 
 
 def test_destroying_the_node_leaves_the_hardware_safe(harness):
@@ -286,10 +281,3 @@ def test_destroying_the_node_leaves_the_hardware_safe(harness):
     assert [e["value"] for e in rig.journal[-4:-1]] == [0.0, 0.0, 0.0]
     node.on_shutdown()  # idempotent
     assert rig.journal[-1]["call"] == "fgt_close" and len(tail) == 4
-
-
-def test_simulated_instrument_spec_parsing():
-    assert parse_simulated_instrument("MFCS_EZ:12:0:4,0") == ("MFCS_EZ", 12, 0, [4, 0])
-    assert parse_simulated_instrument("LineUP:1:2:") == ("LineUP", 1, 2, [])
-    with pytest.raises(ValueError, match=r"serial must be in \[1, 65535\]"):
-        parse_simulated_instrument("LineUP:0:0:1")

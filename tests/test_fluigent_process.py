@@ -5,14 +5,11 @@ the simulated-instrument smoke test."""
 
 import signal
 import subprocess
-import sys
-from pathlib import Path
 
 import pytest
-
-sys.path.insert(0, str(Path(__file__).parent / "fake_fluigent"))
-from fluigent_testing import Probe, fake_env, last_set_points, read_journal  # noqa: E402
-from ros_harness import CONFIG, RosHarness, executable  # noqa: E402
+from fluigent_probe import Probe
+from fluigent_testing import fake_env, last_set_points, read_journal  # (conftest.py: sys.path)
+from ros_harness import CONFIG, RosHarness, executable
 
 LINES = ["line_1", "line_2", "line_3"]
 EXE = ("microflu_fluigent_driver", "fluigent_node")

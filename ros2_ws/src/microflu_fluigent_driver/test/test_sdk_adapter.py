@@ -5,15 +5,14 @@ itself against the real wrapper's signatures (fgt-SDK 23.0.0)."""
 import inspect
 import logging
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from fluigent_testing import fake_sdk, rig  # the fake, first on sys.path (conftest.py)
+from microflu_fluigent_driver import sdk_adapter as sa
 
-sys.path.insert(0, str(Path(__file__).parent / "fake_fluigent"))
-from fluigent_testing import fake_sdk, rig  # noqa: E402
-from microflu_fluigent_driver import sdk_adapter as sa  # noqa: E402
+BENCH_FILE = Path(__file__).resolve().parents[4] / "config" / "bench.yaml"
 
 
 class Clock:
@@ -193,8 +192,7 @@ def test_simulated_instruments_by_type_name(clock):
 def test_plant_backed_fake_returns_the_model_flows(clock):
     from microflu_plant.bench import load_bench
     from microflu_plant.simplified_model import SimplifiedModel
-    from ros_harness import CONFIG
-    bench = load_bench(CONFIG / "bench.yaml")
+    bench = load_bench(BENCH_FILE)
     rig.add_instrument("LineUP", 1001)
     rig.attach_plant(bench, noise_std_m3_s=0.0)
     a = sa.FluigentAdapter(fake_sdk)
@@ -208,3 +206,19 @@ def test_plant_backed_fake_returns_the_model_flows(clock):
     p = np.array([a.read_pressure_pa(k).value for k in range(3)])
     np.testing.assert_allclose(q, SimplifiedModel(bench).dc_gain() @ u, rtol=0.01)
     np.testing.assert_allclose(p, u, rtol=1e-4)
+
+
+# ----------------------------------------------------------------- units
+@pytest.mark.parametrize("pa, mbar", [(0.0, 0.0), (100.0, 1.0), (150e3, 1500.0),
+                                      (-2.5e3, -25.0)])
+def test_pressure_units_both_ways(pa, mbar):
+    assert sa.pa_to_mbar(pa) == pytest.approx(mbar, rel=1e-15)
+    assert sa.mbar_to_pa(mbar) == pytest.approx(pa, rel=1e-15)
+
+
+@pytest.mark.parametrize("m3_s, ul_min", [(1e-9, 60.0), (3e-9, 180.0), (0.0, 0.0),
+                                          (-1.0 / 6e10, -1.0)])
+def test_flow_units_both_ways(m3_s, ul_min):
+    # 1 uL/s = 1e-9 m^3/s = 60 uL/min
+    assert sa.m3_s_to_ul_min(m3_s) == pytest.approx(ul_min, rel=1e-12)
+    assert sa.ul_min_to_m3_s(ul_min) == pytest.approx(m3_s, rel=1e-12)

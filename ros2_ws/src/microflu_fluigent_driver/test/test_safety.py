@@ -1,12 +1,11 @@
-"""The driver's pure cores: safety envelope (clamp, rate limit, watchdog ramp,
-counters), 16-bit counter unwrapping, reconnect back-off, unit conversion.
-Time is passed explicitly, so the timing checks are exact, not wall-clock."""
+"""The safety envelope (clamp, rate limit, watchdog ramp, counters), 16-bit
+counter unwrapping and the reconnect back-off.  Time is passed explicitly, so
+the timing checks are exact, not wall-clock."""
 
 import math
 
 import numpy as np
 import pytest
-from microflu_fluigent_driver import sdk_adapter as sa
 from microflu_fluigent_driver.safety import (Backoff, CounterUnwrapper, EnvelopeLimits,
                                              SafetyEnvelope)
 
@@ -185,19 +184,3 @@ def test_backoff_doubles_up_to_the_cap_and_resets():
     assert b.next_delay() == 0.5
     with pytest.raises(ValueError, match="initial_s <= max_s"):
         Backoff(2.0, 1.0)
-
-
-# ----------------------------------------------------------------- units
-@pytest.mark.parametrize("pa, mbar", [(0.0, 0.0), (100.0, 1.0), (150e3, 1500.0),
-                                      (-2.5e3, -25.0)])
-def test_pressure_units_both_ways(pa, mbar):
-    assert sa.pa_to_mbar(pa) == pytest.approx(mbar, rel=1e-15)
-    assert sa.mbar_to_pa(mbar) == pytest.approx(pa, rel=1e-15)
-
-
-@pytest.mark.parametrize("m3_s, ul_min", [(1e-9, 60.0), (3e-9, 180.0), (0.0, 0.0),
-                                          (-1.0 / 6e10, -1.0)])
-def test_flow_units_both_ways(m3_s, ul_min):
-    # 1 uL/s = 1e-9 m^3/s = 60 uL/min
-    assert sa.m3_s_to_ul_min(m3_s) == pytest.approx(ul_min, rel=1e-12)
-    assert sa.ul_min_to_m3_s(ul_min) == pytest.approx(m3_s, rel=1e-12)
