@@ -4,21 +4,19 @@ on the bench (same scripts, same params files as the simulated graph; only the
 plant node is replaced by the driver).  The fake's channels are backed by the
 project's plant model; once the graph runs at rest, the setpoints are stepped
 to 1/2/3 uL/s through mpc's parameter service (as `ros2 param set` does) and the
-loop must track them;
+loop must track them, rising about as fast as the regulators themselves;
 Ctrl-C (SIGINT) must leave the regulators at the safe pressure, fgt_close'd,
 and a finished bag."""
 
 import signal
 import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-
-sys.path.insert(0, str(Path(__file__).parent / "fake_fluigent"))
-from fluigent_testing import fake_env, read_journal  # noqa: E402
-from ros_harness import CONFIG, ROOT, RosHarness  # noqa: E402
+from fluigent_testing import fake_env, read_journal  # the fake SDK (conftest.py: sys.path)
+from microflu_common.units import m3_s_to_ul_s
+from microflu_plant.bench import load_bench
+from ros_harness import CONFIG, ROOT, RosHarness
 
 SCRIPTS = ROOT / "scripts"
 NEEDED = ["fluigent.sh", "kalman.sh", "mpc.sh", "recorder.sh", "hardware_graph.sh"]
@@ -26,8 +24,27 @@ missing = [s for s in NEEDED if not (SCRIPTS / s).exists()]
 pytestmark = pytest.mark.skipif(bool(missing), reason=f"scripts not there yet: {missing}")
 
 SETPOINTS_UL_S = np.array([1.0, 2.0, 3.0])
+#: the rise is measured on a 5-sample (0.5 s) moving average, which lags its newest
+#: sample by 2 samples (0.2 s), and the MPC uses new setpoints from its next step (<= 0.1 s)
+LOOP_DELAY_S = 0.2 + 0.1
 
 
+def regulator_rise_s(coeffs, fraction: float = 0.9) -> float:
+    """First time the unit step response of a regulator ``u = P + c1 P' + c2 P''
+    (+ c3 P''')`` reaches ``fraction``: scipy on the bench's coefficients, so
+    independent of the driver, the controller and the fake."""
+    from scipy import signal
+    t = np.linspace(0.0, 10.0 * coeffs[0], 20001)
+    _, y = signal.step(signal.lti([1.0], [*reversed(coeffs), 1.0]), T=t)
+    return float(t[np.argmax(y >= fraction)])
+
+
+def test_regulator_rise_oracle_on_first_order():
+    # 1 / (1 + tau s): 90 % at tau ln 10
+    assert regulator_rise_s([0.35]) == pytest.approx(0.35 * np.log(10.0), abs=1e-3)
+
+
+@pytest.mark.slow  # 17 s on the 2-core machine
 def test_graph_tracks_a_step_against_the_fake_hardware(tmp_path):
     from microflu_common import ros_edge as rc
     from rcl_interfaces.srv import SetParameters
@@ -54,7 +71,7 @@ def test_graph_tracks_a_step_against_the_fake_hardware(tmp_path):
             node.create_subscription(
                 JointState, rc.FLOW_RATES,
                 lambda m: flows.append((rc.stamp_to_seconds(m.header.stamp),
-                                        np.array(m.velocity) * 1e9)), rc.SENSOR_QOS)
+                                        m3_s_to_ul_s(np.array(m.velocity)))), rc.SENSOR_QOS)
             node.create_subscription(JointState, rc.PRESSURE_COMMANDS,
                                      lambda m: commands.append(
                                          (rc.stamp_to_seconds(m.header.stamp),
@@ -96,12 +113,18 @@ def test_graph_tracks_a_step_against_the_fake_hardware(tmp_path):
     kernel = np.ones(5) / 5
     smooth = np.array([np.convolve(q[after, k], kernel, "valid") for k in range(3)]).T
     t_s = t[after][4:]
-    t90 = [t_s[np.argmax(smooth[:, k] >= 0.9 * SETPOINTS_UL_S[k])] - t_step for k in range(3)]
-    print(f"\nhardware graph on the fake SDK: last-2 s mean flows "
-          f"{np.round(tail.mean(axis=0), 3).tolist()} uL/s (setpoints "
-          f"{SETPOINTS_UL_S.tolist()}), 0.5 s average at 90 % {np.round(t90, 2).tolist()} s "
-          f"after the step, max command {max(c.max() for _, c in commands) / 1e3:.1f} kPa")
+    reached = smooth >= 0.9 * SETPOINTS_UL_S
+    assert reached.any(axis=0).all(), smooth.max(axis=0)
+    t90 = np.array([t_s[np.argmax(reached[:, k])] - t_step for k in range(3)])
     np.testing.assert_allclose(tail.mean(axis=0), SETPOINTS_UL_S, atol=0.05, rtol=0.03)
+    # the regulators are the slowest element and the MPC (alpha = 1e-7) drives them hard:
+    # the flows rise about as fast as the regulators' own step response, plus the loop's
+    # delays (seen 0.8-0.9 s against 0.95 / 0.79 / 0.95 s); a factor 2 either way allows
+    # for a loaded machine, and still catches a loop that is instantaneous (flows not from
+    # the plant) or sluggish (stale commands, a watchdog ramp)
+    bench = load_bench(CONFIG / "bench.yaml")
+    expected = np.array([regulator_rise_s(c) for c in bench.regulators]) + LOOP_DELAY_S
+    assert np.all(t90 >= 0.5 * expected) and np.all(t90 <= 2.0 * expected), (t90, expected)
     # the commands stayed inside the envelope, and so did what reached the SDK
     assert max(c.max() for _, c in commands) <= 150e3
     j = read_journal(journal)
