@@ -26,6 +26,7 @@ from mcap.records import Schema
 from mcap_ros2.decoder import DecoderFactory
 
 from microflu_common.topics import DIAGNOSTICS, JOINT_TOPICS, PARAMETER_EVENTS
+from microflu_common.units import ns_to_s
 
 from .bag import BagError, BagReader
 
@@ -112,7 +113,7 @@ class _JointBuilder:
         self.skipped = 0
 
     def add(self, msg, log_t: float) -> None:
-        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        t = msg.header.stamp.sec + ns_to_s(msg.header.stamp.nanosec)
         names = list(msg.name)
         fields = [list(getattr(msg, f)) for f in _FIELDS]
         if self.names is None:
@@ -231,7 +232,7 @@ def load_bag(path, *, namespace: str | None = None,
                    custom_data=dict(reader.custom_data))
     for m in reader.messages(list(topics.values()), progress=progress):
         msg = decoders[m.topic](m.data)
-        log_t = m.log_time_ns * 1e-9
+        log_t = ns_to_s(m.log_time_ns)
         base = base_of[m.topic]
         if base in JOINT_TOPICS:
             builders[m.topic].add(msg, log_t)
