@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import heapq
 import io
+import itertools
 import os
 import struct
 import sys
@@ -447,66 +448,83 @@ class _McapFile:
         self.complete = False
         self.problem = ""
         self.readable = 0
-        stats = None
         with open(path, "rb") as f:
-            if f.read(8) != MCAP_MAGIC:
-                raise BagError(f"'{path}' is not an MCAP file (bad magic)")
-            header = self._read_record(f)
-            if header is None or header[0] != Opcode.HEADER:
-                raise BagError(f"'{path}' has no MCAP header record")
-            profile = ReadDataStream(io.BytesIO(header[1])).read_prefixed_string()
-            if profile != "ros2":
-                raise BagError(f"'{path}' has MCAP profile '{profile}', expected 'ros2'")
-            self.readable = f.tell()
-            while True:
-                pos = f.tell()
-                head = f.read(9)
-                if not head:
-                    self.problem = (f"file ends at byte {pos} without a footer "
-                                    "(recorder killed or still writing)")
-                    break
-                if len(head) < 9:
-                    self.problem = f"torn record header at byte {pos}"
-                    break
-                opcode, length = struct.unpack("<BQ", head)
-                if pos + 9 + length > self.size:
-                    self.problem = (f"last record at byte {pos} is incomplete "
-                                    f"({self.size - pos - 9} of {length} bytes)")
-                    break
-                if opcode == Opcode.CHUNK:
-                    start, end = struct.unpack("<QQ", f.read(16))
-                    self.entries.append(_Entry(pos, length, start, end, True))
-                    f.seek(pos + 9 + length)
-                elif opcode == Opcode.MESSAGE:
-                    body = f.read(length)
-                    cid, _, log_t = struct.unpack("<HIQ", body[:14])
-                    self.entries.append(_Entry(pos, length, log_t, log_t, False))
-                    self._count(cid, log_t)
-                else:
-                    body = f.read(length)
-                    stream = ReadDataStream(io.BytesIO(body))
-                    if opcode == Opcode.SCHEMA:
-                        s = Schema.read(stream)
-                        self.schemas[s.id] = s
-                    elif opcode == Opcode.CHANNEL:
-                        c = Channel.read(stream)
-                        self.channels[c.id] = c
-                    elif opcode == Opcode.STATISTICS:
-                        stats = Statistics.read(stream)
-                    elif opcode == Opcode.METADATA:
-                        m = Metadata.read(stream)
-                        self.metadata[m.name] = dict(m.metadata)
-                    elif opcode == Opcode.FOOTER:
-                        self.complete = True
-                        self.readable = f.tell()
-                        break
-                self.readable = f.tell()
+            self._check_header(f)
+            stats = self._scan_records(f)
         if stats is not None and self.complete and self.channels:
             self.counts = {int(k): int(v) for k, v in stats.channel_message_counts.items()}
             if stats.message_count:
                 self.t_min, self.t_max = stats.message_start_time, stats.message_end_time
         else:
             self._scan_chunks()
+
+    def _check_header(self, f) -> None:
+        path = self.path
+        if f.read(8) != MCAP_MAGIC:
+            raise BagError(f"'{path}' is not an MCAP file (bad magic)")
+        header = self._read_record(f)
+        if header is None or header[0] != Opcode.HEADER:
+            raise BagError(f"'{path}' has no MCAP header record")
+        profile = ReadDataStream(io.BytesIO(header[1])).read_prefixed_string()
+        if profile != "ros2":
+            raise BagError(f"'{path}' has MCAP profile '{profile}', expected 'ros2'")
+        self.readable = f.tell()
+
+    def _scan_records(self, f):
+        """The top-level records up to the footer, or up to where the file
+        stops (crash: :attr:`problem` says where); returns the statistics
+        record, if any."""
+        stats = None
+        while True:
+            pos = f.tell()
+            head = f.read(9)
+            if not head:
+                self.problem = (f"file ends at byte {pos} without a footer "
+                                "(recorder killed or still writing)")
+                break
+            if len(head) < 9:
+                self.problem = f"torn record header at byte {pos}"
+                break
+            opcode, length = struct.unpack("<BQ", head)
+            if pos + 9 + length > self.size:
+                self.problem = (f"last record at byte {pos} is incomplete "
+                                f"({self.size - pos - 9} of {length} bytes)")
+                break
+            if opcode == Opcode.CHUNK:
+                start, end = struct.unpack("<QQ", f.read(16))
+                self.entries.append(_Entry(pos, length, start, end, True))
+                f.seek(pos + 9 + length)
+            elif opcode == Opcode.MESSAGE:
+                body = f.read(length)
+                cid, _, log_t = struct.unpack("<HIQ", body[:14])
+                self.entries.append(_Entry(pos, length, log_t, log_t, False))
+                self._count(cid, log_t)
+            else:
+                record = self._read_other(opcode, f.read(length))
+                if opcode == Opcode.STATISTICS:
+                    stats = record
+                elif opcode == Opcode.FOOTER:
+                    self.complete = True
+                    self.readable = f.tell()
+                    break
+            self.readable = f.tell()
+        return stats
+
+    def _read_other(self, opcode: int, body: bytes):
+        """Keep a schema, channel or metadata record; return a statistics one."""
+        stream = ReadDataStream(io.BytesIO(body))
+        if opcode == Opcode.SCHEMA:
+            s = Schema.read(stream)
+            self.schemas[s.id] = s
+        elif opcode == Opcode.CHANNEL:
+            c = Channel.read(stream)
+            self.channels[c.id] = c
+        elif opcode == Opcode.STATISTICS:
+            return Statistics.read(stream)
+        elif opcode == Opcode.METADATA:
+            m = Metadata.read(stream)
+            self.metadata[m.name] = dict(m.metadata)
+        return None
 
     def _read_record(self, f):
         head = f.read(9)
@@ -564,6 +582,33 @@ def read_chunk(f, entry: _Entry) -> list:
         raise BagError(f"chunk at byte {entry.offset} fails its CRC (corrupt data)") from None
     except (McapError, struct.error, ValueError, EOFError) as exc:
         raise BagError(f"chunk at byte {entry.offset} cannot be decoded: {exc}") from None
+
+
+def _entry_records(f, entry: _Entry) -> list:
+    """The records of a chunk, or the one message of a top-level message record."""
+    if entry.is_chunk:
+        return read_chunk(f, entry)
+    f.seek(entry.offset + 9)
+    return [Message.read(ReadDataStream(io.BytesIO(f.read(entry.length))), entry.length)]
+
+
+def _selected(records, chans: dict, wanted, start_ns, end_ns) -> Iterator[BagMessage]:
+    """The messages of ``records`` on ``wanted`` topics (all if None) within
+    ``[start_ns, end_ns]``; channel records met on the way join ``chans``."""
+    for r in records:
+        if isinstance(r, Message):
+            ch = chans.get(r.channel_id)
+            if ch is None:
+                continue
+            if wanted is not None and ch.topic not in wanted:
+                continue
+            if start_ns is not None and r.log_time < start_ns:
+                continue
+            if end_ns is not None and r.log_time > end_ns:
+                continue
+            yield BagMessage(ch.topic, r.log_time, r.publish_time, r.data, r.sequence)
+        elif isinstance(r, Channel):
+            chans[r.id] = r
 
 
 class BagReader:
@@ -700,7 +745,7 @@ class BagReader:
         total = sum(e.length for _, e in plan) or 1
         done = 0
         heap: list = []
-        counter = 0
+        counter = itertools.count()          # file order among equal log times
         handles = {}
         channels = [dict(m.channels) for m in self._files]
         try:
@@ -708,29 +753,9 @@ class BagReader:
                 f = handles.get(fi)
                 if f is None:
                     f = handles[fi] = open(self._files[fi].path, "rb")
-                if e.is_chunk:
-                    records = read_chunk(f, e)
-                else:
-                    f.seek(e.offset + 9)
-                    records = [Message.read(ReadDataStream(io.BytesIO(f.read(e.length))),
-                                            e.length)]
-                chans = channels[fi]
-                for r in records:
-                    if isinstance(r, Message):
-                        ch = chans.get(r.channel_id)
-                        if ch is None:
-                            continue
-                        if wanted is not None and ch.topic not in wanted:
-                            continue
-                        if start_ns is not None and r.log_time < start_ns:
-                            continue
-                        if end_ns is not None and r.log_time > end_ns:
-                            continue
-                        heapq.heappush(heap, (r.log_time, counter, BagMessage(
-                            ch.topic, r.log_time, r.publish_time, r.data, r.sequence)))
-                        counter += 1
-                    elif isinstance(r, Channel):
-                        chans[r.id] = r
+                for m in _selected(_entry_records(f, e), channels[fi], wanted, start_ns,
+                                   end_ns):
+                    heapq.heappush(heap, (m.log_time_ns, next(counter), m))
                 limit = suffix[i + 1]
                 while heap and heap[0][0] <= limit:
                     yield heapq.heappop(heap)[2]
