@@ -30,7 +30,7 @@ from ros_harness import CONFIG, ROOT, RosHarness, stop_node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
-from microflu_mpc.controller_node import HOLDING, RAMPING, RUNNING
+from microflu_mpc.supervisor import HOLDING, RAMPING, RUNNING
 from microflu_mpc.mpc_node import MPCNode
 
 BENCH_FILE = str(CONFIG / "bench.yaml")
@@ -225,7 +225,7 @@ def test_sample_time_change_rediscretises_and_retimes(rig):
 
 
 @pytest.mark.parametrize("params, exc, match", [
-    ({"flow_setpoints_ul_s": [1.0, 2.0]}, ValueError, "flow_setpoints_ul_s has 2 values"),
+    ({"flow_setpoints_ul_s": [1.0, 2.0]}, ValueError, "'flow_setpoints_ul_s' has 2 values"),
     ({"pressure_min_pa": 5000.0, "pressure_max_pa": 4000.0}, ValueError,
      r"pressure_min_pa \(5000\) must be below pressure_max_pa \(4000\)"),
     ({"stale_periods_warn": 5.0, "stale_periods_error": 5.0}, ValueError,

@@ -1,11 +1,13 @@
 """pi_node on the graph: in the plant's lockstep simulated time the loop
 through the ROS nodes is exactly the core-level loop (same seed, noise on);
-gains are parameters validated through the parameter services."""
+gains are parameters (defaults from pi_params.TABLE, the paper's per-line gains
+in config/pi.yaml) validated through the parameter services."""
 
 import re
 
 import numpy as np
 import pytest
+import yaml
 from microflu_common import ros_edge as rc
 from microflu_plant.bench import load_bench
 from microflu_plant.full_model import FullModel
@@ -18,6 +20,7 @@ from sensor_msgs.msg import JointState
 
 from microflu_mpc.pi import PIController
 from microflu_mpc.pi_node import PINode
+from microflu_mpc.pi_params import PAPER_GAINS
 
 BENCH_FILE = str(CONFIG / "bench.yaml")
 BENCH = load_bench(BENCH_FILE)
@@ -32,7 +35,7 @@ def harness():
 def _core_loop(setpoints_ul_s, steps: int, noise: float, seed: int) -> np.ndarray:
     """The same experiment without ROS: measure, PI step, hold for T."""
     sim = SimulatedBench(FullModel(BENCH), noise, seed)
-    pi = PIController.from_bench(BENCH)
+    pi = PIController.from_bench(BENCH, **PAPER_GAINS)
     r = np.asarray(setpoints_ul_s) * rc.M3_S_PER_UL_S
     out = []
     for _ in range(steps):
@@ -60,7 +63,7 @@ def test_loop_through_the_nodes_is_the_core_loop(harness, setpoints):
         "bench_file": BENCH_FILE, "clock_mode": "sim", "seed": seed, "noise_std_m3_s": noise,
         "sim_duration_s": steps * 0.1, "start_wait_s": 0.2})
     pi = harness.add(PINode, parameters={"bench_file": BENCH_FILE, "use_sim_time": True,
-                                         "flow_setpoints_ul_s": setpoints})
+                                         "flow_setpoints_ul_s": setpoints, **PAPER_GAINS})
     probe = harness.node("probe")
     commands = _record(probe, rc.PRESSURE_COMMANDS, "effort", rc.COMMAND_QOS)
     published_setpoints = _record(probe, rc.FLOW_SETPOINTS, "velocity", rc.COMMAND_QOS)
@@ -84,12 +87,19 @@ def _set(harness, client_node, params):
     return future.result().results
 
 
-def test_gains_are_parameters_from_the_bench(harness):
+def test_gains_are_parameters_with_the_table_defaults(harness):
     pi = harness.add(PINode, parameters={"bench_file": BENCH_FILE})
-    assert list(pi.get_parameter("kp_pa_s_m3").value) == [5.0e11, 8.5e10, 5.0e11]
-    assert list(pi.get_parameter("ki_pa_m3").value) == [2.5e12, 1.5e12, 2.5e12]
+    assert list(pi.get_parameter("kp_pa_s_m3").value) == [5.0e11] * 3
+    assert list(pi.get_parameter("ki_pa_m3").value) == [2.5e12] * 3
     descriptor = pi.describe_parameter("kp_pa_s_m3")
     assert "Pa/(m^3/s)" in descriptor.description
+
+
+def test_params_file_has_the_papers_per_line_gains():
+    values = yaml.safe_load((CONFIG / "pi.yaml").read_text())["/**"]["ros__parameters"]
+    assert {k: values[k] for k in PAPER_GAINS} == PAPER_GAINS
+    assert PAPER_GAINS == {"kp_pa_s_m3": [5.0e11, 8.5e10, 5.0e11],
+                           "ki_pa_m3": [2.5e12, 1.5e12, 2.5e12]}
 
 
 def test_gain_and_limit_changes_through_the_service(harness):
@@ -104,9 +114,10 @@ def test_gain_and_limit_changes_through_the_service(harness):
 
 
 @pytest.mark.parametrize("name, value, match", [
-    ("kp_pa_s_m3", [1.0e11, 2.0e11], r"kp_pa_s_m3 has 2 values, expected 3"),
-    ("ki_pa_m3", [1.0e12, -1.0, 1.0e12], r"ki_pa_m3 must be finite and >= 0"),
-    ("ki_pa_m3", [1.0e12, float("inf"), 1.0e12], r"ki_pa_m3 must be finite and >= 0"),
+    ("kp_pa_s_m3", [1.0e11, 2.0e11], r"'kp_pa_s_m3' has 2 values, expected 3"),
+    ("ki_pa_m3", [1.0e12, -1.0, 1.0e12],
+     r"'ki_pa_m3' entry must be a number in Pa/m\^3 in \[0.0, .inf\], got -1.0"),
+    ("ki_pa_m3", [1.0e12, float("inf"), 1.0e12], r"'ki_pa_m3' entry must be .* got inf"),
 ])
 def test_invalid_gains_are_refused_with_the_reason(harness, name, value, match):
     pi = harness.add(PINode, parameters={"bench_file": BENCH_FILE})
@@ -121,7 +132,7 @@ def test_invalid_gains_are_refused_with_the_reason(harness, name, value, match):
 
 
 def test_bad_gains_at_start_stop_the_node(harness):
-    with pytest.raises(ValueError, match=r"kp_pa_s_m3 has 1 values, expected 3"):
+    with pytest.raises(ValueError, match=r"'kp_pa_s_m3' has 1 values, expected 3"):
         harness.add(PINode, parameters={"bench_file": BENCH_FILE, "kp_pa_s_m3": [1.0]})
 
 

@@ -8,8 +8,8 @@ safety clamp, publishing ``pressure_commands`` and ``flow_setpoints``,
 ``/diagnostics`` -- is the shared :class:`ControllerNode` base, so an
 experiment swaps ``mpc_node`` for ``pi_node`` without any other change.
 
-Own parameters (one value per line, bench order; defaults are the bench's
-``pi_baseline``, the paper's gains):
+Own parameters (:data:`microflu_mpc.pi_params.TABLE`; one value per line,
+bench order; ``config/pi.yaml`` has the paper's gains):
 
 * ``kp_pa_s_m3``: proportional gains, Pa/(m^3/s), >= 0;
 * ``ki_pa_m3``: integral gains, Pa/m^3, >= 0.
@@ -24,13 +24,15 @@ from __future__ import annotations
 import numpy as np
 from microflu_common import ros_edge as rc
 
-from .controller_node import ControllerConfig, ControllerNode
+from . import pi_params
+from .controller_config import ControllerConfig
+from .controller_node import ControllerNode
 from .pi import PIController
-
-GAIN_PARAMETERS = ("kp_pa_s_m3", "ki_pa_m3")
 
 
 class PINode(ControllerNode):
+    TABLE = pi_params.TABLE
+
     def __init__(self, **kwargs):
         self.pi: PIController | None = None
         super().__init__("pi", input_topic=rc.FLOW_RATES, input_qos=rc.SENSOR_QOS, **kwargs)
@@ -40,41 +42,8 @@ class PINode(ControllerNode):
             f"T = {self.config.sample_time_s:g} s")
 
     # ------------------------------------------------------------ parameters
-    def declare_controller_parameters(self) -> None:
-        n, gains = self.n_lines, self.bench.pi_baseline
-        if not gains:
-            raise ValueError(f"bench '{self.bench.source}' has no 'pi_baseline' section: "
-                             "pi_node takes the defaults of kp_pa_s_m3 and ki_pa_m3 "
-                             "(one {kp, ki} per line) from there")
-        self.declare_parameter("kp_pa_s_m3", [g.kp_pa_s_m3 for g in gains], rc.describe(
-            f"Proportional gain per line, Pa/(m^3/s), >= 0; {n} values in the order "
-            f"{self.line_names}"))
-        self.declare_parameter("ki_pa_m3", [g.ki_pa_m3 for g in gains], rc.describe(
-            f"Integral gain per line, Pa/m^3 (= Pa/(m^3/s)/s), >= 0; {n} values in the "
-            f"order {self.line_names}"))
-
-    def _gains(self, values: dict) -> tuple[np.ndarray, np.ndarray]:
-        out = []
-        for name in GAIN_PARAMETERS:
-            value = values[name]
-            try:
-                arr = np.asarray(list(value), dtype=float)
-            except (TypeError, ValueError):
-                raise ValueError(f"{name} must be a list of {self.n_lines} numbers (one "
-                                 f"per line), got {value!r}") from None
-            if arr.shape != (self.n_lines,):
-                raise ValueError(f"{name} has {arr.size} values, expected {self.n_lines} "
-                                 f"(one per line {self.line_names})")
-            if not np.all(np.isfinite(arr)) or np.any(arr < 0):
-                raise ValueError(f"{name} must be finite and >= 0, got {arr.tolist()}")
-            out.append(arr)
-        return out[0], out[1]
-
-    def check_parameters(self, config: ControllerConfig, values: dict) -> None:
-        self._gains(values)
-
     def apply_parameters(self, config: ControllerConfig, values: dict, changed: set) -> None:
-        kp, ki = self._gains(values)
+        kp, ki = values["kp_pa_s_m3"], values["ki_pa_m3"]
         if self.pi is None:
             self.pi = PIController(kp, ki, config.sample_time_s, config.pressure_min_pa,
                                    config.pressure_max_pa, config.pressure_rate_max_pa_s)

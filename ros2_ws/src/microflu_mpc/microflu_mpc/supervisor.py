@@ -1,0 +1,254 @@
+"""The flow controllers' supervisor: when to step, hold or ramp down, and the
+final safety clamp of every command.
+
+A controller node (:mod:`microflu_mpc.controller_node`) feeds a
+:class:`Supervisor` the events it sees -- a valid input arrived, an input was
+rejected, the control timer ticked -- with the node-clock time in integer
+nanoseconds, and publishes what it is told to:
+
+* **fresh input / waiting**: each control step consumes a *new* input.  A
+  tick without one waits, and the step is done as soon as the input arrives
+  (:meth:`Supervisor.input_arrived` returns True).  In the plant's lockstep
+  sim mode this makes the loop deterministic.
+* **stale input**: at a tick, an input older than ``stale_periods_warn``
+  periods holds and re-publishes the last command (WARN); older than
+  ``stale_periods_error`` periods the command ramps down to
+  ``pressure_min_pa`` at the rate limit (ERROR).  Ages are compared in integer
+  nanoseconds, so an input exactly k periods old is not "older than k".
+* **resume**: the first step after a stale period tells the node to reset
+  its controller (:meth:`Supervisor.begin_step` returns True); control
+  resumes from the last published command.
+* **final safety clamp** of every published command:
+  :func:`microflu_common.clamp.clamp_command` (non-finite entries hold the
+  last command, the move is limited to ``pressure_rate_max_pa_s *
+  sample_time_s``, the bounds win); a command that jumped onto bounds moved
+  past it is counted (``bound_jumps``).
+
+Counters and the state make the node's diagnostics (:meth:`Supervisor.status`).
+Diagnostic levels are the integers of ``diagnostic_msgs/DiagnosticStatus``
+(:data:`OK`, :data:`WARN`, :data:`ERROR`).  This module is rclpy-free.
+
+Examples
+--------
+>>> import numpy as np
+>>> from microflu_mpc.controller_config import config_from_values
+>>> from microflu_mpc.controller_params import SHARED
+>>> v = SHARED.defaults(n_lines=1)
+>>> v.update(pressure_min_pa=0.0, pressure_max_pa=1.0e5, pressure_rate_max_pa_s=1.0e4)
+>>> sup = Supervisor(config_from_values(v, 1), "flow_rates", ["line_1"])
+>>> sup.input_arrived(0)              # the first input: step at once
+True
+>>> sup.begin_step()                  # not a resume
+False
+>>> sup.step_done(np.array([5000.0])).tolist()   # rate limit: 1e4 Pa/s x 0.1 s
+[1000.0]
+>>> sup.tick(100_000_000).kind        # a tick without a new input waits
+'wait'
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+from microflu_common.clamp import clamp_command, jumped_bounds
+from microflu_common.units import M3_S_PER_UL_S, ns_to_s, s_to_ns
+
+from .controller_config import ControllerConfig
+
+#: node states, as reported in diagnostics
+RUNNING, WAITING, HOLDING, RAMPING = "running", "waiting for input", "holding", "ramping down"
+#: diagnostic levels (diagnostic_msgs/DiagnosticStatus)
+OK, WARN, ERROR = 0, 1, 2
+#: wall seconds between two log lines about rejected inputs
+REJECT_LOG_PERIOD_S = 1.0
+
+
+@dataclass(frozen=True)
+class Action:
+    """What a tick asks of the node.
+
+    Attributes
+    ----------
+    kind : str
+        ``"step"`` (a fresh input is waiting: do a control step now),
+        ``"hold"``, ``"ramp"`` (publish ``command``) or ``"wait"`` (nothing).
+    command : (n,) ndarray or None
+        The clamped command to publish (``hold`` and ``ramp``).
+    log : str
+        A line to log when the state was just entered ('' otherwise): a
+        warning for ``hold``, an error for ``ramp``.
+    """
+
+    kind: str
+    command: np.ndarray | None = None
+    log: str = ""
+
+
+class Supervisor:
+    """Stale-input handling, safety clamp and counters of one controller.
+
+    Parameters
+    ----------
+    config : ControllerConfig
+        The shared parameters in force (replace :attr:`config` on a change).
+    input_topic : str
+        The controller's input, for messages.
+    line_names : sequence of str
+        Bench lines, for messages.
+
+    Attributes
+    ----------
+    last_command : (n,) ndarray
+        Last command handed out (Pa); ``pressure_min_pa`` before the first.
+    state : str
+        :data:`RUNNING`, :data:`WAITING`, :data:`HOLDING` or :data:`RAMPING`.
+    steps, holds, ramps, rejected_inputs, compute_errors, bound_jumps : int
+    last_compute_error : str
+    input_time_ns : int or None
+        Node-clock time of the last valid input.
+    """
+
+    def __init__(self, config: ControllerConfig, input_topic: str, line_names: Sequence[str]):
+        self.config = config
+        self.input_topic = input_topic
+        self.line_names = list(line_names)
+        self.last_command = np.full(len(self.line_names), config.pressure_min_pa)
+        self.state = WAITING
+        self.steps = self.holds = self.ramps = 0
+        self.rejected_inputs = self.compute_errors = self.bound_jumps = 0
+        self.last_compute_error = ""
+        self.input_time_ns: int | None = None
+        self._fresh = False
+        self._waiting = True        # the first input is used as soon as it arrives
+        self._stale = False
+        self._last_reject_log_s = 0.0
+
+    # ------------------------------------------------------------ events
+    def input_arrived(self, now_ns: int) -> bool:
+        """A valid input arrived at ``now_ns``; True if the step is due now
+        (the last tick found no new input)."""
+        self.input_time_ns = now_ns
+        self._fresh = True
+        return self._waiting
+
+    def input_rejected(self, wall_s: float) -> bool:
+        """Count a rejected input; True if it should be logged (at most once
+        per :data:`REJECT_LOG_PERIOD_S` of wall time ``wall_s``)."""
+        self.rejected_inputs += 1
+        if wall_s - self._last_reject_log_s > REJECT_LOG_PERIOD_S:
+            self._last_reject_log_s = wall_s
+            return True
+        return False
+
+    def tick(self, now_ns: int) -> Action:
+        """The control timer fired at ``now_ns``: step, hold, ramp or wait."""
+        if self._fresh:
+            return Action("step")
+        cfg = self.config
+        period_ns = s_to_ns(cfg.sample_time_s)
+        age_ns = now_ns - self.input_time_ns if self.input_time_ns is not None else 0
+        if self.input_time_ns is not None and age_ns > round(cfg.stale_periods_error
+                                                             * period_ns):
+            log = self._enter_stale(RAMPING, now_ns)
+            self.ramps += 1
+            target = np.maximum(self.last_command - cfg.du_max_pa, cfg.pressure_min_pa)
+            return Action("ramp", self.output(np.minimum(target, self.last_command)), log)
+        if self.input_time_ns is not None and age_ns > round(cfg.stale_periods_warn
+                                                             * period_ns):
+            log = self._enter_stale(HOLDING, now_ns)
+            self.holds += 1
+            return Action("hold", self.output(self.last_command), log)
+        self._waiting = True
+        if self.state == RUNNING:
+            self.state = WAITING
+        return Action("wait")
+
+    def _enter_stale(self, state: str, now_ns: int) -> str:
+        log = ""
+        if self.state != state:
+            log = (f"no {self.input_topic} for {self.input_age_s(now_ns):.2f} s: "
+                   + ("holding the last command" if state == HOLDING else
+                      f"ramping down to {self.config.pressure_min_pa:g} Pa"))
+        self.state = state
+        self._stale = True
+        self._waiting = True
+        return log
+
+    # ------------------------------------------------------------ control step
+    def begin_step(self) -> bool:
+        """A control step on the fresh input starts; True if it resumes after
+        a stale period (the node resets its controller first)."""
+        self._fresh = False
+        self._waiting = False
+        resumed, self._stale = self._stale, False
+        self.state = RUNNING
+        return resumed
+
+    def compute_failed(self, reason: str) -> np.ndarray:
+        """The controller could not compute a command: count it; the last
+        command is held (returned)."""
+        self.compute_errors += 1
+        self.last_compute_error = reason
+        return self.last_command
+
+    def step_done(self, u) -> np.ndarray:
+        """The step's proposed command ``u`` (Pa): counted, clamped, returned."""
+        self.steps += 1
+        return self.output(u)
+
+    def output(self, u) -> np.ndarray:
+        """The final safety clamp of ``u``; the result becomes :attr:`last_command`."""
+        cfg, last = self.config, self.last_command
+        out = clamp_command(np.asarray(u, dtype=float), last, u_min_pa=cfg.pressure_min_pa,
+                            u_max_pa=cfg.pressure_max_pa, du_max_pa=cfg.du_max_pa)
+        if jumped_bounds(out, last, cfg.du_max_pa):
+            self.bound_jumps += 1   # the bounds were moved past the last command
+        self.last_command = out
+        return out
+
+    # ------------------------------------------------------------ diagnostics
+    def input_age_s(self, now_ns: int) -> float:
+        """Seconds since the last valid input at ``now_ns`` (inf if none yet)."""
+        if self.input_time_ns is None:
+            return math.inf
+        return ns_to_s(now_ns - self.input_time_ns)
+
+    def status(self, now_ns: int, controller: tuple[int, str, dict] = (OK, "", {})
+               ) -> tuple[int, str, dict]:
+        """(level, message, key-values) for diagnostics, merged with the
+        controller's own ``(level, message, values)``: the worse level wins,
+        the messages are joined with '; ', the controller's values come last."""
+        cfg = self.config
+        level, message = OK, self.state
+        if self.state == HOLDING:
+            level = WARN
+        elif self.state == RAMPING:
+            level = ERROR
+        elif self.state == WAITING and self.input_time_ns is None:
+            message = f"waiting for the first {self.input_topic}"
+        problems = cfg.setpoint_problems(self.line_names)
+        if problems and level == OK:
+            level = WARN
+        if problems:
+            message += "; " + "; ".join(problems)
+        c_level, c_message, c_values = controller
+        level = max(level, c_level)
+        if c_message:
+            message += "; " + c_message
+        values = {
+            "state": self.state,
+            "input_age_s": self.input_age_s(now_ns),
+            "steps": self.steps,
+            "holds": self.holds,
+            "ramp_downs": self.ramps,
+            "rejected_inputs": self.rejected_inputs,
+            "compute_errors": self.compute_errors,
+            "bound_jumps": self.bound_jumps,
+            "command_pa": self.last_command.tolist(),
+            "setpoints_ul_s": (cfg.setpoints_m3_s / M3_S_PER_UL_S).tolist(),
+        }
+        values.update(c_values)
+        return level, message, values

@@ -1,0 +1,263 @@
+"""The controllers' supervisor and shared configuration, without ROS: when a
+step is due, hold / ramp-down on stale input against an oracle that
+classifies ages with exact rational arithmetic, the final clamp, counters,
+diagnostics; and the shared parameter rules with the reasons they give."""
+
+from __future__ import annotations
+
+import math
+from fractions import Fraction
+
+import numpy as np
+import pytest
+
+from microflu_mpc.controller_config import config_from_values
+from microflu_mpc.controller_params import SHARED
+from microflu_mpc.supervisor import (ERROR, HOLDING, OK, RAMPING, RUNNING, WAITING, WARN,
+                                     Supervisor)
+
+NS = 1_000_000_000
+T_NS = 100_000_000
+LINES = ["line_1", "line_2", "line_3"]
+
+
+def values(**changes) -> dict:
+    v = SHARED.defaults(n_lines=3)
+    v.update(pressure_min_pa=0.0, pressure_max_pa=150000.0, pressure_rate_max_pa_s=5000.0,
+             flow_setpoints_ul_s=[1.0, 2.0, 3.0])
+    v.update(changes)
+    return v
+
+
+def supervisor(**changes) -> Supervisor:
+    return Supervisor(config_from_values(values(**changes), 3), "state_estimate", LINES)
+
+
+def step(sup: Supervisor, u) -> np.ndarray:
+    assert sup.begin_step() is False
+    return sup.step_done(np.asarray(u, dtype=float))
+
+
+# ----------------------------------------------------------------- when to step
+def test_first_input_steps_at_once_then_each_step_needs_a_new_input():
+    sup = supervisor()
+    assert sup.state == WAITING
+    assert sup.input_arrived(0) is True               # nothing before: step now
+    step(sup, [100.0] * 3)
+    assert sup.state == RUNNING
+    assert sup.tick(T_NS).kind == "wait"              # no new input at the tick
+    assert sup.state == WAITING
+    assert sup.input_arrived(T_NS + 5) is True        # late input: step at once
+    step(sup, [200.0] * 3)
+    assert sup.input_arrived(T_NS + 10) is False      # early input: wait for the tick
+    assert sup.tick(2 * T_NS).kind == "step"
+    step(sup, [300.0] * 3)
+    assert sup.steps == 3 and sup.holds == sup.ramps == 0
+
+
+def _oracle_kind(fresh: bool, input_ns, now_ns: int, warn: float, error: float) -> str:
+    """Exact: older than k periods means age > k * T, compared as rationals."""
+    if fresh:
+        return "step"
+    if input_ns is None:
+        return "wait"
+    age = Fraction(now_ns - input_ns)
+    if age > Fraction(error) * T_NS:
+        return "ramp"
+    if age > Fraction(warn) * T_NS:
+        return "hold"
+    return "wait"
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_tick_kinds_commands_and_resets_follow_the_oracle(seed):
+    """Random inputs (bursts and gaps) against an oracle written from the
+    rules: a step is due at an input if the last tick did not step; a tick
+    steps on a fresh input, else holds / ramps / waits by the input's age."""
+    rng = np.random.default_rng(seed)
+    warn, error = [(3.0, 10.0), (1.0, 2.0), (2.5, 4.0), (1.0, 12.0), (3.0, 3.5)][seed]
+    sup = supervisor(stale_periods_warn=warn, stale_periods_error=error)
+    du = 500.0                                         # 5000 Pa/s x 0.1 s
+    last, input_ns, fresh, waiting, stale = np.zeros(3), None, False, True, False
+    counts = {"step": 0, "hold": 0, "ramp": 0, "wait": 0, "resets": 0}
+
+    def do_step():
+        nonlocal last, fresh, waiting, stale
+        assert sup.begin_step() is stale
+        counts["resets"] += stale
+        np.testing.assert_array_equal(sup.step_done(last + 10_000.0),
+                                      np.minimum(last + du, 150000.0))
+        last, fresh, waiting, stale = np.minimum(last + du, 150000.0), False, False, False
+        counts["step"] += 1
+
+    for k in range(400):
+        now = k * T_NS
+        if rng.random() < 0.3 * (1 + math.sin(k / 15.0)):
+            input_ns, fresh = now - int(rng.integers(1, T_NS)), True
+            assert sup.input_arrived(input_ns) is waiting
+            if waiting:
+                do_step()
+        kind = _oracle_kind(fresh, input_ns, now, warn, error)
+        action = sup.tick(now)
+        assert action.kind == kind, (k, now, input_ns)
+        if kind == "step":
+            do_step()
+            continue
+        counts[kind] += 1
+        waiting, stale = True, stale or kind != "wait"
+        if kind == "ramp":
+            last = np.maximum(last - du, 0.0)
+        if kind in ("hold", "ramp"):
+            np.testing.assert_array_equal(action.command, last)
+        else:
+            assert action.command is None
+        np.testing.assert_array_equal(sup.last_command, last)
+    assert (sup.steps, sup.holds, sup.ramps) == (counts["step"], counts["hold"],
+                                                 counts["ramp"])
+    assert counts["hold"] and counts["ramp"] and counts["resets"]   # every path was taken
+
+
+def test_exactly_k_periods_old_is_not_older_than_k():
+    sup = supervisor()                                 # warn 3, error 10
+    sup.input_arrived(0)
+    step(sup, [0.0] * 3)
+    assert sup.tick(3 * T_NS).kind == "wait"
+    assert sup.tick(3 * T_NS + 1).kind == "hold"
+    assert sup.tick(10 * T_NS).kind == "hold"
+    assert sup.tick(10 * T_NS + 1).kind == "ramp"
+
+
+def test_hold_then_ramp_down_then_resume_with_one_reset():
+    sup = supervisor()
+    for k in range(3):                                 # climb at the rate limit
+        sup.input_arrived(k * T_NS)
+        if k:
+            assert sup.tick(k * T_NS).kind == "step"
+        step(sup, [5000.0] * 3)
+    np.testing.assert_array_equal(sup.last_command, [1500.0] * 3)
+    actions = {k: sup.tick(k * T_NS) for k in range(3, 20)}
+    assert [actions[k].kind for k in (3, 4, 5)] == ["wait"] * 3
+    assert all(actions[k].kind == "hold" for k in range(6, 13))
+    assert actions[6].log == "no state_estimate for 0.40 s: holding the last command"
+    assert all(actions[k].log == "" for k in range(7, 13))
+    assert actions[13].log == "no state_estimate for 1.10 s: ramping down to 0 Pa"
+    ramp = [actions[k].command for k in range(13, 20)]
+    np.testing.assert_array_equal(ramp, [[1000.0] * 3, [500.0] * 3] + [[0.0] * 3] * 5)
+    assert sup.state == RAMPING and sup.holds == 7 and sup.ramps == 7
+    assert sup.input_arrived(20 * T_NS) is True
+    assert sup.begin_step() is True                    # resume: the node resets its core
+    sup.step_done([700.0] * 3)
+    np.testing.assert_array_equal(sup.last_command, [500.0] * 3)
+    assert sup.state == RUNNING
+    sup.input_arrived(21 * T_NS)
+    assert sup.tick(21 * T_NS).kind == "step" and sup.begin_step() is False
+
+
+# ----------------------------------------------------------------- the final clamp
+def test_clamp_holds_non_finite_limits_the_rate_and_bounds_win():
+    sup = supervisor()
+    sup.input_arrived(0)
+    out = step(sup, [400.0, math.nan, -300.0])
+    np.testing.assert_array_equal(out, [400.0, 0.0, 0.0])
+    out = step(sup, [5000.0, 5000.0, math.inf])
+    np.testing.assert_array_equal(out, [900.0, 500.0, 0.0])
+    assert sup.bound_jumps == 0
+    sup.config = config_from_values(values(pressure_max_pa=100.0), 3)
+    out = step(sup, [900.0, 500.0, 0.0])              # the bounds moved past the command
+    np.testing.assert_array_equal(out, [100.0, 100.0, 0.0])
+    assert sup.bound_jumps == 1
+    np.testing.assert_array_equal(sup.last_command, out)
+
+
+def test_a_failed_computation_holds_the_last_command_and_is_counted():
+    sup = supervisor()
+    sup.input_arrived(0)
+    step(sup, [300.0] * 3)
+    sup.input_arrived(T_NS)
+    sup.begin_step()
+    u = sup.compute_failed("solver exploded")
+    np.testing.assert_array_equal(sup.step_done(u), [300.0] * 3)
+    assert sup.compute_errors == 1 and sup.last_compute_error == "solver exploded"
+    assert sup.steps == 2
+
+
+def test_rejected_inputs_are_counted_and_logged_once_a_second():
+    sup = supervisor()
+    logged = [sup.input_rejected(t) for t in (100.0, 100.5, 101.0, 101.01, 103.0)]
+    assert logged == [True, False, False, True, True]
+    assert sup.rejected_inputs == 5
+
+
+# ----------------------------------------------------------------- diagnostics
+def test_status_levels_messages_and_values():
+    sup = supervisor()
+    level, message, v = sup.status(0)
+    assert (level, message) == (OK, "waiting for the first state_estimate")
+    assert v["input_age_s"] == math.inf
+    sup.input_arrived(0)
+    step(sup, [100.0] * 3)
+    level, message, v = sup.status(T_NS // 2, (WARN, "solver inaccurate", {"iterations": 7}))
+    assert (level, message) == (WARN, "running; solver inaccurate")
+    assert list(v) == ["state", "input_age_s", "steps", "holds", "ramp_downs",
+                       "rejected_inputs", "compute_errors", "bound_jumps", "command_pa",
+                       "setpoints_ul_s", "iterations"]
+    assert v["input_age_s"] == 0.05 and v["command_pa"] == [100.0] * 3
+    np.testing.assert_allclose(v["setpoints_ul_s"], [1.0, 2.0, 3.0])
+    sup.tick(4 * T_NS)
+    assert sup.status(4 * T_NS)[:2] == (WARN, HOLDING)
+    sup.tick(11 * T_NS)
+    assert sup.status(11 * T_NS, (WARN, "", {}))[:2] == (ERROR, RAMPING)
+
+
+def test_setpoint_outside_the_flow_bounds_is_a_warning():
+    sup = supervisor(flow_max_ul_s=[0.5, math.inf, math.inf], flow_min_ul_s=[0.0, 2.5, 0.0])
+    sup.input_arrived(0)
+    step(sup, [0.0] * 3)
+    level, message, _ = sup.status(0)
+    assert level == WARN
+    assert message == ("running; line_1: setpoint 1 uL/s above flow_max 0.5 uL/s; "
+                       "line_2: setpoint 2 uL/s below flow_min 2.5 uL/s")
+    level, message, _ = sup.status(0, (ERROR, "solver failed", {}))
+    assert level == ERROR and message.endswith("uL/s; solver failed")
+
+
+# ----------------------------------------------------------------- shared configuration
+def test_config_is_si_and_accepts_integers():
+    cfg = config_from_values(values(pressure_max_pa=9500, flow_setpoints_ul_s=[1, 2, 3]), 3)
+    assert cfg.pressure_max_pa == 9500.0 and isinstance(cfg.pressure_max_pa, float)
+    np.testing.assert_array_equal(cfg.setpoints_m3_s, np.array([1.0, 2.0, 3.0]) * 1e-9)
+    assert cfg.du_max_pa == 5000.0 * 0.1
+
+
+@pytest.mark.parametrize("changes, match", [
+    ({"flow_setpoints_ul_s": [1.0, 2.0]}, r"'flow_setpoints_ul_s' has 2 values, expected 3"),
+    ({"flow_setpoints_ul_s": [True, 1.0, 1.0]}, r"'flow_setpoints_ul_s' entry must be"),
+    ({"pressure_max_pa": "9.5e3"}, r"'pressure_max_pa' must be a number in Pa"),
+    ({"pressure_max_pa": math.inf}, r"'pressure_max_pa' must be a number"),
+    ({"pressure_rate_max_pa_s": -5.0}, r"'pressure_rate_max_pa_s' must be a number .* got -5"),
+    ({"sample_time_s": 0.0}, r"'sample_time_s' must be a number in s in \[0.001, 10.0\]"),
+    ({"pressure_min_pa": 5000.0, "pressure_max_pa": 4000.0},
+     r"pressure_min_pa \(5000\) must be below pressure_max_pa \(4000\)"),
+    ({"stale_periods_warn": 5.0, "stale_periods_error": 5.0},
+     r"need 1 <= stale_periods_warn \(5\) < stale_periods_error \(5\)"),
+    ({"flow_min_ul_s": [0.0, 0.0, math.inf]}, r"flow_min_ul_s .* must be below flow_max_ul_s"),
+    ({"flow_max_ul_s": [1.0, -math.inf, 1.0]}, r"flow_min_ul_s .* must be below flow_max_ul_s"),
+    ({"flow_min_ul_s": [0.0, 3.0, 0.0], "flow_max_ul_s": [1.0, 3.0, 1.0]},
+     r"must be below flow_max_ul_s \[1.0, 3.0, 1.0\] on every line"),
+])
+def test_bad_shared_values_are_refused_with_the_reason(changes, match):
+    with pytest.raises(ValueError, match=match):
+        config_from_values(values(**changes), 3)
+
+
+def test_shared_table_defaults_are_todays():
+    class Limits:
+        pressure_min_pa, pressure_max_pa, pressure_rate_max_pa_s = 0.0, 150000.0, 100000.0
+
+    class Bench:
+        n_lines, limits = 3, Limits()
+    d = SHARED.defaults(Bench())
+    assert d == {"flow_setpoints_ul_s": [0.0] * 3, "pressure_min_pa": 0.0,
+                 "pressure_max_pa": 150000.0, "pressure_rate_max_pa_s": 100000.0,
+                 "flow_min_ul_s": [0.0] * 3, "flow_max_ul_s": [math.inf] * 3,
+                 "sample_time_s": 0.1, "stale_periods_warn": 3.0, "stale_periods_error": 10.0}
