@@ -37,11 +37,9 @@ import rclpy
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
 from microflu_common import ros_edge as rc
-from microflu_common.params import ParamTable
 from microflu_plant.bench import load_bench
 
 from .config import DriverConfig
@@ -53,14 +51,6 @@ from .sdk_adapter import FluigentAdapter
 _LIVE: "weakref.WeakSet[FluigentNode]" = weakref.WeakSet()
 #: diagnostics levels of :mod:`.status` (0, 1, 2) as DiagnosticStatus levels
 _LEVELS = (rc.OK, rc.WARN, rc.ERROR)
-#: list parameters declared by type (their default is empty, and rclpy would
-#: type an empty default as a byte array and then refuse the integers or
-#: strings of a params file)
-_EMPTY_LISTS = {"instrument_serials": Parameter.Type.INTEGER_ARRAY,
-                "simulated_instruments": Parameter.Type.STRING_ARRAY}
-#: the parameters declared from the table as they are
-_DECLARED = ParamTable(TABLE.node, TABLE.doc,
-                       [p for p in TABLE if p.name not in _EMPTY_LISTS])
 
 
 class FluigentNode(Node):
@@ -77,7 +67,8 @@ class FluigentNode(Node):
         self.driver: FluigentDriver | None = None  # nothing to close until it exists
         bench = load_bench(rc.declare_bench_file(self))
         self.line_names = bench.line_names
-        self.config = DriverConfig.from_values(self._declare(bench), self.line_names)
+        self.config = DriverConfig.from_values(rc.declare_table(self, TABLE, bench=bench),
+                                               self.line_names)
         adapter = FluigentAdapter(sdk)
         self.driver = FluigentDriver(adapter, self.config, log=self._log)
         _LIVE.add(self)
@@ -86,14 +77,6 @@ class FluigentNode(Node):
         except BaseException:
             self._shutdown_hardware("start-up failed")
             raise
-
-    def _declare(self, bench) -> dict:
-        """Declare every parameter of the table; return the checked values."""
-        values = rc.declare_table(self, _DECLARED, bench=bench)
-        for name, type_ in _EMPTY_LISTS.items():
-            value = self.declare_parameter(name, type_, rc.describe_param(TABLE[name])).value
-            values[name] = TABLE[name].check(value or [])
-        return values
 
     def _start_ros(self) -> None:
         self.add_on_set_parameters_callback(self._validate_parameters)
@@ -126,7 +109,7 @@ class FluigentNode(Node):
     # ------------------------------------------------------------ parameters
     def _validate_parameters(self, params) -> SetParametersResult:
         try:
-            rc.table_values(self, _DECLARED, params, len(self.line_names))
+            rc.table_values(self, TABLE, params, len(self.line_names))
             self.driver.check_tuning({p.name: p.value for p in params})
         except (ValueError, TypeError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
