@@ -41,7 +41,7 @@ from typing import Sequence
 
 import numpy as np
 
-from microflu_plant.simplified_model import DiscreteModel, SimplifiedModel
+from microflu_plant.simplified_model import DiscreteModel, SimplifiedModel, check_discrete_model
 
 #: the paper's scales: Q_Q = beta * diag(1, .., 1, N^2) * 1e-18, Q_P = beta * I * 1e8
 PAPER_FLOW_SCALE_M6_S2 = 1.0e-18
@@ -265,19 +265,8 @@ class KalmanFilter:
 
     def __init__(self, model: DiscreteModel, q: np.ndarray, r: np.ndarray,
                  x0: np.ndarray | None = None, p0: np.ndarray | None = None):
-        f = np.asarray(model.f, dtype=float)
-        g = np.asarray(model.g, dtype=float)
-        h = np.asarray(model.h_meas, dtype=float)   # the measured output
-        if f.ndim != 2 or f.shape[0] != f.shape[1]:
-            raise ValueError(f"F must be square, got shape {f.shape}")
+        f, g, h = check_discrete_model(model, "h_meas")   # the measured output
         n = f.shape[0]
-        if g.ndim != 2 or g.shape[0] != n:
-            raise ValueError(f"G must have {n} rows to match F {f.shape}, got {g.shape}")
-        if h.ndim != 2 or h.shape[1] != n:
-            raise ValueError(f"H must have {n} columns to match F {f.shape}, got {h.shape}")
-        for name, m in (("F", f), ("G", g), ("H", h)):
-            if not np.all(np.isfinite(m)):
-                raise ValueError(f"{name} must be finite")
         self.model = model
         self.n_states, self.n_inputs, self.n_outputs = n, g.shape[1], h.shape[0]
         self._f, self._g, self._h = f, g, h

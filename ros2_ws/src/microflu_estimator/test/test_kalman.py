@@ -404,9 +404,9 @@ def test_bad_inputs_raise_and_change_nothing(call, match):
 
 @pytest.mark.parametrize("f, g, h, match", [
     (np.eye(3)[:2], np.zeros((3, 1)), np.eye(3), "F must be square"),
-    (np.eye(3), np.zeros((2, 1)), np.eye(3), "G must have 3 rows"),
-    (np.eye(3), np.zeros((3, 1)), np.eye(2), "H must have 3 columns"),
-    (np.eye(3) * np.nan, np.zeros((3, 1)), np.eye(3), "F must be finite"),
+    (np.eye(3), np.zeros((2, 1)), np.eye(3), r"model G must have shape \(3, m\)"),
+    (np.eye(3), np.zeros((3, 1)), np.eye(2), r"model h_meas must have shape \(p, 3\)"),
+    (np.eye(3) * np.nan, np.zeros((3, 1)), np.eye(3), "model F has non-finite entries"),
 ])
 def test_bad_models_are_rejected(f, g, h, match):
     with pytest.raises(ValueError, match=match):

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from microflu_common.units import UL_S_PER_M3_S
-from microflu_plant.simplified_model import DiscreteModel
+from microflu_plant.simplified_model import DiscreteModel, check_discrete_model
 
 
 def is_number(v) -> bool:
@@ -48,20 +48,8 @@ def check_model(model: DiscreteModel) -> tuple[int, int, int]:
         ``F``, ``G``, ``H`` (= ``h_ctrl``) of mismatched shapes or with
         non-finite entries, or ``dt`` not > 0.
     """
-    f, g, h = (np.asarray(model.f, float), np.asarray(model.g, float),
-               np.asarray(model.h_ctrl, float))
-    if f.ndim != 2 or f.shape[0] != f.shape[1]:
-        raise ValueError(f"model F must be square (n, n), got shape {f.shape}")
+    f, g, h = check_discrete_model(model, "h_ctrl")
     n = f.shape[0]
-    if g.ndim != 2 or g.shape[0] != n:
-        raise ValueError(f"model G must have shape ({n}, m) to match F, got {g.shape}")
-    if h.ndim != 2 or h.shape[1] != n:
-        raise ValueError(f"model H must have shape (p, {n}) to match F, got {h.shape}")
-    for name, a in (("F", f), ("G", g), ("H", h)):
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"model {name} has non-finite entries")
-    if not (is_number(model.dt) and model.dt > 0):
-        raise ValueError(f"model dt must be > 0 (s), got {model.dt!r}")
     return n, g.shape[1], h.shape[0]
 
 

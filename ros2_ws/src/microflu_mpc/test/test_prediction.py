@@ -98,7 +98,7 @@ def test_bad_reference_raises(y_ref, match):
 @pytest.mark.parametrize("changes, match", [
     ({"f": np.zeros((13, 12))}, r"model F must be square"),
     ({"g": np.zeros((12, 3))}, r"model G must have shape \(13, m\)"),
-    ({"h_ctrl": np.zeros((3, 12))}, r"model H must have shape \(p, 13\)"),
+    ({"h_ctrl": np.zeros((3, 12))}, r"model h_ctrl must have shape \(p, 13\)"),
     ({"g": np.full((13, 3), np.inf)}, "model G has non-finite entries"),
     ({"dt": 0.0}, r"model dt must be > 0 \(s\)"),
 ])

@@ -56,6 +56,36 @@ class DiscreteModel:
             object.__setattr__(self, "h_meas", self.h_ctrl)
 
 
+def check_discrete_model(model: DiscreteModel, output: str = "h_ctrl"
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``F``, ``G`` and the chosen output matrix of ``model`` as float arrays,
+    checked once for every user (the filter takes ``h_meas``, the MPC
+    ``h_ctrl``).
+
+    Raises
+    ------
+    ValueError
+        Mismatched shapes, non-finite entries or ``dt`` not > 0; the message
+        names the matrix and the expected shape.
+    """
+    f, g, h = (np.asarray(model.f, float), np.asarray(model.g, float),
+               np.asarray(getattr(model, output), float))
+    if f.ndim != 2 or f.shape[0] != f.shape[1]:
+        raise ValueError(f"model F must be square (n, n), got shape {f.shape}")
+    n = f.shape[0]
+    if g.ndim != 2 or g.shape[0] != n:
+        raise ValueError(f"model G must have shape ({n}, m) to match F, got {g.shape}")
+    if h.ndim != 2 or h.shape[1] != n:
+        raise ValueError(f"model {output} must have shape (p, {n}) to match F, got {h.shape}")
+    for name, a in (("F", f), ("G", g), (output, h)):
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"model {name} has non-finite entries")
+    dt = model.dt
+    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not dt > 0:
+        raise ValueError(f"model dt must be > 0 (s), got {dt!r}")
+    return f, g, h
+
+
 class SimplifiedModel:
     """Continuous ``x' = A x + B u``, ``y = H_ctrl x`` of a bench (see module doc).
 
