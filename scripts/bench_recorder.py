@@ -38,6 +38,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+from microflu_common.graph import GRAPH
+from microflu_common.topics import FLOW_RATES
 from microflu_experiments.process_graph import NodeSpec, ProcessGraph, parse_override
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -45,6 +47,10 @@ CONFIG = ROOT / "config"
 BENCH = CONFIG / "bench.yaml"
 SETPOINTS_UL_S = ([1.0, 2.0, 3.0], [3.0, 1.0, 2.0], [2.0, 3.0, 1.0], [0.5, 0.5, 0.5])
 CLK_TCK = os.sysconf("SC_CLK_TCK")
+#: the loop: the MPC's simulated graph without the recorder (toggled here) and
+#: without the reference player (this probe changes the setpoints)
+LOOP = GRAPH.sim("mpc", recorder=False, reference=False)
+(RECORDER,) = GRAPH.role("recorder")
 
 
 def cpu_seconds(pid: int) -> float:
@@ -75,12 +81,13 @@ class Probe:
         self.commands: dict[int, float] = {}
         best_effort = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
         reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        self.node.create_subscription(JointState, rc.FLOW_RATES,
+        self.node.create_subscription(JointState, FLOW_RATES,
                                       lambda m, i: self._note(self.flows, m, i), best_effort)
         self.node.create_subscription(JointState, rc.PRESSURE_COMMANDS,
                                       lambda m, i: self._note(self.commands, m, i), reliable)
         self.SetParameters = SetParameters
-        self.mpc = self.node.create_client(SetParameters, "/mpc/set_parameters")
+        self.mpc = self.node.create_client(SetParameters,
+                                           f"/{LOOP.controller}/set_parameters")
 
     def _note(self, into: dict, msg, info) -> None:
         into.setdefault(self.rc.stamp_to_ns(msg.header.stamp), info["source_timestamp"] * 1e-9)
@@ -108,79 +115,106 @@ class Probe:
         self.rclpy.try_shutdown()
 
 
+def spec(entry, args, name: str | None = None, **params) -> NodeSpec:
+    """The process of a graph entry with its params file from config/ and
+    the ``--set`` overrides of its name last."""
+    params.update(args.overrides.get(entry.name, {}))
+    return NodeSpec.of(entry, CONFIG / entry.params_file, params, name=name)
+
+
+def loop_parameters(entry, real_time_factor: float) -> dict:
+    """What each loop node gets, by role (the filter, the MPC, the plant)."""
+    common = {"bench_file": str(BENCH), "use_sim_time": True}
+    if entry.role == "estimator":
+        return {"command_wait_s": 1.0, **common}
+    if entry.role == "controller":
+        return {"flow_setpoints_ul_s": list(SETPOINTS_UL_S[0]), **common}
+    # flow_rates listeners before time starts: the loop's and this probe
+    return {"bench_file": str(BENCH), "clock_mode": "sim", "start_wait_s": 1.0,
+            "real_time_factor": real_time_factor,
+            "min_listeners": LOOP.listeners(FLOW_RATES) + 1}
+
+
+def start_loop(graph: ProcessGraph, args, real_time_factor: float) -> None:
+    """Filter and MPC, then (3 s later) the plant, in the graph's order."""
+    for entry in LOOP.nodes:
+        if entry.role == "plant":
+            time.sleep(3.0)
+        graph.start(spec(entry, args, **loop_parameters(entry, real_time_factor)))
+
+
 def loop_run(probe: Probe, args, wall_s: float, real_time_factor: float, work: Path,
              tag: str) -> dict:
     """One loop run of ``wall_s`` wall seconds with the recorder toggled;
     step times (ms) with and without it, and the recorder's CPU share."""
     probe.reset()
     graph = ProcessGraph(work / f"logs_{tag}")
-
-    def spec(package, executable, name, **params) -> NodeSpec:
-        params.update(args.overrides.get(name, {}))
-        return NodeSpec(package, executable, name, CONFIG / f"{name}.yaml", params)
-
-    common = {"bench_file": str(BENCH), "use_sim_time": True}
-    graph.start(spec("microflu_estimator", "kalman_node", "kalman", command_wait_s=1.0,
-                     **common))
-    graph.start(spec("microflu_mpc", "mpc_node", "mpc",
-                     flow_setpoints_ul_s=list(SETPOINTS_UL_S[0]), **common))
-    time.sleep(3.0)
-    # flow_rates listeners before time starts: filter, MPC and this probe
-    graph.start(spec("microflu_plant", "plant_node", "plant", bench_file=str(BENCH),
-                     clock_mode="sim", start_wait_s=1.0, real_time_factor=real_time_factor,
-                     min_listeners=3))
+    start_loop(graph, args, real_time_factor)
     if not probe.spin_until(lambda: len(probe.flows) > 20, timeout=60):
         graph.close()
         raise SystemExit(f"run {tag}: the loop did not start (logs in {graph.log_dir})")
     windows = []              # (recording, counted from, counted to) in wall s
-    rec_cpu = rec_wall = 0.0
+    cpu = [0.0, 0.0]          # recorder CPU s, wall s counted
     t0 = time.monotonic()
-    next_setpoint, k_setpoint, k_toggle = t0 + args.setpoint_period, 1, 0
+    setpoints = [t0 + args.setpoint_period, 1]        # next change (wall), next index
     try:
         while time.monotonic() - t0 < wall_s:
-            recording = k_toggle % 2 == 1
-            rec = None
-            if recording:
-                recorder = spec("microflu_experiments", "recorder", "recorder",
-                                bag_path=str(work / f"bag_{tag}_{k_toggle}"),
-                                use_sim_time=True)
-                recorder.name = f"recorder_{k_toggle}"          # its own log
-                rec = graph.start(recorder)
-            end = min(time.monotonic() + args.toggle_period, t0 + wall_s)
-            counted_from = time.monotonic() + args.settle
-            cpu0 = None
-            while time.monotonic() < end:
-                if rec is not None and cpu0 is None and time.monotonic() >= counted_from:
-                    cpu0, w0 = cpu_seconds(rec.pid), time.monotonic()
-                if time.monotonic() >= next_setpoint:
-                    probe.set_setpoints(SETPOINTS_UL_S[k_setpoint % len(SETPOINTS_UL_S)])
-                    k_setpoint += 1
-                    next_setpoint += args.setpoint_period
-                probe.spin_for(0.05)
-            if rec is not None:
-                if cpu0 is not None:
-                    rec_cpu += cpu_seconds(rec.pid) - cpu0
-                    rec_wall += time.monotonic() - w0
-                graph.stop([f"recorder_{k_toggle}"])
-            windows.append((recording, counted_from, end))
-            k_toggle += 1
+            windows.append(toggle_window(probe, graph, args, work, tag, len(windows),
+                                         t0 + wall_s, setpoints, cpu))
             print(f"    {tag}: {time.monotonic() - t0:5.0f} / {wall_s:.0f} s wall, "
                   f"{len(probe.flows)} steps", end="\r", flush=True)
         probe.spin_for(0.3)                             # the last commands
     finally:
         graph.close()
     print(" " * 60, end="\r")
+    out = step_times(probe, windows)
+    return {"with": out[True], "without": out[False],
+            "windows": sum(1 for w in windows if w[0]),
+            "unanswered": len(set(probe.flows) - set(probe.commands)),
+            "rec_cpu_pct": 100 * cpu[0] / cpu[1] if cpu[1] else float("nan"),
+            "steps": len(probe.flows), "bag": work / f"bag_{tag}_1"}
+
+
+def toggle_window(probe: Probe, graph: ProcessGraph, args, work: Path, tag: str, k: int,
+                  t_stop: float, setpoints: list, cpu: list) -> tuple[bool, float, float]:
+    """One window of ``--toggle-period`` (at most until ``t_stop``): with the
+    recorder on odd ``k``; changes the setpoints when due; adds the
+    recorder's CPU and counted wall time to ``cpu``.  Returns (recording,
+    counted from, counted to)."""
+    recording = k % 2 == 1
+    rec = None
+    if recording:
+        rec = graph.start(spec(RECORDER, args, name=f"recorder_{k}",     # its own log
+                               bag_path=str(work / f"bag_{tag}_{k}"), use_sim_time=True))
+    end = min(time.monotonic() + args.toggle_period, t_stop)
+    counted_from = time.monotonic() + args.settle
+    cpu0 = None
+    while time.monotonic() < end:
+        if rec is not None and cpu0 is None and time.monotonic() >= counted_from:
+            cpu0, w0 = cpu_seconds(rec.pid), time.monotonic()
+        if time.monotonic() >= setpoints[0]:
+            probe.set_setpoints(SETPOINTS_UL_S[setpoints[1] % len(SETPOINTS_UL_S)])
+            setpoints[1] += 1
+            setpoints[0] += args.setpoint_period
+        probe.spin_for(0.05)
+    if rec is not None:
+        if cpu0 is not None:
+            cpu[0] += cpu_seconds(rec.pid) - cpu0
+            cpu[1] += time.monotonic() - w0
+        graph.stop([f"recorder_{k}"])
+    return recording, counted_from, end
+
+
+def step_times(probe: Probe, windows) -> dict[bool, np.ndarray]:
+    """Step times (ms) of the counted samples, with (True) and without the
+    recorder: measurement published -> its command published."""
     out = {True: [], False: []}
     for s in sorted(set(probe.flows) & set(probe.commands)):
         t = probe.flows[s] - time.time() + time.monotonic()    # source time -> monotonic
         for recording, a, b in windows:
             if a <= t < b:
                 out[recording].append((probe.commands[s] - probe.flows[s]) * 1e3)
-    unanswered = len(set(probe.flows) - set(probe.commands))
-    return {"with": np.array(out[True]), "without": np.array(out[False]),
-            "windows": sum(1 for w in windows if w[0]), "unanswered": unanswered,
-            "rec_cpu_pct": 100 * rec_cpu / rec_wall if rec_wall else float("nan"),
-            "steps": len(probe.flows), "bag": work / f"bag_{tag}_1"}
+    return {k: np.array(v) for k, v in out.items()}
 
 
 def report(label: str, r: dict) -> None:
@@ -211,7 +245,7 @@ def main() -> None:
     ap.add_argument("--setpoint-period", type=float, default=5.0,
                     help="wall s between setpoint changes")
     ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
-                    help="override a parameter of plant, kalman, mpc or recorder (repeatable), "
+                    help="override a parameter of a loop node or the recorder (repeatable), "
                     "e.g. recorder.flush_period_s=1.0, as run_experiments --set")
     ap.add_argument("--keep", action="store_true", help="keep the bags and logs")
     args = ap.parse_args()
@@ -221,8 +255,9 @@ def main() -> None:
             node, param, value = parse_override(text)
         except ValueError as exc:
             ap.error(str(exc))
-        if node not in ("plant", "kalman", "mpc", "recorder"):
-            ap.error(f"--set {text}: the node must be plant, kalman, mpc or recorder")
+        nodes = LOOP.start_order + (RECORDER.name,)
+        if node not in nodes:
+            ap.error(f"--set {text}: the node must be one of {', '.join(nodes)}")
         args.overrides.setdefault(node, {})[param] = value
     if args.settle >= args.toggle_period:
         ap.error("--settle must be shorter than --toggle-period")
@@ -231,7 +266,7 @@ def main() -> None:
     work = Path(tempfile.mkdtemp(prefix="bench_recorder_"))
     probe = Probe()
     try:
-        print(f"loop: plant (sim lockstep) + kalman_node + mpc_node, setpoints changed every "
+        print(f"loop: {' + '.join(LOOP.start_order)} (sim lockstep), setpoints changed every "
               f"{args.setpoint_period:g} s; recorder started / stopped every "
               f"{args.toggle_period:g} s ({args.settle:g} s settle not counted); "
               f"{os.cpu_count()} cores; step = measurement published -> its command "
