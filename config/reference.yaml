@@ -5,8 +5,11 @@
 # pressure_max) through <controller_node>/set_parameters, like `ros2 param set`.
 /**:
   ros__parameters:
-    profile_name: different_steps       # different_steps | equal_steps | triangle
-    controller_node: /mpc               # /mpc or /pi
-    ramp_update_period_s: 0.1           # s, node clock: ramp profiles update this often
-    start_time_s: 0.0                   # s, node clock of profile time 0 (or when the service appears)
-    response_timeout_s: 5.0             # s wall: no answer by then counts as a failure
+    # profile_file: ''
+    profile_name: different_steps        # different_steps | equal_steps | triangle
+    controller_node: mpc                 # mpc or pi
+    ramp_update_period_s: 0.1            # s
+    start_time_s: 0.0                    # s
+    response_timeout_s: 5.0              # s
+    lockstep: false
+    sample_time_s: 0.1                   # s

@@ -221,7 +221,7 @@ def test_refusals_are_logged_counted_and_on_diagnostics(harness, profile_file, t
     assert reference.failures == 2           # the cap and the t = 0 setpoints
     _timeline(harness, clock, reference, controller, range(0, 6))
     assert reference.failures == 3
-    assert "flow_setpoints_ul_s has 3 values, expected 2" in reference.last_failure
+    assert "'flow_setpoints_ul_s' has 3 values, expected 2" in reference.last_failure
     assert list(controller.get_parameter("flow_setpoints_ul_s").value) == [9.0, 9.0]
     assert controller.get_parameter("pressure_max_pa").value == 150000.0
     harness.spin_until(lambda: diagnostics and diagnostics[-1].level == rc.ERROR, timeout_s=5,
@@ -268,3 +268,24 @@ def test_the_projects_profiles_load_in_the_node(harness):
     assert reference.profile.pressure_max_pa == 60000.0
     assert len(reference.schedule) == 401
     assert reference.service_name == "/mpc/set_parameters"
+
+
+def test_response_timeout_is_checked_by_the_table_and_applied(harness, profile_file):
+    from rclpy.parameter import Parameter
+    reference = _reference(harness, profile_file, "steps")
+    [bad] = reference.set_parameters([Parameter("response_timeout_s", value=0.001)])
+    assert not bad.successful and reference.response_timeout_s == 5.0
+    [ok] = reference.set_parameters([Parameter("response_timeout_s", value=2)])
+    assert ok.successful, ok.reason
+    assert reference.response_timeout_s == 2.0
+
+
+def test_controller_node_is_relative_by_default(harness, profile_file):
+    """The default 'mpc' resolves in the node's namespace, so a namespaced
+    graph finds its own controller."""
+    params = {"bench_file": BENCH_FILE, "profile_file": profile_file, "profile_name": "steps"}
+    reference = harness.add(ReferenceNode, parameters=params)
+    assert reference.get_parameter("controller_node").value == "mpc"
+    assert reference.service_name == "/mpc/set_parameters"
+    assert harness.add(ReferenceNode, parameters=params,
+                       namespace="/rig_2").service_name == "/rig_2/mpc/set_parameters"

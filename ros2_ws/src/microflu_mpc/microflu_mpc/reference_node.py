@@ -1,38 +1,23 @@
 """``reference_node``: plays a setpoint profile into a controller.
 
-It sets the controller's ``flow_setpoints_ul_s`` through the controller's
-standard parameter service ``<controller_node>/set_parameters`` -- exactly
-what ``ros2 param set /mpc flow_setpoints_ul_s "[1.0, 2.0, 3.0]"`` calls -- so
-a profile and a person at the keyboard take the same path, and swapping the
-MPC for the PI baseline is ``-p controller_node:=/pi``.
+It sets the controller's ``flow_setpoints_ul_s`` (and first its
+``pressure_max_pa`` when the profile has ``pressure_max``) through the
+controller's standard parameter service ``<controller_node>/set_parameters``
+-- exactly what ``ros2 param set /mpc flow_setpoints_ul_s "[1.0, 2.0, 3.0]"``
+calls -- so a profile and a person at the keyboard take the same path, and
+swapping the MPC for the PI baseline is ``-p controller_node:=pi``.  ``steps``
+profiles send one request per change, ``ramp`` profiles one every
+``ramp_update_period_s`` and at each breakpoint.
 
-* ``steps`` profiles: one request at each change time;
-* ``ramp`` profiles: one request every ``ramp_update_period_s`` (and at each
-  breakpoint);
-* a profile with ``pressure_max`` first sets the controller's
-  ``pressure_max_pa`` (before profile time 0).
-
-Time is the node clock, so ``use_sim_time:=true`` plays the profile in the
-plant's simulated time.  Profile time 0 is ``start_time_s`` on that clock, or
-the moment the controller's parameter service is found if that is later: the
-node always waits for the service before it starts.  Values are evaluated at
-the scheduled profile times (not at the instant a callback happens to run), so
-a run is reproducible; if several updates fell due at once, only the latest is
-sent.
-
-A refused request (``successful = false``), a missing service or no answer
-within ``response_timeout_s`` is logged with the reason and counted on
-``/diagnostics``.
-
-With ``lockstep:=true`` (simulated experiments) the node plays in step with
-the control loop instead of on a timer: when the controller reports on
-``flow_setpoints`` that it has done its step for time *t*, the node sets the
-setpoints due at the controller's next step *t + sample_time_s*, and once the
-controller has answered it publishes ``reference_ack`` (std_msgs/Header
-stamped *t*).  The plant, given ``lockstep_ack_topics:=[reference_ack]``,
-waits for that acknowledgement before it integrates past *t*, so every change
-lands exactly on its sample however loaded the machine is, and a seed always
-gives the same run.
+Time is the node clock (``use_sim_time:=true``: the plant's simulated time);
+when profile time 0 is and which update is due is
+:class:`microflu_mpc.reference_player.ReferencePlayer`'s.  The node waits for
+the service before it starts.  A refused request, a missing service or no
+answer within ``response_timeout_s`` is logged with the reason and counted on
+``/diagnostics``.  With ``lockstep:=true`` (simulated experiments) it plays in
+step with the control loop instead of on a timer, answering the controller's
+``flow_setpoints`` with ``reference_ack`` as :mod:`microflu_common.lockstep`
+describes.
 """
 
 from __future__ import annotations
@@ -40,7 +25,7 @@ from __future__ import annotations
 import os
 import time
 
-import numpy as np
+from rcl_interfaces.msg import SetParametersResult
 from rcl_interfaces.srv import SetParameters
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -49,12 +34,14 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
 from microflu_common import ros_edge as rc
+from microflu_common.units import ns_to_s
 from microflu_plant.bench import load_bench
 
+from .controller_params import FLOW_SETPOINTS_PARAM, PRESSURE_MAX_PARAM
 from .profiles import load_profile
+from .reference_params import TABLE
+from .reference_player import PLAYING, WAITING, ReferencePlayer, RequestBook, reference_status
 
-SETPOINT_PARAMETER = "flow_setpoints_ul_s"
-PRESSURE_MAX_PARAMETER = "pressure_max_pa"
 _WAIT_POLL_S = 0.05
 _MAX_PLAY_POLL_S = 0.02
 
@@ -63,92 +50,73 @@ class ReferenceNode(Node):
     def __init__(self, **kwargs):
         super().__init__("reference", **kwargs)
         bench = load_bench(rc.declare_bench_file(self))
-        p = self.declare_parameter
-        profile_file = p("profile_file", rc.default_config_file("microflu_mpc", "profiles.yaml"),
-                         rc.describe("Path of the setpoint profile YAML (times in s, flows "
-                                     "in uL/s)", read_only=True)).value
-        self.profile_name = p("profile_name", "different_steps", rc.describe(
-            "Name of the profile to play (a key of profile_file)", read_only=True)).value
-        self.controller = p("controller_node", "/mpc", rc.describe(
-            "Controller whose flow_setpoints_ul_s is set (its <name>/set_parameters "
-            "service), e.g. /mpc or /pi", read_only=True)).value
-        self.ramp_period_s = p("ramp_update_period_s", 0.1, rc.describe(
-            "ramp profiles: time between two setpoint updates (s, node clock)",
-            read_only=True, float_range=(0.001, 60.0))).value
-        self.start_time_s = p("start_time_s", 0.0, rc.describe(
-            "Node-clock time (s) of profile time 0; if the controller's parameter "
-            "service appears later, the profile starts when it does (with "
-            "use_sim_time, 0.0 = the simulation start)", read_only=True,
-            float_range=(0.0, 1.0e10))).value
-        self.response_timeout_s = p("response_timeout_s", 5.0, rc.describe(
-            "Wall seconds to wait for the controller's answer before counting a "
-            "request as failed", float_range=(0.01, 600.0))).value
-        self.lockstep = p("lockstep", False, rc.describe(
-            "Play in step with the controller (sim experiments): on its flow_setpoints "
-            "for time t, set those due at t + sample_time_s and acknowledge on "
-            "reference_ack", read_only=True)).value
-        default_t = bench.controller.sample_time_s if bench.controller else 0.1
-        self.sample_time_s = p("sample_time_s", default_t, rc.describe(
-            "lockstep: the controller's sample time (s), the preview of one step",
-            read_only=True, float_range=(1.0e-4, 60.0))).value
+        v = rc.declare_table(self, TABLE, bench=bench)
+        profile_file = v["profile_file"] or rc.default_config_file("microflu_mpc",
+                                                                   "profiles.yaml")
         if not profile_file:
             raise ValueError("parameter 'profile_file' is empty and microflu_mpc's "
                              "share/config/profiles.yaml is not installed: pass "
                              "-p profile_file:=/path/to/profiles.yaml")
+        self.controller, self.profile_name = v["controller_node"], v["profile_name"]
         if not self.controller.strip("/"):
             raise ValueError("parameter 'controller_node' is empty: give the controller's "
-                             "node name, e.g. /mpc or /pi")
+                             "node name, e.g. mpc or pi")
+        self.lockstep, self.ramp_period_s = v["lockstep"], v["ramp_update_period_s"]
+        self.response_timeout_s = v["response_timeout_s"]
         self.profile = load_profile(os.path.expanduser(profile_file), self.profile_name,
                                     n_lines=bench.n_lines)
-        self.schedule = self.profile.update_times(self.ramp_period_s)
+        self.player = ReferencePlayer(self.profile, self.ramp_period_s,
+                                      v["start_time_s"], v["sample_time_s"])
+        self.requests = RequestBook()
+        self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
-
-        service = self.controller.rstrip("/") + "/set_parameters"
-        self.client = self.create_client(SetParameters, service)
+        self.client = self.create_client(SetParameters,
+                                         self.controller.rstrip("/") + "/set_parameters")
         self.service_name = self.client.service_name
-        self.state = "waiting"
-        self.t0_s: float | None = None
-        self.next_index = 0
-        self.requests_sent = 0
-        self.failures = 0
-        self.last_failure = ""
-        self.last_setpoints_ul_s: list[float] = []
         self.last_play_time_s: float | None = None     # node clock of the last check
-        self._pending: dict[int, tuple[object, float, str]] = {}
-        self._request_id = 0
         self._wait_started = time.monotonic()
         self._last_wait_log = 0.0
-
         if self.lockstep:
             self.ack_pub = self.create_publisher(Header, rc.REFERENCE_ACK, rc.COMMAND_QOS)
             self.create_subscription(JointState, rc.FLOW_SETPOINTS, self._on_controller_step,
                                      rc.COMMAND_QOS)
-        self._ack_waiting: dict[int, object] = {}   # request id -> stamp to acknowledge
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._wait_timer = self.create_timer(_WAIT_POLL_S, self._wait_for_service, clock=wall)
         self._play_timer = None
         self.diagnostics = rc.Diagnostics(self, self._diagnostic_status, self.service_name)
         self.create_timer(1.0, self._housekeeping, clock=wall)
-        pmax = ("" if self.profile.pressure_max_pa is None
-                else f", pressure cap {self.profile.pressure_max_pa:g} Pa")
+        cap = self.profile.pressure_max_pa
+        pmax = "" if cap is None else f", pressure cap {cap:g} Pa"
         self.get_logger().info(
             f"profile '{self.profile_name}' ({self.profile.kind}, "
             f"{self.profile.duration_s:g} s, {len(self.schedule)} updates{pmax}) for "
             f"{self.service_name}; waiting for the service")
 
-    # ------------------------------------------------------------ parameters
-    def _apply_parameters(self, params) -> None:
-        for param in params:
-            if param.name == "response_timeout_s":
-                self.response_timeout_s = float(param.value)
+    # the player's and the request book's state, on the node (tests)
+    schedule = property(lambda self: self.player.schedule)
+    state = property(lambda self: self.player.state)
+    t0_s = property(lambda self: self.player.t0_s)
+    requests_sent = property(lambda self: self.requests.sent)
+    failures = property(lambda self: self.requests.failures)
+    last_failure = property(lambda self: self.requests.last_failure)
+    pending = property(lambda self: len(self.requests))
 
-    # ------------------------------------------------------------ time
+    def _check_parameters(self, params) -> SetParametersResult:
+        try:
+            rc.table_values(self, TABLE, params)
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, params) -> None:
+        self.response_timeout_s = float(self.get_parameter("response_timeout_s").value)
+
     def _now_s(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
+        return ns_to_s(self.get_clock().now().nanoseconds)
 
     @property
     def profile_time_s(self) -> float | None:
-        return None if self.t0_s is None else self._now_s() - self.t0_s
+        return self.player.profile_time_s(self._now_s())
 
     # ------------------------------------------------------------ start
     def _wait_for_service(self) -> None:
@@ -163,21 +131,18 @@ class ReferenceNode(Node):
             return
         self._wait_timer.cancel()
         found = self._now_s()
-        self.t0_s = max(self.start_time_s, found)
-        if self.start_time_s > 0 and found > self.start_time_s + 1e-9:
+        late = self.player.start(found)
+        if late:
             self.get_logger().warning(
                 f"{self.service_name} appeared at {found:.3f} s, after start_time_s = "
-                f"{self.start_time_s:.3f} s: the profile starts {found - self.start_time_s:.3f}"
-                " s late")
-        self.state = "playing"
+                f"{self.player.start_time_s:.3f} s: the profile starts {late:.3f} s late")
         self.get_logger().info(f"{self.service_name} found; profile time 0 = node-clock "
                                f"{self.t0_s:.3f} s")
-        if self.profile.pressure_max_pa is not None:
-            self._send(Parameter(PRESSURE_MAX_PARAMETER, Parameter.Type.DOUBLE,
-                                 float(self.profile.pressure_max_pa)),
-                       f"{PRESSURE_MAX_PARAMETER}={self.profile.pressure_max_pa:g}")
+        cap = self.profile.pressure_max_pa
+        if cap is not None:
+            self._send(Parameter(PRESSURE_MAX_PARAM, Parameter.Type.DOUBLE, float(cap)),
+                       f"{PRESSURE_MAX_PARAM}={cap:g}")
         if self.lockstep:
-            self._play_timer = None
             self._play_at(self._now_s() - self.t0_s)
             return
         period = min(self.ramp_period_s, _MAX_PLAY_POLL_S)
@@ -187,36 +152,33 @@ class ReferenceNode(Node):
     # ------------------------------------------------------------ play
     def _on_controller_step(self, msg: JointState) -> None:
         """lockstep: the controller stepped at ``stamp``; prepare its next step."""
-        if self.state == "waiting":
+        if self.state == WAITING:
             return
         stamp = msg.header.stamp
-        t_next = rc.stamp_to_ns(stamp) * 1e-9 + self.sample_time_s - self.t0_s
-        rid = self._play_at(t_next) if self.state == "playing" else None
+        rid = None
+        if self.state == PLAYING:
+            rid = self._play_at(self.player.step_time_s(rc.stamp_to_ns(stamp)))
         if rid is None:
             self.ack_pub.publish(Header(stamp=stamp))
         else:
-            self._ack_waiting[rid] = stamp
+            self.requests.hold_ack(rid, stamp)
 
     def _play(self) -> None:
-        if self.state != "playing":
-            return
-        self._play_at(self._now_s() - self.t0_s)
+        if self.state == PLAYING:
+            self._play_at(self._now_s() - self.t0_s)
 
     def _play_at(self, t: float) -> int | None:
         """Send the setpoints due at profile time ``t`` if they are new;
         return the request id, or None if nothing was sent."""
         self.last_play_time_s = self._now_s()
         rid = None
-        due = int(np.searchsorted(self.schedule, t + 1e-9, side="right"))
-        if due > self.next_index:
-            t_update = float(self.schedule[due - 1])
-            values = [float(v) for v in self.profile.setpoints_ul_s(t_update)]
-            self.last_setpoints_ul_s = values
-            rid = self._send(Parameter(SETPOINT_PARAMETER, Parameter.Type.DOUBLE_ARRAY, values),
-                             f"{SETPOINT_PARAMETER}={values} (profile t={t_update:g} s)")
-            self.next_index = due
-        if self.next_index >= len(self.schedule) and t >= self.profile.duration_s - 1e-9:
-            self.state = "finished"
+        update = self.player.due(t)
+        if update is not None:
+            t_update, values = update
+            rid = self._send(Parameter(FLOW_SETPOINTS_PARAM, Parameter.Type.DOUBLE_ARRAY,
+                                       values),
+                             f"{FLOW_SETPOINTS_PARAM}={values} (profile t={t_update:g} s)")
+        if self.state != PLAYING:
             if self._play_timer is not None:
                 self._play_timer.cancel()
             self.get_logger().info(f"profile '{self.profile_name}' finished at profile "
@@ -227,25 +189,20 @@ class ReferenceNode(Node):
     def _send(self, parameter: Parameter, what: str) -> int | None:
         """Call the controller's set_parameters; the request id, or None if
         the service is gone (counted as a failure)."""
-        self.requests_sent += 1
+        self.requests.count()
         if not self.client.service_is_ready():
             self._fail(what, f"{self.service_name} is not available")
             return None
-        request = SetParameters.Request(parameters=[parameter.to_parameter_msg()])
-        future = self.client.call_async(request)
-        self._request_id += 1
-        rid = self._request_id
-        self._pending[rid] = (future, time.monotonic(), what)
+        future = self.client.call_async(
+            SetParameters.Request(parameters=[parameter.to_parameter_msg()]))
+        rid = self.requests.add(future, time.monotonic(), what)
         future.add_done_callback(lambda f, rid=rid: self._on_response(rid, f))
         return rid
 
     def _on_response(self, rid: int, future) -> None:
         self._acknowledge(rid)
-        entry = self._pending.pop(rid, None)
-        if entry is None:        # already counted as timed out
-            return
-        what = entry[2]
-        if future.cancelled():
+        what = self.requests.answered(rid)
+        if what is None or future.cancelled():       # None: already counted as timed out
             return
         exc = future.exception()
         if exc is not None:
@@ -257,53 +214,30 @@ class ReferenceNode(Node):
             self._fail(what, "; ".join(reasons))
 
     def _acknowledge(self, rid: int) -> None:
-        stamp = self._ack_waiting.pop(rid, None)
+        stamp = self.requests.pop_ack(rid)
         if stamp is not None:
             self.ack_pub.publish(Header(stamp=stamp))
 
     def _fail(self, what: str, reason: str) -> None:
-        self.failures += 1
-        self.last_failure = f"{what}: {reason}"
+        self.requests.fail(what, reason)
         self.get_logger().error(f"{self.service_name} refused {what}: {reason} "
                                 f"({self.failures} failures so far)")
 
     # ------------------------------------------------------------ health
     def _housekeeping(self) -> None:
-        now = time.monotonic()
-        for rid, (future, sent, what) in list(self._pending.items()):
-            if now - sent > self.response_timeout_s:
-                del self._pending[rid]
-                self._acknowledge(rid)       # a lost answer must not stall the plant
-                self.client.remove_pending_request(future)
-                future.cancel()
-                self._fail(what, f"no answer within {self.response_timeout_s:g} s")
+        for rid, future, what in self.requests.expired(time.monotonic(),
+                                                       self.response_timeout_s):
+            self._acknowledge(rid)       # a lost answer must not stall the plant
+            self.client.remove_pending_request(future)
+            future.cancel()
+            self._fail(what, f"no answer within {self.response_timeout_s:g} s")
         self.diagnostics.update()
 
     def _diagnostic_status(self):
-        if self.failures:
-            level, message = rc.ERROR, f"{self.failures} requests failed; last: {self.last_failure}"
-        elif self.state == "waiting":
-            level, message = rc.WARN, f"waiting for {self.service_name}"
-        else:
-            level, message = rc.OK, self.state
-        t = self.profile_time_s
-        return level, message, {
-            "state": self.state,
-            "profile": self.profile_name,
-            "kind": self.profile.kind,
-            "controller_service": self.service_name,
-            "profile_time_s": "" if t is None else float(t),
-            "duration_s": float(self.profile.duration_s),
-            "requests_sent": self.requests_sent,
-            "requests_pending": len(self._pending),
-            "failures": self.failures,
-            "last_failure": self.last_failure,
-            "last_setpoints_ul_s": self.last_setpoints_ul_s,
-        }
-
-    @property
-    def pending(self) -> int:
-        return len(self._pending)
+        level, message, values = reference_status(
+            self.player, self.requests, profile_name=self.profile_name,
+            service_name=self.service_name, now_s=self._now_s())
+        return bytes([level]), message, values
 
 
 def main(args=None):
