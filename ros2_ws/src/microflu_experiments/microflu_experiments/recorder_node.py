@@ -6,14 +6,13 @@ The logic lives in rclpy-free cores: the parameters in
 :mod:`.recorder_params`; which topics are subscribed, with which QoS, in
 :mod:`.discovery`; batches, log times, holding before the first ``/clock``,
 drops, errors, the schedule and the diagnostics in :mod:`.recording`.  This
-node takes the serialized messages (the CDR bytes on the wire) out of its
+node takes the serialized messages (CDR bytes as received) out of its
 subscriptions and hands them over.  A message does not wake the recorder:
-the recording subscriptions live on a helper node that no executor spins
-(:func:`.discovery.taps_node_name`), without QoS-event handlers, and their
-queues (``qos_depth``) are emptied in one batch when a ``wake_topics``
-message arrives (the end of a control step) or every
-``idle_drain_period_s``.  ``scripts/bench_recorder.py`` measures the effect
-on the loop.  SIGINT / SIGTERM finish the bag; after ``kill -9`` it is
+the recording subscriptions live on a helper node that no executor spins,
+and their queues (``qos_depth``) are emptied in one batch when a
+``wake_topics`` message arrives (the end of a control step) or every
+``idle_drain_period_s`` (``scripts/bench_recorder.py`` measures the effect
+on the loop).  SIGINT / SIGTERM finish the bag; after ``kill -9`` it is
 readable up to the last chunk flushed (every ``flush_period_s``).
 """
 
@@ -22,6 +21,7 @@ from __future__ import annotations
 from functools import partial
 
 import rclpy
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidHandle
@@ -32,7 +32,6 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from microflu_common import ros_edge as rc
 
 from .discovery import Discovery, Resubscribe, Unrecordable, offer, taps_node_name
-from .params_node import declare_params, refuse_invalid
 from .recorder_params import TABLE
 from .recording import RecorderConfig, Recording, Schedule, recorder_status
 
@@ -51,16 +50,15 @@ def qos_for(request, depth: int) -> QoSProfile:
 def _take_all(sub, raw: bool) -> list:
     """Every message queued on ``sub``, as (message, info) pairs."""
     out = []
-    while True:
-        try:
+    try:
+        while True:
             with sub.handle:
                 taken = sub.handle.take_message(sub.msg_type, raw)
-        except InvalidHandle:          # destroyed meanwhile (shutdown)
-            break
-        if taken is None:
-            break
-        out.append(taken)
-    return out
+            if taken is None:
+                return out
+            out.append(taken)
+    except InvalidHandle:          # destroyed meanwhile (shutdown)
+        return out
 
 
 def _events() -> SubscriptionEventCallbacks:
@@ -71,9 +69,9 @@ def _events() -> SubscriptionEventCallbacks:
 class RecorderNode(Node):
     def __init__(self, **kwargs):
         super().__init__("recorder", **kwargs)
-        self.config = cfg = RecorderConfig.from_values(declare_params(self, TABLE),
+        self.config = cfg = RecorderConfig.from_values(rc.declare_table(self, TABLE),
                                                        self.resolve_topic_name)
-        self.add_on_set_parameters_callback(partial(refuse_invalid, self, TABLE))
+        self.add_on_set_parameters_callback(self._validate_parameters)
         self.bag_path = cfg.bag_path
         self.discovery = Discovery(cfg.topics, cfg.wake_topics)
         self.subs: dict = {}                   # topic -> subscription, in take order
@@ -102,6 +100,13 @@ class RecorderNode(Node):
                 f"{cfg.idle_drain_period_s:g} s)")
         self.discover()
 
+    def _validate_parameters(self, params) -> SetParametersResult:
+        try:
+            rc.table_values(self, TABLE, params)
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
     def _on_fail(self, reason: str) -> None:
         self.get_logger().error(f"recording stopped: {reason}")
         if hasattr(self, "diagnostics"):
@@ -115,7 +120,7 @@ class RecorderNode(Node):
     def _set_sim_time(self, on: bool) -> None:
         if on and self._clock_sub is None:
             self._clock_sub = self._taps.create_subscription(
-                ClockMsg, "/clock", lambda msg: None,
+                ClockMsg, rc.CLOCK, lambda msg: None,
                 QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT),
                 event_callbacks=_events())
         elif not on and self._clock_sub is not None:
