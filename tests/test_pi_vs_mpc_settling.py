@@ -34,16 +34,20 @@ from microflu_plant.simulator import SimulatedBench
 from ros_harness import CONFIG, RosHarness
 from sensor_msgs.msg import JointState
 
+from microflu_mpc import mpc_params
 from microflu_mpc.mpc import MPCController, MPCSettings
 from microflu_mpc.pi import PIController
 from microflu_mpc.pi_node import PINode
+from microflu_mpc.pi_params import PAPER_GAINS
 from microflu_mpc.profiles import load_profile
 from microflu_mpc.reference_node import ReferenceNode
 
 BENCH_FILE = CONFIG / "bench.yaml"
 PROFILE_FILE = CONFIG / "profiles.yaml"
 BENCH = load_bench(BENCH_FILE)
-T = BENCH.controller.sample_time_s
+#: the paper's MPC tuning: mpc_node's defaults
+MPC_TUNING = mpc_params.TABLE.defaults(BENCH)
+T = MPC_TUNING["sample_time_s"]
 BAND = 0.02
 MIN_RATIO = 3.0
 #: per line, every change (see the module doc for the lines that are below 3)
@@ -94,11 +98,11 @@ def _mpc_loop(setpoints_ul_s: np.ndarray) -> np.ndarray:
     sim = SimulatedBench(FullModel(BENCH), 0.0)
     model = SimplifiedModel(BENCH)
     discrete = model.discretize(T)
-    kf = KalmanFilter(discrete, paper_process_noise(model, BENCH.controller.kalman_beta),
-                      paper_measurement_noise(model, BENCH.controller.kalman_r))
+    # the paper's filter tuning (beta 1e-4, R 1e-20 (m^3/s)^2): the functions' defaults
+    kf = KalmanFilter(discrete, paper_process_noise(model), paper_measurement_noise(model))
     lim = BENCH.limits
     mpc = MPCController(discrete, MPCSettings(
-        horizon=BENCH.controller.horizon, alpha=BENCH.controller.alpha,
+        horizon=MPC_TUNING["horizon"], alpha=MPC_TUNING["alpha"],
         u_min=lim.pressure_min_pa, u_max=lim.pressure_max_pa,
         du_max=lim.pressure_rate_max_pa_s * T))
     u = np.full(BENCH.n_lines, lim.pressure_min_pa)
@@ -113,7 +117,7 @@ def _mpc_loop(setpoints_ul_s: np.ndarray) -> np.ndarray:
 
 def _pi_loop(setpoints_ul_s: np.ndarray) -> np.ndarray:
     sim = SimulatedBench(FullModel(BENCH), 0.0)
-    pi = PIController.from_bench(BENCH)
+    pi = PIController.from_bench(BENCH, **PAPER_GAINS)
     flows = []
     for r in setpoints_ul_s * rc.M3_S_PER_UL_S:
         y, _ = sim.measure()
@@ -207,7 +211,8 @@ def test_pi_through_the_graph_is_at_least_3x_slower_than_mpc():
         plant = h.add(PlantNode, parameters={
             "bench_file": str(BENCH_FILE), "clock_mode": "sim", "noise_std_m3_s": 0.0,
             "sim_duration_s": profile.duration_s, "start_wait_s": 0.3})
-        h.add(PINode, parameters={"bench_file": str(BENCH_FILE), "use_sim_time": True})
+        h.add(PINode, parameters={"bench_file": str(BENCH_FILE), "use_sim_time": True,
+                                  **PAPER_GAINS})
         reference = h.add(ReferenceNode, parameters={
             "bench_file": str(BENCH_FILE), "use_sim_time": True,
             "profile_file": str(PROFILE_FILE), "profile_name": "different_steps",
