@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# The hardware graph, started node by node as on the lab bench:
+# The hardware graph, started node by node as on the lab bench, in the order of the graph
+# description (python -m microflu_common.graph start hardware); with the MPC:
 #   1. fluigent  (scripts/fluigent.sh: owns the Fluigent SDK session; holds the safe
 #                 pressure until the first command; must come up before anything else)
 #   2. kalman    (scripts/kalman.sh: state estimate from flow_rates + pressure_commands)
@@ -7,9 +8,10 @@
 #   4. recorder  (scripts/recorder.sh: MCAP bag of every topic, in the run folder)
 # Wall clock throughout (no use_sim_time): this is the real bench.
 #
-# Usage: scripts/hardware_graph.sh [--no-recorder] [--run-dir DIR]
-#   Extra --ros-args per node (whitespace-separated words) in FLUIGENT_ARGS, KALMAN_ARGS,
-#   MPC_ARGS, RECORDER_ARGS, e.g.
+# Usage: scripts/hardware_graph.sh [--controller mpc|pi] [--no-recorder] [--run-dir DIR]
+#   --controller picks the controller of the graph (default mpc; pi runs without the filter).
+#   Extra --ros-args per node (whitespace-separated words) in <NODE>_ARGS: FLUIGENT_ARGS,
+#   KALMAN_ARGS, MPC_ARGS, PI_ARGS, RECORDER_ARGS, e.g.
 #     MPC_ARGS='-p flow_setpoints_ul_s:=[1.0,2.0,3.0]' scripts/hardware_graph.sh
 #   Logs go to DIR/<node>.log and to the console with a [node] prefix; DIR defaults to
 #   results/hardware/<date-time>, and the recorder writes its bag there too.
@@ -23,19 +25,32 @@ DIR="$(cd "$(dirname "$0")" && pwd)"
 ROOT="$(cd "$DIR/.." && pwd)"
 with_recorder=1
 run_dir=""
+controller=mpc
 while [ $# -gt 0 ]; do
   case "$1" in
     --no-recorder) with_recorder=0 ;;
     --run-dir) run_dir="${2:?--run-dir needs a folder}"; shift ;;
+    --controller) controller="${2:?--controller needs a name}"; shift ;;
     -h|--help) sed -n '2,22p' "$0"; exit 0 ;;
     *) echo "hardware_graph: unknown argument '$1' (see --help)" >&2; exit 2 ;;
   esac
   shift
 done
+# shellcheck disable=SC1091
+. "$DIR/env.sh"
+
+# the graph description: start order (name, role, ready line) and stop order
+graph_args=(hardware --controller "$controller")
+[ "$with_recorder" = 0 ] && graph_args+=(--no-recorder)
+starts="$(python -m microflu_common.graph start "${graph_args[@]}")" || exit 2
+stops="$(python -m microflu_common.graph stop "${graph_args[@]}")" || exit 2
+names=(); roles=(); ready=()
+while IFS=$'\t' read -r n r l; do names+=("$n"); roles+=("$r"); ready+=("$l"); done <<< "$starts"
+mapfile -t stop_order <<< "$stops"
+
 run_dir="${run_dir:-$ROOT/results/hardware/$(date +%Y%m%d-%H%M%S)}"
 mkdir -p "$run_dir" || exit 2
-for s in fluigent kalman mpc recorder; do
-  [ "$s" = recorder ] && [ "$with_recorder" = 0 ] && continue
+for s in "${names[@]}"; do
   if [ ! -x "$DIR/$s.sh" ]; then
     echo "hardware_graph: $DIR/$s.sh is missing" >&2
     exit 2
@@ -66,7 +81,7 @@ alive() { kill -0 "${pid[$1]}" 2>/dev/null; }
 stop_all() {
   stopping=1
   local name
-  for name in fluigent mpc kalman recorder; do
+  for name in "${stop_order[@]}"; do
     [ -n "${pid[$name]:-}" ] || continue
     alive "$name" || continue
     echo "[hardware_graph] stopping $name"
@@ -93,19 +108,21 @@ wait_for_line() {  # wait_for_line <name> <pattern> <seconds>
   return 1
 }
 
-start fluigent FLUIGENT_ARGS
-if ! wait_for_line fluigent "Fluigent bench:" 60; then
-  echo "[hardware_graph] fluigent did not come up (see $run_dir/fluigent.log); stopping" >&2
-  stop_all
-  exit 1
-fi
-start kalman KALMAN_ARGS
-sleep 1
-start mpc MPC_ARGS
-if [ "$with_recorder" = 1 ]; then
-  RECORDER_ARGS="-p bag_root:=$run_dir ${RECORDER_ARGS:-}"
-  start recorder RECORDER_ARGS
-fi
+for k in "${!names[@]}"; do
+  name="${names[$k]}"
+  var="${name^^}_ARGS"
+  if [ "${roles[$k]}" = recorder ]; then
+    printf -v "$var" '%s' "-p bag_root:=$run_dir ${!var:-}"
+  fi
+  start "$name" "$var"
+  if [ -n "${ready[$k]}" ] && ! wait_for_line "$name" "${ready[$k]}" 60; then
+    echo "[hardware_graph] $name did not come up (see $run_dir/$name.log); stopping" >&2
+    stop_all
+    exit 1
+  fi
+  # the controller starts once the estimate flows
+  [ "${roles[$k]}" = estimator ] && sleep 1
+done
 echo "[hardware_graph] running: ${order[*]} (Ctrl-C stops)"
 
 # until a node exits by itself (or a signal arrives: on_signal exits)
