@@ -140,7 +140,8 @@ def test_usb_loss_holds_safe_then_reconnects_with_backoff(harness):
     assert level == 2
     assert np.all(node.driver.envelope.output == 0.0)
     n_flows = len(probe.flows)
-    harness.spin_until(lambda: node.driver.link.reconnect_attempts >= 4, what="four reconnect attempts")
+    harness.spin_until(lambda: node.driver.link.reconnect_attempts >= 4,
+                       what="four reconnect attempts")
     assert len(probe.flows) <= n_flows + 1  # nothing published while disconnected
     rig.plug()
     harness.spin_until(lambda: node.driver.link.connected, what="reconnected")
@@ -165,7 +166,8 @@ def test_nan_readings_are_skipped_and_counted(harness):
     probe = Probe(harness, LINES)
     harness.spin_until(lambda: len(probe.flows) >= 2, what="first flows")
     rig.inject_nan("fgt_get_sensorValue", channel=1, count=3)
-    harness.spin_until(lambda: node.driver.readback.nan_flow[1] == 3, what="three NaN flow readings")
+    harness.spin_until(lambda: node.driver.readback.nan_flow[1] == 3,
+                       what="three NaN flow readings")
     n = len(probe.flows)
     harness.spin_until(lambda: len(probe.flows) >= n + 3, what="flows again")
     assert node.driver.readback.skipped == 3
