@@ -112,3 +112,12 @@ def test_run_node_resolves_a_node_or_a_package_executable(capsys):
     assert out[0] == "1" and out[-1].endswith("mpc_node")
     assert main(["command", "--", "lqr"]) == 2
     assert "run_node: expected a node" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", GRAPH.names)
+def test_every_graph_node_is_installed_and_has_its_table(name):
+    from microflu_common.params import ParamTable
+    entry = GRAPH.node(name)
+    assert resolve_command([name])[1]                   # installed (RuntimeError if not)
+    table = entry.load_table()
+    assert isinstance(table, ParamTable) and table.node == name
