@@ -102,8 +102,9 @@ def test_plant_bench_with_other_line_count_is_refused(tmp_path):
     text = (CONFIG / "bench.yaml").read_text()
     import yaml
     data = yaml.safe_load(text)
-    for key in ("lines", "regulators", "pi_baseline"):
-        data[key] = data[key][:2]
+    for key in ("lines", "regulators", "pi_baseline"):    # pi_baseline: older bench files
+        if key in data:
+            data[key] = data[key][:2]
     data["chip"]["inlets"] = data["chip"]["inlets"][:2]
     two.write_text(yaml.safe_dump(data))
     proc, _ = _run(tmp_path, "--plant-bench", str(two), timeout=60)
