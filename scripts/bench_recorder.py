@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 from microflu_common.graph import GRAPH
 from microflu_common.topics import FLOW_RATES
+from microflu_common.units import ns_to_s
 from microflu_experiments.process_graph import NodeSpec, ProcessGraph, parse_override
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -90,7 +91,7 @@ class Probe:
                                            f"/{LOOP.controller}/set_parameters")
 
     def _note(self, into: dict, msg, info) -> None:
-        into.setdefault(self.rc.stamp_to_ns(msg.header.stamp), info["source_timestamp"] * 1e-9)
+        into.setdefault(self.rc.stamp_to_ns(msg.header.stamp), ns_to_s(info["source_timestamp"]))
 
     def set_setpoints(self, values) -> None:
         p = self.Parameter("flow_setpoints_ul_s", value=[float(v) for v in values])
