@@ -1,7 +1,8 @@
-"""fluigent_node in-process against the fake SDK: channel mapping and units on
-the topics, clamp and rate limit through ROS, the watchdog, USB loss and
-reconnect, NaN and error codes, the counter wrap, start-up refusals, runtime
-parameters."""
+"""fluigent_node in-process against the fake SDK, through ROS: channel mapping
+and units on the topics, clamp and rate limit on the wall clock, the watchdog,
+USB loss and reconnect, NaN and error codes on /diagnostics, start-up refusals,
+runtime parameters, malformed messages, shutdown.  The same logic without DDS,
+case by case and with exact timing: the package's test_driver.py."""
 
 import math
 
@@ -183,12 +184,9 @@ def test_nan_readings_are_skipped_and_counted(harness):
     assert level == 1 and values["nan_flow_readings"] == "[0, 3, 0]"
 
 
-@pytest.mark.parametrize("function, code, name", [
-    ("fgt_set_pressure", 9, "Overpressure"),
-    ("fgt_get_sensorValue", 14, "Calibrating"),
-    ("fgt_get_pressure", 10, "Underpressure"),
-])
-def test_sdk_error_codes_become_named_diagnostics(harness, function, code, name):
+def test_sdk_error_codes_become_named_diagnostics(harness):
+    # one code through ROS; every call and code: test_driver.py
+    function, code, name = "fgt_set_pressure", 9, "Overpressure"
     _lineup()
     node = _node(harness)
     probe = Probe(harness, LINES)
@@ -200,21 +198,6 @@ def test_sdk_error_codes_become_named_diagnostics(harness, function, code, name)
     harness.spin_until(lambda: node.driver.errors.counts[name] == 5, what="five errors counted")
     assert node.driver.link.connected  # only USB_error means a lost link
     _wait_diag(harness, probe, lambda lv, m, v: f"{name}: 5" in v["sdk_errors"], "counts")
-
-
-def test_16_bit_hardware_counter_wrap_is_unwrapped(harness):
-    _lineup()
-    rig.counter_start_ms = 65536 - 400  # wraps 0.4 s after the fake powers up
-    rig.epoch = __import__("time").monotonic()
-    node = _node(harness)
-    probe = Probe(harness, LINES)
-    harness.spin_until(lambda: node.driver.readback.clocks[0].wraps == 1 and len(probe.flows) > 10,
-                       what="a counter wrap")
-    t_hw = [c.value for c in node.driver.readback.clocks]
-    assert all(v > 65536 for v in t_hw)  # grew through the wrap, did not restart
-    level, message, values = _wait_diag(harness, probe, lambda lv, m, v: True, "diagnostics")
-    assert "not refreshing" not in message
-    assert values["hardware_counter_wraps"] == "[1, 1, 1]"
 
 
 def test_no_instrument_refuses_to_start_and_closes_the_session(harness):
@@ -249,10 +232,10 @@ def test_bad_configuration_refuses_to_start_with_the_reason(harness, params, mat
 def test_runtime_parameters_validated_and_applied(harness):
     _lineup()
     node = _node(harness)
-    ok = node.set_parameters([Parameter("pressure_rate_max_pa_s", value=5000.0)])[0]
+    ok = node.set_parameters([Parameter("pressure_rate_max_pa_s", value=5000)])[0]  # an int
     assert ok.successful and node.driver.envelope.limits.rate_max_pa_s == 5000.0
     bad = node.set_parameters([Parameter("watchdog_timeout_s", value=-1.0)])[0]
-    assert not bad.successful
+    assert not bad.successful and "watchdog_timeout_s" in bad.reason, bad.reason
     ro = node.set_parameters([Parameter("pressure_max_pa", value=300000.0)])[0]
     assert not ro.successful and "read-only" in ro.reason
     assert node.driver.envelope.limits.pressure_max_pa.tolist() == [150e3] * 3
