@@ -1,8 +1,6 @@
 """``recorder`` (node name ``recorder``): records the project's topics into a
-rosbag2-layout MCAP bag (:class:`microflu_experiments.bag.BagWriter`), the
-way ``ros2 bag record -s mcap`` does.
-
-The logic lives in rclpy-free cores: the parameters in
+rosbag2-layout MCAP bag (:class:`.bag.BagWriter`), as ``ros2 bag record -s
+mcap`` does.  The logic is in rclpy-free cores: the parameters in
 :mod:`.recorder_params`; which topics are subscribed, with which QoS, in
 :mod:`.discovery`; batches, log times, holding before the first ``/clock``,
 drops, errors, the schedule and the diagnostics in :mod:`.recording`.  This
@@ -47,6 +45,15 @@ def qos_for(request, depth: int) -> QoSProfile:
                                   else DurabilityPolicy.VOLATILE))
 
 
+def validate_parameters(node: Node, table, params) -> SetParametersResult:
+    """On-set callback: refuse a change that ``table`` refuses, with its reason."""
+    try:
+        rc.table_values(node, table, params)
+    except ValueError as exc:
+        return SetParametersResult(successful=False, reason=str(exc))
+    return SetParametersResult(successful=True)
+
+
 def _take_all(sub, raw: bool) -> list:
     """Every message queued on ``sub``, as (message, info) pairs."""
     out = []
@@ -71,7 +78,7 @@ class RecorderNode(Node):
         super().__init__("recorder", **kwargs)
         self.config = cfg = RecorderConfig.from_values(rc.declare_table(self, TABLE),
                                                        self.resolve_topic_name)
-        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_on_set_parameters_callback(partial(validate_parameters, self, TABLE))
         self.bag_path = cfg.bag_path
         self.discovery = Discovery(cfg.topics, cfg.wake_topics)
         self.subs: dict = {}                   # topic -> subscription, in take order
@@ -99,13 +106,6 @@ class RecorderNode(Node):
                 f"{cfg.flush_period_s:g} s; batches on {sorted(cfg.wake_topics)} or every "
                 f"{cfg.idle_drain_period_s:g} s)")
         self.discover()
-
-    def _validate_parameters(self, params) -> SetParametersResult:
-        try:
-            rc.table_values(self, TABLE, params)
-        except ValueError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        return SetParametersResult(successful=True)
 
     def _on_fail(self, reason: str) -> None:
         self.get_logger().error(f"recording stopped: {reason}")

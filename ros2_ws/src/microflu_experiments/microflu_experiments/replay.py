@@ -21,15 +21,15 @@ of a ``use_sim_time`` recording), progress and the end in
 from __future__ import annotations
 
 import threading
+from functools import partial
 
 import rclpy
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from microflu_common import ros_edge as rc
 
-from .recorder_node import qos_for
+from .recorder_node import qos_for, validate_parameters
 from .replay_core import MAX_SLEEP_S, ReplayLoop, open_player, publications, recovery_warning
 from .replay_params import TABLE
 
@@ -38,7 +38,7 @@ class ReplayNode(Node):
     def __init__(self, **kwargs):
         super().__init__("replay", **kwargs)
         v = rc.declare_table(self, TABLE)
-        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_on_set_parameters_callback(partial(validate_parameters, self, TABLE))
         self.player = open_player(v)
         self.reader = self.player.reader
         warning = recovery_warning(self.reader)
@@ -67,13 +67,6 @@ class ReplayNode(Node):
         # is due: exact timing, and no executor time taken from other nodes
         self._thread = threading.Thread(target=self._run, name="replay", daemon=True)
         self._thread.start()
-
-    def _validate_parameters(self, params) -> SetParametersResult:
-        try:
-            rc.table_values(self, TABLE, params)
-        except ValueError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        return SetParametersResult(successful=True)
 
     def _publish_clock(self, ns: int) -> None:
         self.clock_pub.publish(ClockMsg(clock=rc.ns_to_stamp(ns)))
