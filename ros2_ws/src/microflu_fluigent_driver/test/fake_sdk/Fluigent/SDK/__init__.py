@@ -293,34 +293,47 @@ def fgt_set_pressure(pressure_index, pressure):
     return _code("fgt_set_pressure", "pressure channel", pressure_index, code)
 
 
-def fgt_get_pressure(pressure_index, include_timestamp=False, get_error=_get_error):
-    """Measured pressure (channel unit) [, 16-bit ms counter]."""
-    fault = _fault("fgt_get_pressure", pressure_index)
-    ch, code = fake_rig.pressure(pressure_index)
+def _read(function, what, index, channel, reading, include_timestamp, get_error):
+    """A read as the wrapper returns it: ``reading(channel, sample)`` in the
+    channel's unit, NaN on any error, the hardware counter of the sample."""
+    fault = _fault(function, index)
+    ch, code = channel(index)
     value, stamp = _NAN, 0
     if code == _rig.OK:
         s = fake_rig.current_sample()
-        value = _rig._f32(s.pressures_mbar.get(ch.index, _NAN) * _p_per_mbar(ch))
+        value = _rig._f32(reading(ch, s))
         stamp = fake_rig.counter_ms(s.t)
         if fault is not None:
             code = fault.code
             if fault.kind == "nan" or code != _rig.OK:
                 value = _NAN
-    err = _code("fgt_get_pressure", "pressure channel", pressure_index, code)
+    err = _code(function, what, index, code)
     if include_timestamp:
         return (err, value, stamp) if get_error else (value, stamp)
     return (err, value) if get_error else value
 
 
-def fgt_get_pressureRange(pressure_index, get_error=_get_error):
-    ch, code = fake_rig.pressure(pressure_index)
-    lo = hi = _NAN
-    if code == _rig.OK:
-        k = _p_per_mbar(ch)
-        lo, hi = (_rig._f32(ch.instrument.pressure_min_mbar * k),
-                  _rig._f32(ch.instrument.pressure_max_mbar * k))
-    err = _code("fgt_get_pressureRange", "pressure channel", pressure_index, code)
+def fgt_get_pressure(pressure_index, include_timestamp=False, get_error=_get_error):
+    """Measured pressure (channel unit) [, 16-bit ms counter]."""
+    return _read("fgt_get_pressure", "pressure channel", pressure_index, fake_rig.pressure,
+                 lambda ch, s: s.pressures_mbar.get(ch.index, _NAN) * _p_per_mbar(ch),
+                 include_timestamp, get_error)
+
+
+def _range(function, what, index, channel, bounds, get_error):
+    """A channel's range as the wrapper returns it: ``bounds(channel)``, NaN on error."""
+    ch, code = channel(index)
+    lo, hi = bounds(ch) if code == _rig.OK else (_NAN, _NAN)
+    err = _code(function, what, index, code)
     return (err, lo, hi) if get_error else (lo, hi)
+
+
+def fgt_get_pressureRange(pressure_index, get_error=_get_error):
+    return _range("fgt_get_pressureRange", "pressure channel", pressure_index,
+                  fake_rig.pressure,
+                  lambda ch: (_rig._f32(ch.instrument.pressure_min_mbar * _p_per_mbar(ch)),
+                              _rig._f32(ch.instrument.pressure_max_mbar * _p_per_mbar(ch))),
+                  get_error)
 
 
 def fgt_set_pressureLimit(pressure_index, p_lim_min, p_lim_max):
@@ -343,28 +356,12 @@ def fgt_set_pressureLimit(pressure_index, p_lim_min, p_lim_max):
 # ----------------------------------------------------------------- sensors
 def fgt_get_sensorValue(sensor_index, include_timestamp=False, get_error=_get_error):
     """Sensor value (channel unit, default ul/min) [, 16-bit ms counter]."""
-    fault = _fault("fgt_get_sensorValue", sensor_index)
-    ch, code = fake_rig.sensor(sensor_index)
-    value, stamp = _NAN, 0
-    if code == _rig.OK:
-        s = fake_rig.current_sample()
-        value = _rig._f32(s.flows_ul_min.get(ch.index, _NAN) * _q_per_ul_min(ch))
-        stamp = fake_rig.counter_ms(s.t)
-        if fault is not None:
-            code = fault.code
-            if fault.kind == "nan" or code != _rig.OK:
-                value = _NAN
-    err = _code("fgt_get_sensorValue", "sensor channel", sensor_index, code)
-    if include_timestamp:
-        return (err, value, stamp) if get_error else (value, stamp)
-    return (err, value) if get_error else value
+    return _read("fgt_get_sensorValue", "sensor channel", sensor_index, fake_rig.sensor,
+                 lambda ch, s: s.flows_ul_min.get(ch.index, _NAN) * _q_per_ul_min(ch),
+                 include_timestamp, get_error)
 
 
 def fgt_get_sensorRange(sensor_index, get_error=_get_error):
-    ch, code = fake_rig.sensor(sensor_index)
-    lo = hi = _NAN
-    if code == _rig.OK:
-        k = _q_per_ul_min(ch)
-        lo, hi = -1000.0 * k, 1000.0 * k  # a Flow Unit L: +-1 ml/min
-    err = _code("fgt_get_sensorRange", "sensor channel", sensor_index, code)
-    return (err, lo, hi) if get_error else (lo, hi)
+    return _range("fgt_get_sensorRange", "sensor channel", sensor_index, fake_rig.sensor,
+                  lambda ch: (-1000.0 * _q_per_ul_min(ch), 1000.0 * _q_per_ul_min(ch)),
+                  get_error)  # a Flow Unit L: +-1 ml/min

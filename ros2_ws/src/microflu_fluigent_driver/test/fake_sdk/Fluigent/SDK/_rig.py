@@ -313,19 +313,18 @@ class Rig:
             return ch, (OK if ch.instrument.plugged else USB_ERROR)
         return None, NO_MODULE_AT_INDEX
 
-    def pressure(self, index):
+    def _channel(self, channels, index):
         self.ensure_session()
-        ch, code = self._lookup(self.pressure_channels, index)
+        ch, code = self._lookup(channels, index)
         if ch is not None and not ch.instrument.plugged:
             code = USB_ERROR
         return ch, code
 
+    def pressure(self, index):
+        return self._channel(self.pressure_channels, index)
+
     def sensor(self, index):
-        self.ensure_session()
-        ch, code = self._lookup(self.sensor_channels, index)
-        if ch is not None and not ch.instrument.plugged:
-            code = USB_ERROR
-        return ch, code
+        return self._channel(self.sensor_channels, index)
 
     # ------------------------------------------------------------ physics
     def counter_ms(self, t: float) -> int:
