@@ -193,8 +193,9 @@ def test_start_time_delays_profile_time_zero(harness, profile_file):
 
 def _two_line_bench(tmp_path) -> str:
     data = yaml.safe_load((CONFIG / "bench.yaml").read_text())
-    for key in ("lines", "regulators", "pi_baseline"):
-        data[key] = data[key][:2]
+    for key in ("lines", "regulators", "pi_baseline"):   # pi_baseline: while bench files have it
+        if key in data:
+            data[key] = data[key][:2]
     data["chip"]["inlets"] = data["chip"]["inlets"][:2]
     path = tmp_path / "bench2.yaml"
     path.write_text(yaml.safe_dump(data))
