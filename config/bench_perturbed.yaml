@@ -45,13 +45,5 @@ limits:
   pressure_max: 150000.0  # Pa gauge (glass reservoirs)
   pressure_min: 0.0       # Pa gauge
   pressure_rate_max: 100000.0  # Pa/s
-controller:               # paper's tuning
-  sample_time: 0.1        # s
-  horizon: 10
-  alpha: 1.0e-7           # move weight (see units note in the paper)
-  kalman_beta: 1.0e-4
-  kalman_r: 1.0e-20       # (m^3/s)^2
-pi_baseline:              # paper's PI gains (Matlab PID Tuner on the real rig)
-  - {kp: 5.0e+11, ki: 2.5e+12}
-  - {kp: 8.5e+10, ki: 1.5e+12}
-  - {kp: 5.0e+11, ki: 2.5e+12}
+# Tuning (sample time, horizon, alpha, Kalman beta and R, PI gains) is not part of the
+# bench: it lives in the nodes' params files (config/mpc.yaml, kalman.yaml, pi.yaml).

@@ -46,6 +46,7 @@ for pkg in ("microflu_plant", "microflu_estimator"):
 from microflu_estimator.kalman import (KalmanFilter, initial_covariance,  # noqa: E402
                                        is_symmetric_positive_definite,
                                        paper_measurement_noise, paper_process_noise)
+from microflu_estimator.kalman_params import TABLE as KALMAN_TABLE  # noqa: E402
 from microflu_plant.bench import Bench, load_bench  # noqa: E402
 from microflu_plant.full_model import FullModel  # noqa: E402
 from microflu_plant.simplified_model import SimplifiedModel  # noqa: E402
@@ -96,7 +97,7 @@ def run(plant: FullModel, model: SimplifiedModel, dt: float, beta: float,
 
 def study(bench: Bench, betas: list[float], seeds: int) -> bool:
     model = SimplifiedModel(bench)
-    dt = bench.controller.sample_time_s if bench.controller else 0.1
+    dt = KALMAN_TABLE.defaults(bench)["sample_time_s"]
     steps = int(round(DURATION_S / dt))
     u = references(bench.n_lines, steps, dt)
     skip = int(round(1.0 / dt))
@@ -146,7 +147,7 @@ def long_run(bench: Bench, hours: float = 24.0) -> bool:
     model with process and measurement noise, one measurement in 37 missing,
     a retune (beta 1e-4 -> 1e-2 -> 1e-4) every 6 h; P checked every 1000 steps."""
     model = SimplifiedModel(bench)
-    dt = bench.controller.sample_time_s if bench.controller else 0.1
+    dt = KALMAN_TABLE.defaults(bench)["sample_time_s"]
     disc = model.discretize(dt)
     steps = int(round(hours * 3600.0 / dt))
     q = {b: paper_process_noise(model, b) for b in (1e-4, 1e-2)}

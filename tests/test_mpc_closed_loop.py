@@ -31,11 +31,12 @@ from ros_harness import CONFIG, RosHarness
 from sensor_msgs.msg import JointState
 
 from microflu_mpc.mpc_node import MPCNode
+from microflu_mpc.mpc_params import TABLE as MPC_TABLE
 
 BENCH_FILE = str(CONFIG / "bench.yaml")
 BENCH = load_bench(BENCH_FILE)
 FULL = FullModel(BENCH)
-T = BENCH.controller.sample_time_s
+T = MPC_TABLE.defaults(BENCH)["sample_time_s"]   # the paper's 0.1 s
 STEP = np.array([1.0, 2.0, 3.0])          # uL/s, the steps
 
 
@@ -350,8 +351,8 @@ def test_runtime_parameter_changes_take_effect_within_one_cycle(harness):
 
 
 @pytest.mark.parametrize("params, reason", [
-    ({"flow_setpoints_ul_s": [1.0, 2.0]}, "flow_setpoints_ul_s has 2 values, expected 3"),
-    ({"flow_setpoints_ul_s": [1.0, float("nan"), 2.0]}, "flow_setpoints_ul_s must be finite"),
+    ({"flow_setpoints_ul_s": [1.0, 2.0]}, "'flow_setpoints_ul_s' has 2 values, expected 3"),
+    ({"flow_setpoints_ul_s": [1.0, float("nan"), 2.0]}, "'flow_setpoints_ul_s' entry must be a number"),
     ({"pressure_min_pa": 200000.0}, r"pressure_min_pa \(200000\) must be below pressure_max_pa"),
     ({"flow_min_ul_s": [5.0, 0.0, 0.0], "flow_max_ul_s": [4.0, 10.0, 10.0]},
      "flow_min_ul_s .* must be below flow_max_ul_s"),

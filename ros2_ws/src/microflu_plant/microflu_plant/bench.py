@@ -10,12 +10,18 @@ of ``lines`` and every per-line list must have that length.
 ``load_bench`` validates the whole file before returning anything, and every
 error names the offending key (``lines[1].radius``) and says what is expected,
 so a bad file never starts a node half-way.
+
+The bench file holds physics and hard limits only.  Tuning (the controller's
+and the filter's, the PI gains) lives in the nodes' parameter tables and
+params files; an older file's ``controller`` and ``pi_baseline`` sections are
+not read, with a :class:`BenchWarning` that says where they went.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+import warnings
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -88,19 +94,17 @@ class Limits:
     pressure_rate_max_pa_s: float
 
 
-@dataclass(frozen=True)
-class ControllerTuning:
-    sample_time_s: float
-    horizon: int
-    alpha: float
-    kalman_beta: float
-    kalman_r: float
+#: sections an older bench file may carry that are tuning, not physics: they
+#: are not read (one warning each); the parameters that replace them
+TUNING_SECTIONS = {
+    "controller": "the mpc_node / kalman_node parameters sample_time_s, horizon, alpha, "
+                  "beta, r_diag_m6_s2 (config/mpc.yaml, config/kalman.yaml)",
+    "pi_baseline": "the pi_node parameters kp_pa_s_m3 and ki_pa_m3 (config/pi.yaml)",
+}
 
 
-@dataclass(frozen=True)
-class PIGains:
-    kp_pa_s_m3: float
-    ki_pa_m3: float
+class BenchWarning(UserWarning):
+    """A bench file section that is read no more (see ``TUNING_SECTIONS``)."""
 
 
 @dataclass(frozen=True)
@@ -116,9 +120,8 @@ class Bench:
     regulators: tuple[tuple[float, ...], ...]
     flowmeter_noise_std_m3_s: float
     limits: Limits
-    controller: ControllerTuning | None = None
-    pi_baseline: tuple[PIGains, ...] = field(default_factory=tuple)
     source: str = "<dict>"
+    ignored_sections: tuple[str, ...] = ()
 
     @property
     def n_lines(self) -> int:
@@ -275,29 +278,15 @@ def _bench_from_dict(data: Any, source: str) -> Bench:
         raise BenchError(f"'limits.pressure_min' ({limits.pressure_min_pa}) must be below "
                          f"'limits.pressure_max' ({limits.pressure_max_pa})")
 
-    controller = None
-    if "controller" in data:
-        c = _mapping(data, "controller")
-        horizon = c.get("horizon")
-        if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
-            raise BenchError(f"'controller.horizon' must be an integer >= 1, got {horizon!r}")
-        controller = ControllerTuning(
-            _number(c, "sample_time", "controller"), horizon,
-            _number(c, "alpha", "controller"), _number(c, "kalman_beta", "controller"),
-            _number(c, "kalman_r", "controller"))
-
-    pi = ()
-    if "pi_baseline" in data:
-        nodes = _list(data, "pi_baseline")
-        if len(nodes) != n:
-            raise BenchError(f"'pi_baseline' has {len(nodes)} entries but 'lines' has {n}")
-        pi = tuple(PIGains(_number(g, "kp", f"pi_baseline[{i}]", allow_zero=True),
-                           _number(g, "ki", f"pi_baseline[{i}]", allow_zero=True))
-                   for i, g in enumerate(nodes))
-
+    ignored = tuple(k for k in TUNING_SECTIONS if k in data)
+    for key in ignored:
+        warnings.warn(BenchWarning(
+            f"{source}: section '{key}' is tuning and is not read from the bench file "
+            f"(it holds physics and hard limits only): set {TUNING_SECTIONS[key]}"),
+            stacklevel=3)
     return Bench(fluid=fluid, air=air, lines=tuple(lines), inlets=inlets, outlet=outlet,
                  regulators=tuple(regulators), flowmeter_noise_std_m3_s=noise,
-                 limits=limits, controller=controller, pi_baseline=pi, source=source)
+                 limits=limits, source=source, ignored_sections=ignored)
 
 
 def load_bench(path: str | Path) -> Bench:

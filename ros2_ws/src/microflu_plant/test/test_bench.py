@@ -1,11 +1,12 @@
 """Bench file validation: every bad input names its key; nothing is built."""
 
 import copy
+import dataclasses
 from pathlib import Path
 
 import pytest
 import yaml
-from microflu_plant.bench import BenchError, bench_from_dict, load_bench
+from microflu_plant.bench import BenchError, BenchWarning, bench_from_dict, load_bench
 
 BENCH_FILE = Path(__file__).resolve().parents[4] / "config" / "bench.yaml"
 GOOD = yaml.safe_load(BENCH_FILE.read_text())
@@ -22,8 +23,22 @@ def test_reference_bench_loads():
     assert bench.n_lines == 3
     assert bench.line_names == ["line_1", "line_2", "line_3"]
     assert bench.regulator_orders == [3, 2, 3]
-    assert bench.controller.horizon == 10
-    assert bench.pi_baseline[1].kp_pa_s_m3 == 8.5e10
+    assert bench.ignored_sections == ()
+
+
+def test_tuning_sections_of_an_older_bench_file_are_not_read_and_say_where_they_went():
+    def edit(d):
+        d["controller"] = {"sample_time": 0.1, "horizon": 10}
+        d["pi_baseline"] = [{"kp": 1.0, "ki": 2.0}]
+    with pytest.warns(BenchWarning) as caught:
+        bench = bench_from_dict(_with(edit))
+    messages = [str(w.message) for w in caught]
+    assert len(messages) == 2
+    assert "section 'controller' is tuning" in messages[0] and "config/mpc.yaml" in messages[0]
+    assert "section 'pi_baseline'" in messages[1] and "kp_pa_s_m3" in messages[1]
+    assert bench.ignored_sections == ("controller", "pi_baseline")
+    # the physics are those of the same file without the sections
+    assert dataclasses.replace(bench, ignored_sections=()) == bench_from_dict(_with(lambda d: None))
 
 
 @pytest.mark.parametrize("n_lines", [1, 2, 5])
@@ -32,7 +47,6 @@ def test_any_number_of_lines(n_lines):
         d["lines"] = [dict(d["lines"][0]) for _ in range(n_lines)]
         d["chip"]["inlets"] = [dict(d["chip"]["inlets"][0]) for _ in range(n_lines)]
         d["regulators"] = [[0.25, 0.015]] * n_lines
-        d["pi_baseline"] = [d["pi_baseline"][0]] * n_lines
     bench = bench_from_dict(_with(edit))
     assert bench.n_lines == n_lines
     assert bench.regulator_orders == [2] * n_lines
@@ -53,7 +67,6 @@ def test_any_number_of_lines(n_lines):
     (lambda d: d["regulators"][0].__setitem__(0, "fast"), r"'regulators\[0\]\[0\]' must be"),
     (lambda d: d["limits"].update(pressure_min=2.0e5), r"must be below 'limits\.pressure_max'"),
     (lambda d: d.pop("flow_meter"), r"missing section 'flow_meter'"),
-    (lambda d: d["controller"].update(horizon=0), r"'controller\.horizon' must be an integer"),
     (lambda d: d["lines"][0].update(name="line_2"), r"names must be unique"),
 ])
 def test_bad_bench_names_the_key(edit, match):
