@@ -36,6 +36,8 @@ import math
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
+import numpy as np
+
 TYPES = ("float", "int", "bool", "str", "floats", "ints", "strs")
 
 
@@ -274,13 +276,12 @@ def yaml_value(v) -> str:
     if isinstance(v, float):
         if math.isinf(v):
             return ".inf" if v > 0 else "-.inf"
-        text = repr(v)
-        if "e" in text:
-            mant, exp = text.split("e")
-            mant = mant if "." in mant else mant + ".0"
-            sign = "-" if exp.startswith("-") else "+"
-            return f"{mant}e{sign}{exp.lstrip('+-')}"
-        return text
+        if v == 0.0 or 1.0e-3 <= abs(v) < 1.0e6:
+            return repr(v)
+        # shortest digits that read back as the same float, with a dot and a
+        # signed exponent: 5.0e+11, 1.0e-20 (PyYAML takes 5e11 for a string)
+        mant, exp = np.format_float_scientific(v, unique=True, trim="0").split("e")
+        return f"{mant}e{exp[0]}{exp[1:].lstrip('0') or '0'}"
     if isinstance(v, str):
         return repr(v) if v == "" or any(c in v for c in ":#[]{},'\"") else v
     return str(v)
