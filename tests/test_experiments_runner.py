@@ -2,7 +2,6 @@
 simulated time, records, analyses and reports (short profiles here)."""
 
 import json
-import os
 import subprocess
 
 import numpy as np
@@ -10,15 +9,10 @@ import pytest
 from ros_harness import CONFIG, executable
 
 
-#: a domain of its own: another graph on this machine (a parallel test, another
-#: checkout's run) would otherwise answer the runner's nodes
-DOMAIN = str(120 + os.getpid() % 100)
-
-
 def _run(tmp_path, *args, name="results", timeout=300):
     results = tmp_path / name
     cmd = [str(executable("microflu_experiments", "run_experiments")),
-           "--config-dir", str(CONFIG), "--results", str(results), "--domain-id", DOMAIN, *args]
+           "--config-dir", str(CONFIG), "--results", str(results), *args]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
     return proc, results
 

@@ -20,8 +20,6 @@ TESTS = Path(__file__).resolve().parent
 
 def test_toy_controller_runs_through_the_runner(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("PYTHONPATH", f"{TESTS}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
-    # a domain of its own, so that no other graph on the machine answers
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(120 + (os.getpid() + 50) % 100))
     graph = GRAPH.with_nodes(ENTRY)
     results = tmp_path / "results"
     code = run_experiments.main(["--config-dir", str(CONFIG), "--results", str(results),
