@@ -6,7 +6,6 @@ times come from /diagnostics; the ``analyze`` command."""
 import json
 import struct
 import subprocess
-import sys
 from pathlib import Path
 
 import matplotlib.image as mpimg
@@ -18,11 +17,8 @@ from microflu_plant.plant_node import PlantNode
 from microflu_experiments.analysis import analyze_bag, step_response
 from microflu_experiments.figures import DEFAULT_SIZE_PX, plot_analysis
 from microflu_experiments.recorder_node import RecorderNode
+from experiment_loop import StepCommander, capture_plant, run_mpc_loop
 from ros_harness import CONFIG, RosHarness, executable
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "ros2_ws" / "src"
-                       / "microflu_experiments" / "test"))
-from experiment_loop import StepCommander, capture_plant, run_mpc_loop  # noqa: E402
 
 BENCH = str(CONFIG / "bench.yaml")
 PROFILE = [(0.0, [10000.0, 8000.0, 6000.0]), (8.0, [20000.0, 5000.0, 9000.0])]

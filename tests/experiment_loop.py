@@ -1,4 +1,4 @@
-"""Test fixtures shared by the recorder / replay / analysis tests: a
+"""Graph-test fixtures shared by the recorder / replay / analysis tests: a
 deterministic open-loop commander standing in for a controller, and the
 simulated plant configuration they run against.
 
