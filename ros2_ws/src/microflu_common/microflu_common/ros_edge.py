@@ -13,7 +13,7 @@ import math
 import os
 import signal
 from pathlib import Path
-from typing import Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 import rclpy
@@ -21,7 +21,7 @@ import rclpy.exceptions
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType)
+                                SetParametersResult)
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile,
@@ -197,6 +197,26 @@ def table_values(node: Node, table: ParamTable, changes=(), n_lines: int | None 
     values = {p.name: node.get_parameter(p.name).value for p in table}
     values.update({c.name: c.value for c in changes if c.name in table})
     return table.check(values, n_lines)
+
+
+def parameter_validator(node: Node, table: ParamTable, n_lines: int | None = None,
+                        check: Callable[[dict, list], Any] | None = None):
+    """An on-set-parameters callback for ``table``: every proposed value is
+    checked by the table, then ``check(values, changes)`` (the node's
+    cross-parameter rules; raises ValueError) sees the whole proposed set.
+    A refusal carries the reason and nothing changes.  Changes that touch no
+    table entry (``use_sim_time``) are accepted as they are."""
+    def validate(changes) -> SetParametersResult:
+        if not any(c.name in table for c in changes):
+            return SetParametersResult(successful=True)
+        try:
+            values = table_values(node, table, changes, n_lines)
+            if check is not None:
+                check(values, changes)
+        except (ValueError, TypeError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+    return validate
 
 
 def default_config_file(package: str, filename: str) -> str:

@@ -36,7 +36,6 @@ import math
 import time
 
 import numpy as np
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -76,7 +75,8 @@ class KalmanNode(Node):
         self._last_receipt_wall: float | None = None
         self._last_log = 0.0
 
-        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_on_set_parameters_callback(rc.parameter_validator(
+            self, TABLE, self.n_lines, lambda values, changes: tuning(self.model, values)))
         self.add_post_set_parameters_callback(self._apply_parameters)
 
         self.state_pub = self.create_publisher(JointState, rc.STATE_ESTIMATE, rc.COMMAND_QOS)
@@ -105,15 +105,6 @@ class KalmanNode(Node):
         self.p0 = cfg.p0
         self.timeout_warn_s, self.timeout_error_s = cfg.timeout_warn_s, cfg.timeout_error_s
         self.timeline.initial_command = cfg.initial_command    # from the next reset on
-
-    def _validate_parameters(self, params) -> SetParametersResult:
-        if not any(prm.name in TABLE for prm in params):
-            return SetParametersResult(successful=True)
-        try:
-            self._tuning(params)
-        except (ValueError, TypeError) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        return SetParametersResult(successful=True)
 
     def _apply_parameters(self, params) -> None:
         if not any(prm.name in TUNING_PARAMETERS for prm in params):

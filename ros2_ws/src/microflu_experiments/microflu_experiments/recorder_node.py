@@ -19,7 +19,6 @@ from __future__ import annotations
 from functools import partial
 
 import rclpy
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidHandle
@@ -43,15 +42,6 @@ def qos_for(request, depth: int) -> QoSProfile:
                                    else ReliabilityPolicy.BEST_EFFORT),
                       durability=(DurabilityPolicy.TRANSIENT_LOCAL if request.latched
                                   else DurabilityPolicy.VOLATILE))
-
-
-def validate_parameters(node: Node, table, params) -> SetParametersResult:
-    """On-set callback: refuse a change that ``table`` refuses, with its reason."""
-    try:
-        rc.table_values(node, table, params)
-    except ValueError as exc:
-        return SetParametersResult(successful=False, reason=str(exc))
-    return SetParametersResult(successful=True)
 
 
 def _take_all(sub, raw: bool) -> list:
@@ -78,7 +68,7 @@ class RecorderNode(Node):
         super().__init__("recorder", **kwargs)
         self.config = cfg = RecorderConfig.from_values(rc.declare_table(self, TABLE),
                                                        self.resolve_topic_name)
-        self.add_on_set_parameters_callback(partial(validate_parameters, self, TABLE))
+        self.add_on_set_parameters_callback(rc.parameter_validator(self, TABLE))
         self.bag_path = cfg.bag_path
         self.discovery = Discovery(cfg.topics, cfg.wake_topics)
         self.subs: dict = {}                   # topic -> subscription, in take order

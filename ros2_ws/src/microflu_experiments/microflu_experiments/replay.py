@@ -21,7 +21,6 @@ of a ``use_sim_time`` recording), progress and the end in
 from __future__ import annotations
 
 import threading
-from functools import partial
 
 import rclpy
 from rclpy.node import Node
@@ -29,7 +28,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from microflu_common import ros_edge as rc
 
-from .recorder_node import qos_for, validate_parameters
+from .recorder_node import qos_for
 from .replay_core import MAX_SLEEP_S, ReplayLoop, open_player, publications, recovery_warning
 from .replay_params import TABLE
 
@@ -38,7 +37,7 @@ class ReplayNode(Node):
     def __init__(self, **kwargs):
         super().__init__("replay", **kwargs)
         v = rc.declare_table(self, TABLE)
-        self.add_on_set_parameters_callback(partial(validate_parameters, self, TABLE))
+        self.add_on_set_parameters_callback(rc.parameter_validator(self, TABLE))
         self.player = open_player(v)
         self.reader = self.player.reader
         warning = recovery_warning(self.reader)

@@ -34,7 +34,6 @@ import signal
 import weakref
 
 import rclpy
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -79,7 +78,9 @@ class FluigentNode(Node):
             raise
 
     def _start_ros(self) -> None:
-        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_on_set_parameters_callback(rc.parameter_validator(
+            self, TABLE, len(self.line_names),
+            lambda values, changes: self.driver.check_tuning({p.name: p.value for p in changes})))
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.flow_pub = self.create_publisher(JointState, rc.FLOW_RATES, rc.SENSOR_QOS)
         self.create_subscription(JointState, rc.PRESSURE_COMMANDS, self._on_command,
@@ -107,14 +108,6 @@ class FluigentNode(Node):
             self.get_logger().info(text)
 
     # ------------------------------------------------------------ parameters
-    def _validate_parameters(self, params) -> SetParametersResult:
-        try:
-            rc.table_values(self, TABLE, params, len(self.line_names))
-            self.driver.check_tuning({p.name: p.value for p in params})
-        except (ValueError, TypeError) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        return SetParametersResult(successful=True)
-
     def _apply_parameters(self, params) -> None:
         self.driver.apply_tuning({p.name: p.value for p in params})
 

@@ -25,7 +25,6 @@ from __future__ import annotations
 import os
 import time
 
-from rcl_interfaces.msg import SetParametersResult
 from rcl_interfaces.srv import SetParameters
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -68,7 +67,7 @@ class ReferenceNode(Node):
         self.player = ReferencePlayer(self.profile, self.ramp_period_s,
                                       v["start_time_s"], v["sample_time_s"])
         self.requests = RequestBook()
-        self.add_on_set_parameters_callback(self._check_parameters)
+        self.add_on_set_parameters_callback(rc.parameter_validator(self, TABLE))
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.client = self.create_client(SetParameters,
                                          self.controller.rstrip("/") + "/set_parameters")
@@ -100,13 +99,6 @@ class ReferenceNode(Node):
     failures = property(lambda self: self.requests.failures)
     last_failure = property(lambda self: self.requests.last_failure)
     pending = property(lambda self: len(self.requests))
-
-    def _check_parameters(self, params) -> SetParametersResult:
-        try:
-            rc.table_values(self, TABLE, params)
-        except ValueError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        return SetParametersResult(successful=True)
 
     def _apply_parameters(self, params) -> None:
         self.response_timeout_s = float(self.get_parameter("response_timeout_s").value)

@@ -25,7 +25,6 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -61,7 +60,8 @@ class PlantNode(Node):
         self.gate = StartGate(v["min_listeners"], v["min_state_listeners"], v["start_wait_s"])
         self.rejected_commands = 0
         self._last_reject_log = 0.0
-        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_on_set_parameters_callback(
+            rc.parameter_validator(self, TABLE, len(self.line_names)))
         self.add_post_set_parameters_callback(self._apply_parameters)
         self._create_io()
         self.get_logger().info(
@@ -95,13 +95,6 @@ class PlantNode(Node):
     # ------------------------------------------------------------ parameters
     def _declare(self, bench) -> dict:
         return rc.declare_table(self, TABLE, bench=bench)
-
-    def _validate_parameters(self, params) -> SetParametersResult:
-        try:
-            rc.table_values(self, TABLE, params, n_lines=len(self.line_names))
-        except ValueError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        return SetParametersResult(successful=True)
 
     def _apply_parameters(self, params) -> None:
         for param in params:
