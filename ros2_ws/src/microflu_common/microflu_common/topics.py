@@ -24,6 +24,8 @@ REFERENCE_ACK = "reference_ack"
 DIAGNOSTICS = "/diagnostics"
 CLOCK = "/clock"
 PARAMETER_EVENTS = "/parameter_events"
+#: every node's log lines (rcl_interfaces/msg/Log, latched)
+ROSOUT = "/rosout"
 
 
 @dataclass(frozen=True)

@@ -12,13 +12,9 @@ from __future__ import annotations
 from microflu_common.params import Param, ParamTable
 from microflu_common.topics import (DIAGNOSTICS, FLOW_ESTIMATE, FLOW_RATES, FLOW_SETPOINTS,
                                     PARAMETER_EVENTS, PLANT_STATE, PRESSURE_COMMANDS,
-                                    STATE_ESTIMATE)
+                                    ROSOUT, STATE_ESTIMATE)
 
 from .bag import COMPRESSIONS, DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S
-
-#: the ROS log topic (every node's log lines; latched).  Not a topic of the
-#: contract in :mod:`microflu_common.topics`, which has no entry for it yet.
-ROSOUT = "/rosout"
 
 #: the whole contract, in the order the recorder subscribes (and the bag lists) them
 DEFAULT_TOPICS = [FLOW_RATES, PRESSURE_COMMANDS, PLANT_STATE, STATE_ESTIMATE, FLOW_ESTIMATE,
