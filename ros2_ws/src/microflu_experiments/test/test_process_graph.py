@@ -13,15 +13,18 @@ from microflu_experiments.process_graph import (NodeSpec, ProcessGraph, format_p
                                                 main, parse_override, resolve_command,
                                                 spawn, stop_process)
 
-#: a child that exits 0 on SIGINT after printing a line
+#: what the children print once their SIGINT handling is set (computed, so
+#: that the command line at the top of the log does not contain it)
+UP = "up-4"
+#: a child that exits 0 on SIGINT
 POLITE = ("import signal, sys, time\n"
           "signal.signal(signal.SIGINT, lambda *a: sys.exit(0))\n"
-          "print('up', flush=True)\n"
+          "print('up-' + str(2 + 2), flush=True)\n"
           "time.sleep(30)\n")
 #: a child that ignores SIGINT
 STUBBORN = ("import signal, time\n"
             "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
-            "print('up', flush=True)\n"
+            "print('up-' + str(2 + 2), flush=True)\n"
             "time.sleep(30)\n")
 
 
@@ -76,7 +79,7 @@ def test_graph_starts_logs_and_stops_in_the_given_order(tmp_path):
         stopped = NodeSpec(None, None, "c", module="x")
         stopped.base_command = lambda: [sys.executable, "-c", POLITE]
         graph.start(stopped)
-        _wait_for_line(tmp_path / "logs" / "c.log", "up")
+        _wait_for_line(tmp_path / "logs" / "c.log", UP)
         assert (tmp_path / "logs" / "c.log").read_text().startswith(f"$ {sys.executable} -c")
         end = time.monotonic() + 10
         while len(graph.failed()) < 2 and time.monotonic() < end:
@@ -91,7 +94,7 @@ def test_graph_starts_logs_and_stops_in_the_given_order(tmp_path):
 def test_a_process_that_ignores_sigint_is_killed_after_the_timeout(tmp_path):
     log = tmp_path / "stubborn.log"
     proc = spawn([sys.executable, "-c", STUBBORN], log)
-    _wait_for_line(log, "up")
+    _wait_for_line(log, UP)
     t0 = time.monotonic()
     assert stop_process(proc, signal.SIGINT, timeout_s=0.3) == -9
     assert 0.3 <= time.monotonic() - t0 < 5.0
