@@ -1,4 +1,5 @@
 # fluigent_node parameters (scripts/fluigent.sh; ros2 run microflu_fluigent_driver fluigent_node
+# scripts/fluigent.sh, or: ros2 run microflu_fluigent_driver fluigent_node --ros-args --params-file config/fluigent.yaml
 #   --ros-args --params-file config/fluigent.yaml -p bench_file:=config/bench.yaml)
 # Line k of the bench file <-> SDK pressure channel pressure_channels[k] and SDK sensor
 # channel sensor_channels[k] (indices as listed by fgt_get_pressureChannelsInfo /

@@ -6,12 +6,12 @@
 /**:
   ros__parameters:
     sample_time_s: 0.1                   # s, = flow-meter period (plant sensor_rate_hz 10)
-    beta: 0.0001                         # Q_Q = beta*diag(1,..,1,N^2)*1e-18, Q_P = beta*I*1e8
+    beta: 1.0e-4                         # Q_Q = beta*diag(1,..,1,N^2)*1e-18, Q_P = beta*I*1e8
     r_diag_m6_s2: [1.0e-20, 1.0e-20, 1.0e-20] # (m^3/s)^2, R_KF = I*1e-20 (+-0.3 uL/s at 3 sigma)
     # q_flow_diag_m6_s2: []              # (m^3/s)^2, empty = beta form
     # q_pressure_diag: []                # Pa^2, (Pa/s^k)^2, empty = beta form
     initial_flow_variance_m6_s2: 1.0e-18 # (m^3/s)^2, P0 flows ((1 uL/s)^2)
-    initial_pressure_variance: 100000000.0 # Pa^2 / (Pa/s^k)^2, P0 pressures ((10 kPa)^2)
+    initial_pressure_variance: 1.0e+8    # Pa^2 / (Pa/s^k)^2, P0 pressures ((10 kPa)^2)
     measurement_timeout_warn_s: 0.5      # s wall without flow_rates -> WARN
     measurement_timeout_error_s: 2.0     # s wall without flow_rates -> ERROR
     command_wait_s: 0.05                 # s wall; the experiment runner passes 1.0

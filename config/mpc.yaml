@@ -17,6 +17,6 @@
     stale_periods_warn: 3.0              # periods
     stale_periods_error: 10.0            # periods
     horizon: 10                          # steps
-    alpha: 1.0e-07                       # (uL/s)^2/Pa^2
+    alpha: 1.0e-7                        # (uL/s)^2/Pa^2
     flow_bound_penalty: 1000.0           # cost/(uL/s)
     offset_filter_time_s: 1.0            # s

@@ -1,4 +1,5 @@
 # plant_node: the simulated bench (full nonlinear model, noisy flow meters) in place
+# scripts/plant.sh, or: ros2 run microflu_plant plant_node --ros-args --params-file config/plant.yaml
 # of the regulators and flow meters; in sim mode it owns time (/clock) and, in
 # lockstep, steps only when the loop has answered each sample.
 /**:

@@ -1,4 +1,5 @@
 # recorder: records the project's topics into a rosbag2-layout MCAP bag, as
+# scripts/recorder.sh, or: ros2 run microflu_experiments recorder --ros-args --params-file config/recorder.yaml
 # ros2 bag record -s mcap does; start it before the controllers, so that their
 # first parameter declarations (the limits) are in the bag.
 /**:

@@ -1,6 +1,7 @@
 # reference_node parameters: plays a profile of profiles.yaml into a controller
-# scripts/reference.sh, or: ros2 run microflu_mpc reference_node --ros-args --params-file
-#   config/reference.yaml -p profile_file:=config/profiles.yaml
+# scripts/reference.sh, or: ros2 run microflu_mpc reference_node --ros-args --params-file config/reference.yaml
+# profile_file defaults to the installed profiles.yaml (scripts/reference.sh passes
+# config/profiles.yaml).
 # It sets <controller_node>'s flow_setpoints_ul_s (and pressure_max_pa if the profile has
 # pressure_max) through <controller_node>/set_parameters, like `ros2 param set`.
 /**:

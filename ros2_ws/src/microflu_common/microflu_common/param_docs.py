@@ -55,7 +55,9 @@ def load_table(path: str) -> ParamTable:
 
 
 def yaml_header(doc: TableDoc) -> str:
-    return doc.table.doc + (f"\n{doc.usage}" if doc.usage else "")
+    """The table's first doc line, how to start the node, then the rest of the doc."""
+    title, _, rest = doc.table.doc.partition("\n")
+    return "\n".join(t for t in (title, doc.usage, rest) if t)
 
 
 def file_values(text: str, where: str) -> dict:
@@ -142,8 +144,24 @@ def drift(root: Path, docs: dict[str, TableDoc], bench, write: bool = False) -> 
     return out
 
 
+def table_docs(graph=None) -> dict[str, TableDoc]:
+    """A :class:`TableDoc` for every node of the graph description that has a
+    parameter table (the product's :data:`microflu_common.graph.GRAPH`)."""
+    if graph is None:
+        from .graph import GRAPH as graph
+    out = {}
+    for e in graph.entries:
+        if not e.table:
+            continue
+        usage = ""
+        if e.executable and e.params_file:
+            usage = (f"scripts/{e.name}.sh, or: ros2 run {e.package} {e.executable} "
+                     f"--ros-args --params-file config/{e.params_file}")
+        out[e.name] = TableDoc(e.name, load_table(e.table), e.params_file or "", usage)
+    return out
+
+
 def main(argv=None) -> int:
-    from .graph import table_docs   # the graph description lists the tables
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--root", type=Path, default=Path.cwd(),
                     help="repository root (README.md, config/)")

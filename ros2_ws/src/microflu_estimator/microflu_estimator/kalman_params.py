@@ -28,8 +28,6 @@ REAL_RIG_TUNING = (
 
 TABLE = ParamTable("kalman", (
     "kalman_node parameters (the paper's simulation tuning, section \"State observer\")\n"
-    "scripts/kalman.sh, or: ros2 run microflu_estimator kalman_node --ros-args "
-    "--params-file config/kalman.yaml\n"
     "Explicit Q_KF diagonals replace the beta form of their block; the paper's real-rig "
     "tuning:\n" + REAL_RIG_TUNING), [
     Param("sample_time_s", "float", 0.1, "s",

@@ -89,7 +89,7 @@ def test_initial_command_must_match_the_inputs():
     ("r_diag_m6_s2", [1e-20] * (N - 1), rf"'r_diag_m6_s2' has {N - 1} values, expected {N}"),
     ("initial_command_pa", [0.0, float("inf"), 0.0], r"'initial_command_pa' entry must be"),
     ("q_pressure_diag", "paper", r"'q_pressure_diag' must be a list of numbers"),
-    ("sample_time_s", 0.0, r"'sample_time_s' must be a number in s in \[0.0001, 100.0\], got 0.0"),
+    ("sample_time_s", 0.0, r"'sample_time_s' must be a number in s in \[1.0e-4, 100.0\], got 0.0"),
     ("command_wait_s", 11.0, r"'command_wait_s' must be a number in s in \[0.0, 10.0\]"),
     ("betta", 1.0, r"unknown parameter 'betta' for kalman \(did you mean \['beta'\]"),
 ])

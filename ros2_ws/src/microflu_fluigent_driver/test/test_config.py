@@ -49,10 +49,10 @@ def test_table_keeps_every_name_default_range_and_read_only_flag():
         assert (defaults[p.name], p.range, p.read_only) == (default, rng, read_only), p.name
 
 
-def test_params_file_is_what_the_table_writes():
+def test_params_file_holds_the_defaults():
+    # that the file is what the table writes: microflu_experiments/test/test_param_docs.py
     text = (ROOT / "config" / "fluigent.yaml").read_text()
     values = yaml.safe_load(text)["/**"]["ros__parameters"]
-    assert TABLE.yaml(values, bench=BENCH) == text
     assert TABLE.check(values, BENCH.n_lines) == {k: TABLE.defaults(BENCH)[k] for k in values}
 
 

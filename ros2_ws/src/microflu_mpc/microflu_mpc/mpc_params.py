@@ -20,7 +20,6 @@ STRUCTURAL = ("horizon", "alpha", "flow_bound_penalty", "sample_time_s")
 OWN = ParamTable(
     "mpc",
     "mpc_node parameters: the paper's MPC (section \"MPC controller\") and its tuning\n"
-    "scripts/mpc.sh, or: ros2 run microflu_mpc mpc_node --ros-args --params-file config/mpc.yaml\n"
     "Cost scaling: tracking error in uL/s, moves dU in Pa; the paper's alpha = 1e-7 means that.\n"
     "The shared controller parameters have the same names and meaning as in pi.yaml, so an\n"
     "experiment swaps the controllers without other changes.  Per-line defaults follow the\n"

@@ -18,9 +18,8 @@ PAPER_GAINS = {"kp_pa_s_m3": [5.0e11, 8.5e10, 5.0e11],
 
 OWN = ParamTable(
     "pi",
-    "pi_node parameters: the PI baseline (paper, section \"Comparison with a classical\n"
-    "controller\"), one loop per line on the measured flow (flow_rates).\n"
-    "scripts/pi.sh, or: ros2 run microflu_mpc pi_node --ros-args --params-file config/pi.yaml\n"
+    "pi_node parameters: the PI baseline (paper, \"Comparison with a classical controller\")\n"
+    "One loop per line on the measured flow (flow_rates).\n"
     "The shared controller parameters have the same names and meaning as in mpc.yaml, so an\n"
     "experiment swaps the controllers without other changes.  A PI cannot hold a flow bound:\n"
     "it tracks the setpoint clipped to [flow_min_ul_s, flow_max_ul_s].  Gains are the paper's\n"

@@ -12,8 +12,8 @@ from microflu_common.params import Param, ParamTable
 TABLE = ParamTable(
     "reference",
     "reference_node parameters: plays a profile of profiles.yaml into a controller\n"
-    "scripts/reference.sh, or: ros2 run microflu_mpc reference_node --ros-args --params-file\n"
-    "  config/reference.yaml -p profile_file:=config/profiles.yaml\n"
+    "profile_file defaults to the installed profiles.yaml (scripts/reference.sh passes\n"
+    "config/profiles.yaml).\n"
     "It sets <controller_node>'s flow_setpoints_ul_s (and pressure_max_pa if the profile has\n"
     "pressure_max) through <controller_node>/set_parameters, like `ros2 param set`.", [
         Param("profile_file", "str", "", "-",

@@ -8,6 +8,7 @@ import math
 from pathlib import Path
 
 import pytest
+import yaml
 from microflu_plant.bench import load_bench
 
 from microflu_mpc import mpc_params, pi_params, reference_params
@@ -63,9 +64,13 @@ def test_tables_keep_names_defaults_ranges_and_read_only(node):
 
 @pytest.mark.parametrize("node, values", [("mpc", {}), ("pi", pi_params.PAPER_GAINS),
                                           ("reference", {})])
-def test_params_files_are_what_the_tables_write(node, values):
+def test_params_files_hold_the_defaults_or_the_papers_gains(node, values):
+    # that each file is what its table writes: microflu_experiments/test/test_param_docs.py
     table = EXPECTED[node][0]
-    assert (CONFIG / f"{node}.yaml").read_text() == table.yaml(values, bench=BENCH)
+    text = (CONFIG / f"{node}.yaml").read_text()
+    loaded = yaml.safe_load(text)["/**"]["ros__parameters"]
+    want = {**table.defaults(BENCH), **values}
+    assert table.check(loaded, BENCH.n_lines) == {k: want[k] for k in loaded}
 
 
 def test_params_values_are_checked_by_the_table():
