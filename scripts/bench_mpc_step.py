@@ -30,6 +30,42 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _time_horizon(horizon: int, args, bench, model, discrete, setpoints, dt, alpha) -> str:
+    """``args.repeat`` closed-loop runs at one horizon; one table row."""
+    from microflu_estimator.kalman import (KalmanFilter, paper_measurement_noise,
+                                           paper_process_noise)
+    from microflu_mpc.mpc import MPCController, MPCSettings
+    from microflu_plant.full_model import FullModel
+    from microflu_plant.simulator import SimulatedBench
+
+    lim = bench.limits
+    times, iters, fallbacks, setups = [], [], 0, []
+    for rep in range(args.repeat):
+        settings = MPCSettings(horizon=horizon, alpha=alpha, u_min=lim.pressure_min_pa,
+                               u_max=lim.pressure_max_pa,
+                               du_max=lim.pressure_rate_max_pa_s * dt, solver=args.solver)
+        t0 = time.perf_counter()
+        mpc = MPCController(discrete, settings)
+        setups.append(time.perf_counter() - t0)
+        kf = KalmanFilter(discrete, paper_process_noise(model), paper_measurement_noise(model))
+        sim = SimulatedBench(FullModel(bench), bench.flowmeter_noise_std_m3_s, seed=rep)
+        u = np.full(bench.n_lines, lim.pressure_min_pa)
+        for k in range(len(setpoints)):
+            y, _ = sim.measure()
+            x_hat = kf.step(u, y)
+            t0 = time.perf_counter()
+            u = mpc.step(x_hat, setpoints[k], u)
+            times.append(time.perf_counter() - t0)
+            iters.append(mpc.last_status.iterations)
+            sim.advance(u, dt)
+        fallbacks += mpc.last_status.fallbacks
+    ms = np.array(times) * 1e3
+    p50, p99 = np.percentile(ms, [50, 99])
+    return (f"{horizon:>4} {np.median(setups) * 1e3:>9.2f} {p50:>8.3f} {p99:>8.3f} "
+            f"{ms.max():>8.3f} {np.percentile(iters, 50):>9.0f} "
+            f"{np.percentile(iters, 99):>9.0f} {p99 / (dt * 1e3):>7.3f} {fallbacks:>9d}")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=30.0, help="simulated seconds per run")
@@ -38,20 +74,14 @@ def main() -> int:
     ap.add_argument("--solver", default="osqp", help="QP back-end (default osqp)")
     args = ap.parse_args()
 
-    from microflu_estimator.kalman import (KalmanFilter, paper_measurement_noise,
-                                           paper_process_noise)
-    from microflu_plant.bench import load_bench
-    from microflu_plant.full_model import FullModel
-    from microflu_plant.simplified_model import SimplifiedModel
-    from microflu_plant.simulator import SimulatedBench
-
     from microflu_common.units import M3_S_PER_UL_S
-    from microflu_mpc.mpc import MPCController, MPCSettings
     from microflu_mpc.mpc_params import TABLE
     from microflu_mpc.profiles import load_profile
+    from microflu_plant.bench import load_bench
+    from microflu_plant.simplified_model import SimplifiedModel
 
     bench = load_bench(ROOT / "config" / "bench.yaml")
-    tune, lim = TABLE.defaults(bench), bench.limits
+    tune = TABLE.defaults(bench)
     dt, alpha = tune["sample_time_s"], tune["alpha"]
     model = SimplifiedModel(bench)
     discrete = model.discretize(dt)
@@ -66,32 +96,7 @@ def main() -> int:
     print(f"{'N':>4} {'setup ms':>9} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8} "
           f"{'iter p50':>9} {'iter p99':>9} {'p99/T':>7} {'fallbacks':>9}")
     for horizon in args.horizons:
-        times, iters, fallbacks, setups = [], [], 0, []
-        for rep in range(args.repeat):
-            settings = MPCSettings(horizon=horizon, alpha=alpha, u_min=lim.pressure_min_pa,
-                                   u_max=lim.pressure_max_pa,
-                                   du_max=lim.pressure_rate_max_pa_s * dt, solver=args.solver)
-            t0 = time.perf_counter()
-            mpc = MPCController(discrete, settings)
-            setups.append(time.perf_counter() - t0)
-            kf = KalmanFilter(discrete, paper_process_noise(model),
-                              paper_measurement_noise(model))
-            sim = SimulatedBench(FullModel(bench), bench.flowmeter_noise_std_m3_s, seed=rep)
-            u = np.full(bench.n_lines, lim.pressure_min_pa)
-            for k in range(k_total):
-                y, _ = sim.measure()
-                x_hat = kf.step(u, y)
-                t0 = time.perf_counter()
-                u = mpc.step(x_hat, setpoints[k], u)
-                times.append(time.perf_counter() - t0)
-                iters.append(mpc.last_status.iterations)
-                sim.advance(u, dt)
-            fallbacks += mpc.last_status.fallbacks
-        ms = np.array(times) * 1e3
-        p50, p99 = np.percentile(ms, [50, 99])
-        print(f"{horizon:>4} {np.median(setups) * 1e3:>9.2f} {p50:>8.3f} {p99:>8.3f} "
-              f"{ms.max():>8.3f} {np.percentile(iters, 50):>9.0f} "
-              f"{np.percentile(iters, 99):>9.0f} {p99 / (dt * 1e3):>7.3f} {fallbacks:>9d}")
+        print(_time_horizon(horizon, args, bench, model, discrete, setpoints, dt, alpha))
     return 0
 
 

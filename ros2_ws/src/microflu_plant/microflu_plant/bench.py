@@ -210,7 +210,38 @@ def _bench_from_dict(data: Any, source: str) -> Bench:
               _number(a, "duct_area", "air"))
     if air.gamma <= 1.0:
         raise BenchError(f"'air.gamma' must be > 1 (adiabatic index), got {air.gamma}")
+    lines = _lines(data)
+    n = len(lines)
+    chip = _mapping(data, "chip")
+    inlet_nodes = _list(chip, "inlets", "chip")
+    if len(inlet_nodes) != n:
+        raise BenchError(f"'chip.inlets' has {len(inlet_nodes)} entries but 'lines' has "
+                         f"{n}: one chip inlet per line is expected")
+    inlets = tuple(_channel(c, f"chip.inlets[{i}]") for i, c in enumerate(inlet_nodes))
+    if "outlet" not in chip:
+        raise BenchError("missing section 'chip.outlet'")
+    outlet = _channel(chip["outlet"], "chip.outlet")
+    fm = _mapping(data, "flow_meter")
+    noise = _number(fm, "noise_std", "flow_meter", allow_zero=True)
+    lim = _mapping(data, "limits")
+    limits = Limits(_number(lim, "pressure_max", "limits"),
+                    _number(lim, "pressure_min", "limits", allow_zero=True),
+                    _number(lim, "pressure_rate_max", "limits"))
+    if limits.pressure_min_pa >= limits.pressure_max_pa:
+        raise BenchError(f"'limits.pressure_min' ({limits.pressure_min_pa}) must be below "
+                         f"'limits.pressure_max' ({limits.pressure_max_pa})")
+    ignored = tuple(k for k in TUNING_SECTIONS if k in data)
+    for key in ignored:
+        warnings.warn(BenchWarning(
+            f"{source}: section '{key}' is tuning and is not read from the bench file "
+            f"(it holds physics and hard limits only): set {TUNING_SECTIONS[key]}"),
+            stacklevel=3)
+    return Bench(fluid=fluid, air=air, lines=lines, inlets=inlets, outlet=outlet,
+                 regulators=_regulators(data, n), flowmeter_noise_std_m3_s=noise,
+                 limits=limits, source=source, ignored_sections=ignored)
 
+
+def _lines(data: Mapping) -> tuple[Line, ...]:
     lines = []
     for i, node in enumerate(_list(data, "lines")):
         where = f"lines[{i}]"
@@ -233,18 +264,10 @@ def _bench_from_dict(data: Any, source: str) -> Bench:
     names = [ln.name for ln in lines]
     if len(set(names)) != len(names):
         raise BenchError(f"'lines' names must be unique, got {names}")
-    n = len(lines)
+    return tuple(lines)
 
-    chip = _mapping(data, "chip")
-    inlet_nodes = _list(chip, "inlets", "chip")
-    if len(inlet_nodes) != n:
-        raise BenchError(f"'chip.inlets' has {len(inlet_nodes)} entries but 'lines' has "
-                         f"{n}: one chip inlet per line is expected")
-    inlets = tuple(_channel(c, f"chip.inlets[{i}]") for i, c in enumerate(inlet_nodes))
-    if "outlet" not in chip:
-        raise BenchError("missing section 'chip.outlet'")
-    outlet = _channel(chip["outlet"], "chip.outlet")
 
+def _regulators(data: Mapping, n: int) -> tuple[tuple[float, ...], ...]:
     reg_nodes = _list(data, "regulators")
     if len(reg_nodes) != n:
         raise BenchError(f"'regulators' has {len(reg_nodes)} entries but 'lines' has "
@@ -266,27 +289,7 @@ def _bench_from_dict(data: Any, source: str) -> Bench:
             raise BenchError(f"'{where}': the highest-order coefficient must be > 0, "
                              f"got {vals[-1]}")
         regulators.append(tuple(vals))
-
-    fm = _mapping(data, "flow_meter")
-    noise = _number(fm, "noise_std", "flow_meter", allow_zero=True)
-
-    lim = _mapping(data, "limits")
-    limits = Limits(_number(lim, "pressure_max", "limits"),
-                    _number(lim, "pressure_min", "limits", allow_zero=True),
-                    _number(lim, "pressure_rate_max", "limits"))
-    if limits.pressure_min_pa >= limits.pressure_max_pa:
-        raise BenchError(f"'limits.pressure_min' ({limits.pressure_min_pa}) must be below "
-                         f"'limits.pressure_max' ({limits.pressure_max_pa})")
-
-    ignored = tuple(k for k in TUNING_SECTIONS if k in data)
-    for key in ignored:
-        warnings.warn(BenchWarning(
-            f"{source}: section '{key}' is tuning and is not read from the bench file "
-            f"(it holds physics and hard limits only): set {TUNING_SECTIONS[key]}"),
-            stacklevel=3)
-    return Bench(fluid=fluid, air=air, lines=tuple(lines), inlets=inlets, outlet=outlet,
-                 regulators=tuple(regulators), flowmeter_noise_std_m3_s=noise,
-                 limits=limits, source=source, ignored_sections=ignored)
+    return tuple(regulators)
 
 
 def load_bench(path: str | Path) -> Bench:
