@@ -1,5 +1,6 @@
-# replay: republishes a bag on its original topics with its original timing, like
-# ros2 bag play, e.g. to rerun the estimator offline against recorded flows.
+# replay: republishes a bag with its original timing (like ros2 bag play)
+# scripts/replay.sh, or: ros2 run microflu_experiments replay --ros-args --params-file config/replay.yaml
+# E.g. to rerun the estimator offline against recorded flows.
 /**:
   ros__parameters:
     bag_path: ''                         # required: scripts/replay.sh BAG passes it

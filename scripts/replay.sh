@@ -10,4 +10,5 @@ if [ $# -lt 1 ] || [ "${1#-}" != "$1" ]; then
   exit 2
 fi
 bag="$1"; shift
-exec "$DIR/run_node.sh" microflu_experiments replay --ros-args -p bag_path:="$bag" "$@"
+exec "$DIR/run_node.sh" microflu_experiments replay --ros-args \
+  --params-file "$DIR/../config/replay.yaml" -p bag_path:="$bag" "$@"

@@ -14,7 +14,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config",
-         [os.path.join(config_dir, f) for f in ("recorder.yaml",)]),
+         [os.path.join(config_dir, f) for f in ("recorder.yaml", "replay.yaml")]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

@@ -348,7 +348,7 @@ def _entries() -> tuple[NodeEntry, ...]:
                   "recorder.yaml", "microflu_experiments.recorder_params:TABLE",
                   subscribes=JOINT_TOPICS + (DIAGNOSTICS, PARAMETER_EVENTS, CLOCK),
                   publishes=(DIAGNOSTICS,), description="MCAP bag of the contract's topics"),
-        NodeEntry("replay", "replay", "microflu_experiments", "replay", None,
+        NodeEntry("replay", "replay", "microflu_experiments", "replay", "replay.yaml",
                   "microflu_experiments.replay_params:TABLE",
                   publishes=JOINT_TOPICS + (DIAGNOSTICS, CLOCK),
                   description="republishes a bag with its original timing"),

@@ -11,8 +11,8 @@ from __future__ import annotations
 from microflu_common.params import Param, ParamTable
 
 TABLE = ParamTable("replay", (
-    "replay: republishes a bag on its original topics with its original timing, like\n"
-    "ros2 bag play, e.g. to rerun the estimator offline against recorded flows."), [
+    "replay: republishes a bag with its original timing (like ros2 bag play)\n"
+    "E.g. to rerun the estimator offline against recorded flows."), [
     Param("bag_path", "str", "", "-", "Bag directory or .mcap file to play", read_only=True,
           yaml_comment="required: scripts/replay.sh BAG passes it"),
     Param("rate", "float", 1.0, "-", "Playback speed factor (10 = ten times faster)",
