@@ -65,3 +65,25 @@ def per_line_array(value, n: int, name: str, *, unit: str, allow_inf: bool = Fal
     if positive and np.any(arr <= 0):
         raise ValueError(f"{name} must be > 0 ({unit}), got {arr.tolist()}")
     return arr
+
+
+def finite_vector(value, n: int, name: str, what: str) -> np.ndarray:
+    """``value`` as a finite float array of shape ``(n,)``.
+
+    Raises
+    ------
+    ValueError
+        Another shape, or a NaN or infinite entry; the message names ``name``
+        and says what it holds (``what``, with its unit).
+
+    Examples
+    --------
+    >>> finite_vector([1, 2], 2, "u_prev", "last pressure references, Pa").tolist()
+    [1.0, 2.0]
+    """
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},) ({what}), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite ({what}), got {arr.tolist()}")
+    return arr

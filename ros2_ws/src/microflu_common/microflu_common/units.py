@@ -9,6 +9,8 @@ M3_S_PER_UL_S = 1.0e-9
 UL_S_PER_M3_S = 1.0e9
 #: m^3/s in one uL/min
 M3_S_PER_UL_MIN = M3_S_PER_UL_S / 60.0
+#: Pa in one kPa (plots and reports show pressures in kPa)
+PA_PER_KPA = 1.0e3
 #: nanoseconds in one second (ROS stamps, bag log times)
 NS_PER_S = 1_000_000_000
 

@@ -51,6 +51,7 @@ import numpy as np
 from microflu_common.topics import (FLOW_ESTIMATE, FLOW_RATES, FLOW_SETPOINTS, PLANT_STATE,
                                     PRESSURE_COMMANDS)
 from microflu_common.units import M3_S_PER_UL_S as UL  # m^3/s per uL/s
+from microflu_common.units import PA_PER_KPA
 
 from .bag import BagError
 from .bagdata import BagData, load_bag
@@ -203,9 +204,9 @@ class Limits:
             _, v = getattr(self, name)
             vals = sorted(set(float(x) for x in v), key=list(v).index)
             return "/".join(f"{x / scale:g}" for x in vals) + f" {unit}"
-        return (f"p in [{fmt('pressure_min_pa', 1e3, 'kPa')}, "
-                f"{fmt('pressure_max_pa', 1e3, 'kPa')}], rate "
-                f"{fmt('pressure_rate_max_pa_s', 1e3, 'kPa/s')} ({self.source})")
+        return (f"p in [{fmt('pressure_min_pa', PA_PER_KPA, 'kPa')}, "
+                f"{fmt('pressure_max_pa', PA_PER_KPA, 'kPa')}], rate "
+                f"{fmt('pressure_rate_max_pa_s', PA_PER_KPA, 'kPa/s')} ({self.source})")
 
 
 @dataclass

@@ -18,6 +18,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from microflu_common.topics import FLOW_RATES, FLOW_SETPOINTS, PRESSURE_COMMANDS  # noqa: E402
+from microflu_common.units import PA_PER_KPA  # noqa: E402
 
 from .analysis import UL, BagAnalysis  # noqa: E402
 
@@ -50,13 +51,13 @@ def plot_analysis(analysis: BagAnalysis, path, *, size_px: tuple[int, int] = DEF
         c = colors[i % len(colors)]
         if cmd is not None and len(cmd) and name in cmd.names:
             sel = (cmd.t >= t0) & (cmd.t <= t1)
-            ax_p.step(cmd.t[sel] - t0, cmd.columns("effort", [name])[sel, 0] / 1e3,
+            ax_p.step(cmd.t[sel] - t0, cmd.columns("effort", [name])[sel, 0] / PA_PER_KPA,
                       where="post", color=c, lw=1.4, label=f"{name} command")
         if meas is not None and len(meas) and name in meas.names:
             p = meas.columns("effort", [name])[:, 0]
             sel = (meas.t >= t0) & (meas.t <= t1) & np.isfinite(p)
             if sel.any():
-                ax_p.plot(meas.t[sel] - t0, p[sel] / 1e3, ":", color=c, lw=1.0,
+                ax_p.plot(meas.t[sel] - t0, p[sel] / PA_PER_KPA, ":", color=c, lw=1.0,
                           label=f"{name} regulator")
         ax_q.plot(analysis.flow_t - t0, analysis.flows[:, i] / UL, color=c, lw=1.2,
                   label=name)

@@ -37,6 +37,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from microflu_common.checks import finite_vector
 from microflu_common.clamp import clamp_command
 
 
@@ -168,12 +169,7 @@ class SafetyEnvelope:
         ValueError
             Wrong length or a non-finite value; the envelope is unchanged.
         """
-        c = np.asarray(values, dtype=float)
-        if c.shape != (self.n,):
-            raise ValueError(f"command must have {self.n} values (one per channel), got "
-                             f"shape {c.shape}")
-        if not np.all(np.isfinite(c)):
-            raise ValueError(f"command must be finite, got {c.tolist()}")
+        c = finite_vector(values, self.n, "command", "one pressure per channel, Pa gauge")
         lim = self._limits
         clamped = np.clip(c, lim.pressure_min_pa, lim.pressure_max_pa)
         n_out = int(np.count_nonzero(clamped != c))

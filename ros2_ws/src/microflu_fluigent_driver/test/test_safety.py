@@ -46,9 +46,9 @@ def test_per_channel_bounds_from_the_instrument_ranges():
 
 
 @pytest.mark.parametrize("bad, match", [
-    ([1.0, 2.0], r"3 values .*got shape \(2,\)"),
+    ([1.0, 2.0], r"command must have shape \(3,\) .*got \(2,\)"),
     ([1.0, math.nan, 2.0], r"finite"),
-    ([[1.0, 2.0, 3.0]], r"3 values"),
+    ([[1.0, 2.0, 3.0]], r"command must have shape \(3,\)"),
 ])
 def test_malformed_commands_raise_and_change_nothing(bad, match):
     env = SafetyEnvelope(3, LIM, now_s=0.0)

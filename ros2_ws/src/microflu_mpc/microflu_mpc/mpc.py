@@ -40,6 +40,7 @@ import time
 
 import numpy as np
 
+from microflu_common.checks import finite_vector
 from microflu_common.clamp import clamp_command
 from microflu_plant.simplified_model import DiscreteModel
 
@@ -229,22 +230,12 @@ class MPCController:
         return prob
 
     def _check_inputs(self, x_hat, u_prev) -> tuple[np.ndarray, np.ndarray]:
-        x_hat = np.asarray(x_hat, dtype=float)
-        if x_hat.shape != (self._n,):
-            raise ValueError(f"x_hat must have shape ({self._n},) (the simplified-model "
-                             f"state {list(self._model.state_names)}), got {x_hat.shape}")
-        if not np.all(np.isfinite(x_hat)):
-            raise ValueError(f"x_hat must be finite, got {x_hat.tolist()}")
+        x_hat = finite_vector(x_hat, self._n, "x_hat", "the simplified-model state "
+                              f"{list(self._model.state_names)}")
         if u_prev is None:
             u_prev = self._u_last if self._u_last is not None else np.clip(
                 np.zeros(self._m), self._bounds["u_min"], self._bounds["u_max"])
-        u_prev = np.asarray(u_prev, dtype=float)
-        if u_prev.shape != (self._m,):
-            raise ValueError(f"u_prev must have shape ({self._m},) (last pressure "
-                             f"references, Pa), got {u_prev.shape}")
-        if not np.all(np.isfinite(u_prev)):
-            raise ValueError(f"u_prev must be finite (Pa), got {u_prev.tolist()}")
-        return x_hat, u_prev
+        return x_hat, finite_vector(u_prev, self._m, "u_prev", "last pressure references, Pa")
 
     def step(self, x_hat: np.ndarray, y_ref, u_prev: np.ndarray | None = None,
              y_meas: np.ndarray | None = None) -> np.ndarray:

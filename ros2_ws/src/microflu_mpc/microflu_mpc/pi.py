@@ -34,7 +34,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from microflu_common.checks import per_line_array
+from microflu_common.checks import finite_vector, per_line_array
 from microflu_common.clamp import clamp_command
 from microflu_plant.bench import Bench
 
@@ -158,14 +158,9 @@ class PIController:
             limit around the previous command.  ``self.limited`` tells which
             lines were clamped.
         """
-        y = np.asarray(flow_m3_s, dtype=float)
-        r = np.asarray(setpoint_m3_s, dtype=float)
-        for name, arr in (("flow_m3_s", y), ("setpoint_m3_s", r)):
-            if arr.shape != (self.n_lines,):
-                raise ValueError(f"{name} must have shape ({self.n_lines},) (one flow per "
-                                 f"line, m^3/s), got {arr.shape}")
-            if not np.all(np.isfinite(arr)):
-                raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+        y = finite_vector(flow_m3_s, self.n_lines, "flow_m3_s", "one flow per line, m^3/s")
+        r = finite_vector(setpoint_m3_s, self.n_lines, "setpoint_m3_s",
+                          "one flow per line, m^3/s")
         t = self.sample_time_s
         e = r - y
         proportional = self.kp * e
