@@ -21,6 +21,7 @@ def _summary(results):
     return json.loads((results / "results.json").read_text())
 
 
+@pytest.mark.slow
 def test_short_runner_both_controllers_end_to_end(tmp_path):
     # 12 s of 'different_steps' includes the change at t = 10 s
     proc, results = _run(tmp_path, "--profiles", "different_steps", "--duration", "12")
@@ -58,6 +59,7 @@ def _bag_flows(bag_dir):
         str(mcap), topics=["/flow_rates"])])
 
 
+@pytest.mark.slow
 def test_same_seed_gives_the_same_run(tmp_path):
     first, r1 = _run(tmp_path, "--profiles", "equal_steps", "--controllers", "mpc",
                      "--duration", "9", name="a")
@@ -72,6 +74,7 @@ def test_same_seed_gives_the_same_run(tmp_path):
     np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.slow
 def test_perturbed_plant_still_tracks_every_step(tmp_path):
     proc, results = _run(tmp_path, "--profiles", "different_steps", "--controllers", "mpc",
                          "--robustness")

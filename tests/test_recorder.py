@@ -7,7 +7,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -28,9 +27,7 @@ from microflu_experiments.bag import BagReader
 from microflu_experiments.recorder_node import RecorderNode
 from ros_harness import CONFIG, RosHarness, executable, start_node, stop_node
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "ros2_ws" / "src"
-                       / "microflu_experiments" / "test"))
-from experiment_loop import StepCommander, run_mpc_loop  # noqa: E402
+from experiment_loop import StepCommander, run_mpc_loop
 
 BENCH = str(CONFIG / "bench.yaml")
 PROFILE = [(0.0, [10000.0, 8000.0, 6000.0]), (3.0, [20000.0, 5000.0, 9000.0])]

@@ -3,8 +3,6 @@ commands at 10x into a fresh kalman_node, the estimates equal the recorded
 ones) and the replay options (topic filter, start offset, loop, /clock)."""
 
 import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,14 +21,13 @@ from microflu_experiments.recorder_node import RecorderNode
 from microflu_experiments.replay import ReplayNode
 from ros_harness import CONFIG, RosHarness, executable, start_node, stop_node
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "ros2_ws" / "src"
-                       / "microflu_experiments" / "test"))
-from experiment_loop import StepCommander  # noqa: E402
+from experiment_loop import StepCommander
 
 BENCH = str(CONFIG / "bench.yaml")
 JS = "sensor_msgs/msg/JointState"
 
 
+@pytest.mark.slow
 def test_round_trip_through_a_fresh_kalman_node_at_10x(tmp_path):
     bag = tmp_path / "loop60"
     profile = [(0.0, [10000.0, 8000.0, 6000.0]), (20.0, [20000.0, 5000.0, 9000.0]),
