@@ -41,6 +41,7 @@ from typing import Sequence
 
 import numpy as np
 
+from microflu_common.checks import finite_vector
 from microflu_plant.simplified_model import DiscreteModel, SimplifiedModel, check_discrete_model
 
 #: the paper's scales: Q_Q = beta * diag(1, .., 1, N^2) * 1e-18, Q_P = beta * I * 1e8
@@ -313,18 +314,10 @@ class KalmanFilter:
         self.steps = 0
 
     def _check_u(self, u: np.ndarray) -> np.ndarray:
-        u = np.asarray(u, dtype=float)
-        if u.shape != (self.n_inputs,) or not np.all(np.isfinite(u)):
-            raise ValueError(f"u must be {self.n_inputs} finite pressure references (Pa), "
-                             f"got {np.ravel(u).tolist()}")
-        return u
+        return finite_vector(u, self.n_inputs, "u", "pressure references, Pa")
 
     def _check_y(self, y: np.ndarray) -> np.ndarray:
-        y = np.asarray(y, dtype=float)
-        if y.shape != (self.n_outputs,) or not np.all(np.isfinite(y)):
-            raise ValueError(f"y must be {self.n_outputs} finite flows (m^3/s), "
-                             f"got {np.ravel(y).tolist()}")
-        return y
+        return finite_vector(y, self.n_outputs, "y", "measured output, m^3/s")
 
     # ------------------------------------------------------------ the filter
     def predict(self, u_prev: np.ndarray) -> np.ndarray:

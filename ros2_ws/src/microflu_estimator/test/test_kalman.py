@@ -379,11 +379,11 @@ def test_nis_is_the_normalised_innovation():
 
 
 @pytest.mark.parametrize("call, match", [
-    (lambda kf: kf.step(np.zeros(2), np.zeros(3)), r"u must be 3 finite pressure"),
-    (lambda kf: kf.step(np.array([0.0, np.nan, 0.0]), np.zeros(3)), r"u must be 3 finite"),
-    (lambda kf: kf.step(np.zeros(3), np.zeros(4)), r"y must be 3 finite flows"),
-    (lambda kf: kf.step(np.zeros(3), np.array([0.0, np.inf, 0.0])), r"y must be 3 finite"),
-    (lambda kf: kf.update(np.zeros((3, 1))), r"y must be 3 finite"),
+    (lambda kf: kf.step(np.zeros(2), np.zeros(3)), r"u must have shape \(3,\) \(pressure references"),
+    (lambda kf: kf.step(np.array([0.0, np.nan, 0.0]), np.zeros(3)), r"u must be finite"),
+    (lambda kf: kf.step(np.zeros(3), np.zeros(4)), r"y must have shape \(3,\)"),
+    (lambda kf: kf.step(np.zeros(3), np.array([0.0, np.inf, 0.0])), r"y must be finite"),
+    (lambda kf: kf.update(np.zeros((3, 1))), r"y must have shape \(3,\)"),
     (lambda kf: kf.reset(np.zeros(12)), r"x0 must be 13 finite values"),
     (lambda kf: kf.reset(p0=np.ones(13) * -1.0), r"P0 .* must be > 0"),
     (lambda kf: kf.reset(p0=np.ones((13, 13))), r"P0 .* positive definite"),
