@@ -41,6 +41,8 @@ regulators:               # u = P + c1 P' + c2 P'' (+ c3 P''') , coefficients in
   - [0.35, 0.035, 0.001]  # line 3: 3rd order
 flow_meter:
   noise_std: 1.0e-10      # m^3/s (0.1 uL/s; paper: +-0.3 uL/s at 3 sigma)
+pressure_sensor:          # regulator pressure read-back (flow_rates.effort); optional, 0 if absent
+  noise_std: 50.0         # Pa (0.5 mbar; an assumed value of the order of an MFCS read-back's jitter)
 limits:
   pressure_max: 150000.0  # Pa gauge (glass reservoirs)
   pressure_min: 0.0       # Pa gauge

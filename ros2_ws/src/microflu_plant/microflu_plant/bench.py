@@ -122,6 +122,9 @@ class Bench:
     limits: Limits
     source: str = "<dict>"
     ignored_sections: tuple[str, ...] = ()
+    #: std of the regulator pressure read-back (``flow_rates.effort``), Pa;
+    #: optional section ``pressure_sensor: {noise_std: ...}``, 0 when absent
+    pressure_noise_std_pa: float = 0.0
 
     @property
     def n_lines(self) -> int:
@@ -223,6 +226,10 @@ def _bench_from_dict(data: Any, source: str) -> Bench:
     outlet = _channel(chip["outlet"], "chip.outlet")
     fm = _mapping(data, "flow_meter")
     noise = _number(fm, "noise_std", "flow_meter", allow_zero=True)
+    p_noise = 0.0
+    if "pressure_sensor" in data:
+        p_noise = _number(_mapping(data, "pressure_sensor"), "noise_std", "pressure_sensor",
+                          allow_zero=True)
     lim = _mapping(data, "limits")
     limits = Limits(_number(lim, "pressure_max", "limits"),
                     _number(lim, "pressure_min", "limits", allow_zero=True),
@@ -238,7 +245,8 @@ def _bench_from_dict(data: Any, source: str) -> Bench:
             stacklevel=3)
     return Bench(fluid=fluid, air=air, lines=lines, inlets=inlets, outlet=outlet,
                  regulators=_regulators(data, n), flowmeter_noise_std_m3_s=noise,
-                 limits=limits, source=source, ignored_sections=ignored)
+                 limits=limits, source=source, ignored_sections=ignored,
+                 pressure_noise_std_pa=p_noise)
 
 
 def _lines(data: Mapping) -> tuple[Line, ...]:

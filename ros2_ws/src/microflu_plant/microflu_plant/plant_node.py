@@ -53,7 +53,8 @@ class PlantNode(Node):
         self.sensor_rate_hz = v["sensor_rate_hz"]
         self.command = np.asarray(v["initial_command_pa"], dtype=float)
         self.sim = SimulatedBench(FullModel(bench), v["noise_std_m3_s"], v["seed"],
-                                  v["max_substep_s"])
+                                  v["max_substep_s"],
+                                  pressure_noise_std_pa=bench.pressure_noise_std_pa)
         self.schedule = SimSchedule(self.sensor_rate_hz, v["real_time_factor"],
                                     v["sim_duration_s"])
         self.answers = PlantLockstep(v["lockstep_ack_topics"], v["lockstep_timeout_s"])

@@ -165,22 +165,35 @@ class SimulatedBench:
         give the same measurements.
     max_substep_s : float
         See :class:`FullModelIntegrator`.
+    pressure_noise_std_pa : float
+        Standard deviation (Pa) of the additive Gaussian noise on the
+        regulator pressure read-back; drawn from a generator of its own
+        (seeded ``(seed, 1)``), so the flow-noise draws are the same whatever
+        this value, and 0 leaves the pressures exact.
     """
 
     def __init__(self, model: FullModel, noise_std_m3_s: float, seed: int = 0,
-                 max_substep_s: float = DEFAULT_MAX_SUBSTEP_S):
+                 max_substep_s: float = DEFAULT_MAX_SUBSTEP_S, *,
+                 pressure_noise_std_pa: float = 0.0):
         if noise_std_m3_s < 0:
             raise ValueError(f"noise_std_m3_s must be >= 0, got {noise_std_m3_s}")
+        if not pressure_noise_std_pa >= 0:
+            raise ValueError(f"pressure_noise_std_pa must be >= 0, got {pressure_noise_std_pa}")
         self.model = model
         self.integrator = FullModelIntegrator(model, max_substep_s)
         self.noise_std = float(noise_std_m3_s)
+        self.pressure_noise_std = float(pressure_noise_std_pa)
         self.seed = int(seed)
-        self.rng = np.random.default_rng(self.seed)
         self.time_s = 0.0
+        self._seed_generators(self.seed)
+
+    def _seed_generators(self, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+        self.pressure_rng = np.random.default_rng((seed, 1))
 
     def reset(self, seed: int | None = None) -> None:
         self.integrator.reset()
-        self.rng = np.random.default_rng(self.seed if seed is None else seed)
+        self._seed_generators(self.seed if seed is None else seed)
         self.time_s = 0.0
 
     @property
@@ -198,7 +211,10 @@ class SimulatedBench:
         x = self.integrator.x
         q = self.model.measured_flows(x)
         noise = self.rng.normal(0.0, self.noise_std, q.shape) if self.noise_std > 0 else 0.0
-        return q + noise, self.model.regulator_pressures(x).copy()
+        p = self.model.regulator_pressures(x).copy()
+        if self.pressure_noise_std > 0:
+            p += self.pressure_rng.normal(0.0, self.pressure_noise_std, p.shape)
+        return q + noise, p
 
 
 class RealTimePacer:
