@@ -14,10 +14,14 @@ is in rclpy-free modules:
   takes effect on the next control step.  A setpoint outside the flow bounds
   is accepted but reported (log WARN and diagnostics WARN).
 * **timing, staleness, the final safety clamp, counters**:
-  :class:`~microflu_mpc.supervisor.Supervisor`, driven by the node clock (a
-  timer at ``sample_time_s``, so it follows ``/clock`` with ``use_sim_time``)
-  and the inputs on ``input_topic``.  In the plant's lockstep sim mode (see
-  :mod:`microflu_common.lockstep`) a step is due as soon as its input arrives.
+  :class:`~microflu_mpc.supervisor.Supervisor`, driven by the inputs on
+  ``input_topic`` and the node clock.  The control step is event-driven: it
+  runs in the input's callback, as soon as the input arrives (an input sooner
+  than half a period after the last step waits for the next tick).  The timer
+  at ``sample_time_s`` (node clock, so it follows ``/clock`` with
+  ``use_sim_time``) only watches for stale input (hold, ramp down).  In the
+  plant's lockstep sim mode (see :mod:`microflu_common.lockstep`) every input
+  is stepped at once, so the command for ``t`` is stamped ``t``.
 * **publishing** ``pressure_commands`` (JointState ``effort`` = Pa gauge,
   ``name`` = bench lines, stamp = node clock now, COMMAND_QOS) and
   ``flow_setpoints`` (JointState ``velocity`` = m^3/s, same stamp), and

@@ -2,7 +2,7 @@
 
 Subscribes ``state_estimate`` (JointState from ``kalman_node``: ``name`` =
 the simplified model's state names, ``position`` = ``x_hat`` in SI;
-COMMAND_QOS) and, once per ``sample_time_s`` on the node clock, solves the QP
+COMMAND_QOS) and, on each new estimate as soon as it arrives, solves the QP
 of :class:`microflu_mpc.mpc.MPCController` and publishes ``pressure_commands``
 and ``flow_setpoints``.  Timing, staleness, the shared parameters and the
 final safety clamp are those of :mod:`microflu_mpc.controller_node`.

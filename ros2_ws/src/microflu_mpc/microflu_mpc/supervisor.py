@@ -6,11 +6,17 @@ A controller node (:mod:`microflu_mpc.controller_node`) feeds a
 rejected, the control timer ticked -- with the node-clock time in integer
 nanoseconds, and publishes what it is told to:
 
-* **fresh input / waiting**: each control step consumes a *new* input.  A
-  tick without one waits, and the step is done as soon as the input arrives
-  (:meth:`Supervisor.input_arrived` returns True).  In the plant's lockstep
-  sim mode this makes the loop deterministic.
-* **stale input**: at a tick, an input older than ``stale_periods_warn``
+* **event-driven step**: each valid input is stepped on as soon as it arrives
+  (:meth:`Supervisor.input_arrived` returns True), whatever the phase of the
+  control timer, so a command never waits for a tick.  The one exception
+  keeps the controller at its sample rate: an input that arrives less than
+  half a period (:data:`MIN_STEP_SPACING`) after the last step on the node
+  clock is *early* (counted, ``early_inputs``); it is kept and stepped at the
+  next tick, unless a newer input replaces it first.  In the plant's lockstep
+  sim mode every input is a new sample a period after the last, so the loop
+  stays deterministic.
+* **stale input**: the timer only watches the input's age.  At a tick, an
+  input older than ``stale_periods_warn``
   periods holds and re-publishes the last command (WARN); older than
   ``stale_periods_error`` periods the command ramps down to
   ``pressure_min_pa`` at the rate limit (ERROR).  Ages are compared in integer
@@ -42,8 +48,14 @@ True
 False
 >>> sup.step_done(np.array([5000.0])).tolist()   # rate limit: 1e4 Pa/s x 0.1 s
 [1000.0]
->>> sup.tick(100_000_000).kind        # a tick without a new input waits
-'wait'
+>>> sup.input_arrived(30_000_000)     # 0.3 periods later: early, the tick steps it
+False
+>>> sup.tick(100_000_000).kind
+'step'
+>>> sup.begin_step(), sup.step_done(np.array([5000.0])).tolist()
+(False, [2000.0])
+>>> sup.input_arrived(190_000_000)    # the next input: at once, before the tick at 0.2 s
+True
 """
 
 from __future__ import annotations
@@ -64,6 +76,8 @@ RUNNING, WAITING, HOLDING, RAMPING = "running", "waiting for input", "holding", 
 OK, WARN, ERROR = 0, 1, 2
 #: wall seconds between two log lines about rejected inputs
 REJECT_LOG_PERIOD_S = 1.0
+#: an input sooner than this fraction of a period after the last step is early
+MIN_STEP_SPACING = 0.5
 
 
 @dataclass(frozen=True)
@@ -106,6 +120,9 @@ class Supervisor:
     state : str
         :data:`RUNNING`, :data:`WAITING`, :data:`HOLDING` or :data:`RAMPING`.
     steps, holds, ramps, rejected_inputs, compute_errors, bound_jumps : int
+    early_inputs : int
+        Inputs that came sooner than :data:`MIN_STEP_SPACING` periods after
+        the last step (stepped at the next tick instead of at once).
     last_compute_error : str
     input_time_ns : int or None
         Node-clock time of the last valid input.
@@ -119,20 +136,29 @@ class Supervisor:
         self.state = WAITING
         self.steps = self.holds = self.ramps = 0
         self.rejected_inputs = self.compute_errors = self.bound_jumps = 0
+        self.early_inputs = 0
         self.last_compute_error = ""
         self.input_time_ns: int | None = None
         self._fresh = False
-        self._waiting = True        # the first input is used as soon as it arrives
+        self._last_step_ns: int | None = None    # node-clock time of the last step
         self._stale = False
         self._last_reject_log_s = 0.0
 
     # ------------------------------------------------------------ events
     def input_arrived(self, now_ns: int) -> bool:
-        """A valid input arrived at ``now_ns``; True if the step is due now
-        (the last tick found no new input)."""
+        """A valid input arrived at ``now_ns``; True if the step is due now:
+        always, unless the input is early (sooner than :data:`MIN_STEP_SPACING`
+        periods after the last step; a clock that jumped back is not early),
+        then the next tick steps it."""
         self.input_time_ns = now_ns
         self._fresh = True
-        return self._waiting
+        last = self._last_step_ns
+        spacing_ns = round(MIN_STEP_SPACING * s_to_ns(self.config.sample_time_s))
+        if last is not None and 0 <= now_ns - last < spacing_ns:
+            self.early_inputs += 1
+            return False
+        self._last_step_ns = now_ns
+        return True
 
     def input_rejected(self, wall_s: float) -> bool:
         """Count a rejected input; True if it should be logged (at most once
@@ -144,8 +170,10 @@ class Supervisor:
         return False
 
     def tick(self, now_ns: int) -> Action:
-        """The control timer fired at ``now_ns``: step, hold, ramp or wait."""
+        """The control timer fired at ``now_ns``: step (an early input is
+        waiting), hold, ramp or wait."""
         if self._fresh:
+            self._last_step_ns = now_ns
             return Action("step")
         cfg = self.config
         period_ns = s_to_ns(cfg.sample_time_s)
@@ -161,7 +189,6 @@ class Supervisor:
             log = self._enter_stale(HOLDING, now_ns)
             self.holds += 1
             return Action("hold", self.output(self.last_command), log)
-        self._waiting = True
         if self.state == RUNNING:
             self.state = WAITING
         return Action("wait")
@@ -174,7 +201,6 @@ class Supervisor:
                       f"ramping down to {self.config.pressure_min_pa:g} Pa"))
         self.state = state
         self._stale = True
-        self._waiting = True
         return log
 
     # ------------------------------------------------------------ control step
@@ -182,7 +208,6 @@ class Supervisor:
         """A control step on the fresh input starts; True if it resumes after
         a stale period (the node resets its controller first)."""
         self._fresh = False
-        self._waiting = False
         resumed, self._stale = self._stale, False
         self.state = RUNNING
         return resumed
@@ -247,6 +272,7 @@ class Supervisor:
             "rejected_inputs": self.rejected_inputs,
             "compute_errors": self.compute_errors,
             "bound_jumps": self.bound_jumps,
+            "early_inputs": self.early_inputs,
             "command_pa": self.last_command.tolist(),
             "setpoints_ul_s": (cfg.setpoints_m3_s / M3_S_PER_UL_S).tolist(),
         }

@@ -39,20 +39,54 @@ def step(sup: Supervisor, u) -> np.ndarray:
 
 
 # ----------------------------------------------------------------- when to step
-def test_first_input_steps_at_once_then_each_step_needs_a_new_input():
+def test_every_input_steps_at_once_and_an_early_one_waits_for_the_tick():
     sup = supervisor()
     assert sup.state == WAITING
     assert sup.input_arrived(0) is True               # nothing before: step now
     step(sup, [100.0] * 3)
     assert sup.state == RUNNING
-    assert sup.tick(T_NS).kind == "wait"              # no new input at the tick
+    assert sup.tick(T_NS // 2).kind == "wait"         # no new input at the tick
     assert sup.state == WAITING
-    assert sup.input_arrived(T_NS + 5) is True        # late input: step at once
+    assert sup.input_arrived(T_NS + 5) is True        # the next input: step at once
     step(sup, [200.0] * 3)
-    assert sup.input_arrived(T_NS + 10) is False      # early input: wait for the tick
-    assert sup.tick(2 * T_NS).kind == "step"
+    assert sup.tick(T_NS + 6).kind == "wait"          # a tick right after: nothing to do
+    assert sup.input_arrived(2 * T_NS - 1) is True    # just before the tick: at once too
     step(sup, [300.0] * 3)
-    assert sup.steps == 3 and sup.holds == sup.ramps == 0
+    assert sup.tick(2 * T_NS).kind == "wait"
+    assert sup.input_arrived(2 * T_NS + T_NS // 2 - 2) is False   # < T/2 after: early
+    assert sup.early_inputs == 1
+    assert sup.tick(3 * T_NS).kind == "step"          # ... stepped by the tick
+    step(sup, [400.0] * 3)
+    assert sup.input_arrived(3 * T_NS + T_NS // 2) is True        # T/2 after the tick
+    step(sup, [500.0] * 3)
+    assert sup.input_arrived(0) is True               # the clock jumped back: not early
+    step(sup, [600.0] * 3)
+    assert sup.steps == 6 and sup.holds == sup.ramps == 0
+
+
+@pytest.mark.parametrize("timer_phase", [0.0, 0.001, 0.3, 0.5, 0.7, 0.97, 0.999])
+@pytest.mark.parametrize("input_phase", [0.0, 0.002, 0.4, 0.95, 0.9999])
+def test_no_lock_onto_the_timer_at_any_phase(timer_phase, input_phase):
+    """The bug of issue 14: inputs every period with jitter, ticks at another
+    phase.  Events in time order; an input is answered when it arrives, never
+    at a later tick, whatever the two phases (the old rule locked at the
+    tick, up to a period late, once one input came while not waiting)."""
+    rng = np.random.default_rng(int(1000 * timer_phase + 10 * input_phase))
+    sup = supervisor()
+    inputs = [round((k + input_phase) * T_NS + rng.normal(0, 0.01 * T_NS))
+              for k in range(300)]
+    ticks = [round((k + timer_phase) * T_NS) for k in range(301)]
+    events = sorted([(t, 1, "input") for t in inputs] + [(t, 0, "tick") for t in ticks])
+    late = []
+    for t, _, kind in events:
+        if kind == "input" and sup.input_arrived(t):
+            sup.begin_step()
+            sup.step_done(np.zeros(3))
+            continue
+        if kind == "tick" and sup.tick(t).kind == "step":
+            late.append(t)
+    assert late == [] and sup.early_inputs == 0
+    assert sup.steps == len(inputs) and sup.holds == sup.ramps == 0
 
 
 def _oracle_kind(fresh: bool, input_ns, now_ns: int, warn: float, error: float) -> str:
@@ -72,39 +106,45 @@ def _oracle_kind(fresh: bool, input_ns, now_ns: int, warn: float, error: float) 
 @pytest.mark.parametrize("seed", range(5))
 def test_tick_kinds_commands_and_resets_follow_the_oracle(seed):
     """Random inputs (bursts and gaps) against an oracle written from the
-    rules: a step is due at an input if the last tick did not step; a tick
-    steps on a fresh input, else holds / ramps / waits by the input's age."""
+    rules: an input steps at once unless it comes less than half a period after
+    the last step; a tick steps on such an early input, else holds / ramps /
+    waits by the input's age."""
     rng = np.random.default_rng(seed)
     warn, error = [(3.0, 10.0), (1.0, 2.0), (2.5, 4.0), (1.0, 12.0), (3.0, 3.5)][seed]
     sup = supervisor(stale_periods_warn=warn, stale_periods_error=error)
     du = 500.0                                         # 5000 Pa/s x 0.1 s
-    last, input_ns, fresh, waiting, stale = np.zeros(3), None, False, True, False
-    counts = {"step": 0, "hold": 0, "ramp": 0, "wait": 0, "resets": 0}
+    last, input_ns, fresh, stale, step_ns = np.zeros(3), None, False, False, None
+    counts = {"step": 0, "hold": 0, "ramp": 0, "wait": 0, "resets": 0, "early": 0}
 
     def do_step():
-        nonlocal last, fresh, waiting, stale
+        nonlocal last, fresh, stale
         assert sup.begin_step() is stale
         counts["resets"] += stale
         np.testing.assert_array_equal(sup.step_done(last + 10_000.0),
                                       np.minimum(last + du, 150000.0))
-        last, fresh, waiting, stale = np.minimum(last + du, 150000.0), False, False, False
+        last, fresh, stale = np.minimum(last + du, 150000.0), False, False
         counts["step"] += 1
 
     for k in range(400):
         now = k * T_NS
-        if rng.random() < 0.3 * (1 + math.sin(k / 15.0)):
-            input_ns, fresh = now - int(rng.integers(1, T_NS)), True
-            assert sup.input_arrived(input_ns) is waiting
-            if waiting:
+        for _ in range(int(rng.random() < 0.3 * (1 + math.sin(k / 15.0))) * rng.integers(1, 3)):
+            input_ns = max(input_ns or 0, now - int(rng.integers(1, T_NS)))
+            fresh = True
+            due = step_ns is None or 2 * (input_ns - step_ns) >= T_NS
+            counts["early"] += not due
+            assert sup.input_arrived(input_ns) is due
+            if due:
+                step_ns = input_ns
                 do_step()
         kind = _oracle_kind(fresh, input_ns, now, warn, error)
         action = sup.tick(now)
         assert action.kind == kind, (k, now, input_ns)
         if kind == "step":
+            step_ns = now
             do_step()
             continue
         counts[kind] += 1
-        waiting, stale = True, stale or kind != "wait"
+        stale = stale or kind != "wait"
         if kind == "ramp":
             last = np.maximum(last - du, 0.0)
         if kind in ("hold", "ramp"):
@@ -112,9 +152,10 @@ def test_tick_kinds_commands_and_resets_follow_the_oracle(seed):
         else:
             assert action.command is None
         np.testing.assert_array_equal(sup.last_command, last)
-    assert (sup.steps, sup.holds, sup.ramps) == (counts["step"], counts["hold"],
-                                                 counts["ramp"])
-    assert counts["hold"] and counts["ramp"] and counts["resets"]   # every path was taken
+    assert (sup.steps, sup.holds, sup.ramps, sup.early_inputs) == (
+        counts["step"], counts["hold"], counts["ramp"], counts["early"])
+    # every path was taken
+    assert counts["hold"] and counts["ramp"] and counts["resets"] and counts["early"]
 
 
 def test_exactly_k_periods_old_is_not_older_than_k():
@@ -130,9 +171,7 @@ def test_exactly_k_periods_old_is_not_older_than_k():
 def test_hold_then_ramp_down_then_resume_with_one_reset():
     sup = supervisor()
     for k in range(3):                                 # climb at the rate limit
-        sup.input_arrived(k * T_NS)
-        if k:
-            assert sup.tick(k * T_NS).kind == "step"
+        assert sup.input_arrived(k * T_NS) is True
         step(sup, [5000.0] * 3)
     np.testing.assert_array_equal(sup.last_command, [1500.0] * 3)
     actions = {k: sup.tick(k * T_NS) for k in range(3, 20)}
@@ -149,8 +188,7 @@ def test_hold_then_ramp_down_then_resume_with_one_reset():
     sup.step_done([700.0] * 3)
     np.testing.assert_array_equal(sup.last_command, [500.0] * 3)
     assert sup.state == RUNNING
-    sup.input_arrived(21 * T_NS)
-    assert sup.tick(21 * T_NS).kind == "step" and sup.begin_step() is False
+    assert sup.input_arrived(21 * T_NS) is True and sup.begin_step() is False
 
 
 # ----------------------------------------------------------------- the final clamp
@@ -199,8 +237,8 @@ def test_status_levels_messages_and_values():
     level, message, v = sup.status(T_NS // 2, (WARN, "solver inaccurate", {"iterations": 7}))
     assert (level, message) == (WARN, "running; solver inaccurate")
     assert list(v) == ["state", "input_age_s", "steps", "holds", "ramp_downs",
-                       "rejected_inputs", "compute_errors", "bound_jumps", "command_pa",
-                       "setpoints_ul_s", "iterations"]
+                       "rejected_inputs", "compute_errors", "bound_jumps", "early_inputs",
+                       "command_pa", "setpoints_ul_s", "iterations"]
     assert v["input_age_s"] == 0.05 and v["command_pa"] == [100.0] * 3
     np.testing.assert_allclose(v["setpoints_ul_s"], [1.0, 2.0, 3.0])
     sup.tick(4 * T_NS)
