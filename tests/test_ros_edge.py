@@ -85,3 +85,36 @@ def test_table_values_checks_a_proposed_change(context):
     with pytest.raises(ValueError, match=r"'gain' must be a number in Pa/s"):
         rc.table_values(node, TABLE, [Parameter("gain", value="fast")], n_lines=2)
     node.destroy_node()
+
+
+def test_an_unknown_override_is_refused_naming_the_closest_parameter(context):
+    node = _node(context, gian=3.0)
+    with pytest.raises(ValueError, match=r"/demo has no parameter 'gian' \(did you mean 'gain'\?\)"):
+        rc.declare_table(node, TABLE, n_lines=2)
+    node.destroy_node()
+
+
+def test_ros_own_and_qos_overrides_are_not_unknown(context):
+    node = _node(context, use_sim_time=True, **{"qos_overrides./flow_rates.subscription.depth": 5})
+    assert rc.declare_table(node, TABLE, n_lines=2)["gain"] == 1.0
+    node.destroy_node()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["-p", "presure_max_pa:=1.0"], r"has no parameter 'presure_max_pa' \(did you mean "
+                                    r"'pressure_max_pa'"),
+    (["-p", "alpha:=-1.0"], r"parameter 'alpha'.* out of range"),
+    (["-p", "horizon:=ten"], r"parameter 'horizon'.*expecting type 'INTEGER'"),
+    (["--params-file", "/nonexistent/mpc.yaml"], r"Couldn't parse params file"),
+])
+def test_a_node_with_bad_start_values_exits_2_with_one_line(args, message):
+    import re
+    import subprocess
+    from ros_harness import CONFIG, executable
+    proc = subprocess.run([str(executable("microflu_mpc", "mpc_node")), "--ros-args",
+                           "-p", f"bench_file:={CONFIG / 'bench.yaml'}", *args],
+                          capture_output=True, text=True, timeout=60)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("[microflu] cannot start")]
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert len(lines) == 1 and re.search(message, lines[0]), proc.stdout
+    assert "Traceback" not in proc.stdout + proc.stderr

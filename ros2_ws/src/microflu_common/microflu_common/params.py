@@ -127,7 +127,9 @@ class Param:
         rng = "" if self.range is None else f" in [{_fmt(self.range[0])}, {_fmt(self.range[1])}]"
         if self.choices:
             rng = f" one of {list(self.choices)}"
-        return f"{kind}s{unit}{rng}" if self.is_list and not entry else f"a {kind}{unit}{rng}"
+        if self.is_list and not entry:
+            return f"{kind}s{unit}{rng}"
+        return f"{'an' if kind[0] in 'aeiou' else 'a'} {kind}{unit}{rng}"
 
     def _scalar(self, v, what: str):
         base = self.type.rstrip("s") if self.is_list else self.type

@@ -9,6 +9,7 @@ both are re-exported here so that a node needs one import.
 
 from __future__ import annotations
 
+import difflib
 import math
 import os
 import signal
@@ -169,9 +170,39 @@ def declare_table(node: Node, table: ParamTable, *, bench=None,
             _declare(node, p, defaults[p.name])
         except rclpy.exceptions.ParameterException as exc:
             raise ValueError(f"parameter '{p.name}': {exc}") from None
+    check_overrides(node)
     return table.check({p.name: node.get_parameter(p.name).value for p in table},
                        n_lines if n_lines is not None else
                        (bench.n_lines if bench is not None else None))
+
+
+#: parameters every rclpy node has, or that rclpy reads itself
+_ROS_PARAMETERS = ("use_sim_time", "start_type_description_service")
+
+
+def check_overrides(node: Node) -> None:
+    """Refuse a parameter given to ``node`` (params file or ``-p``) that it
+    does not declare: a misspelt key would otherwise be ignored and the node
+    would run on its default.
+
+    Raises
+    ------
+    ValueError
+        Names the unknown key, the closest declared names and the file's
+        purpose; the node has not started.
+    """
+    declared = set(node._parameters) | set(_ROS_PARAMETERS)
+    unknown = sorted(k for k in node._parameter_overrides
+                     if k not in declared and not k.startswith("qos_overrides."))
+    if not unknown:
+        return
+    hints = []
+    for key in unknown:
+        close = difflib.get_close_matches(key, sorted(declared), n=2, cutoff=0.6)
+        hints.append(f"'{key}'" + (f" (did you mean {' or '.join(map(repr, close))}?)"
+                                   if close else ""))
+    raise ValueError(f"{node.get_fully_qualified_name()} has no parameter "
+                     f"{', '.join(hints)}; it declares {sorted(node._parameters)}")
 
 
 def _declare(node: Node, p: Param, default) -> None:
@@ -284,11 +315,16 @@ def _kv(v) -> str:
 def run_node(factory: Callable[[], Node], args=None) -> int:
     """The Jazzy ``main()``: init, build, spin, clean up whatever happens.
 
-    A ``ValueError`` while building the node (a bad bench file or parameter)
+    A ``ValueError`` or a refused parameter while building the node (a bad
+    bench file, a bad or unknown parameter, an unreadable ``--params-file``)
     is printed as one clear line and the process exits with status 2 before
     anything is published.
     """
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except RuntimeError as exc:     # rclpy's RCLError: an unreadable --params-file ...
+        print(f"[microflu] cannot start: {str(exc).splitlines()[0]}", flush=True)
+        return 2
     node = None
     code = 0
     try:
@@ -296,10 +332,10 @@ def run_node(factory: Callable[[], Node], args=None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ValueError as exc:
+    except (ValueError, rclpy.exceptions.ParameterException) as exc:
         if node is not None:
             raise
-        print(f"[microflu] cannot start: {exc}", flush=True)
+        print(f"[microflu] cannot start: {str(exc).splitlines()[0]}", flush=True)
         code = 2
     finally:
         # a second Ctrl-C (rclpy chains SIGINT to Python's KeyboardInterrupt)

@@ -43,7 +43,7 @@ def test_check_accepts_ints_for_floats_and_returns_floats():
     ("gain", 11.0, r"'gain' must be a number .* got 11.0"),
     ("gain", math.nan, r"'gain' must be a number"),
     ("gain", True, r"'gain' must be a number"),
-    ("horizon", 2.5, r"'horizon' must be a integer in steps"),
+    ("horizon", 2.5, r"'horizon' must be an integer in steps"),
     ("mode", "lockstep", r"'mode' must be a string one of \['wall', 'sim'\]"),
     ("flag", 1, r"'flag' must be a true/false"),
     ("flow_max_ul_s", [1.0, 2.0], r"'flow_max_ul_s' has 2 values, expected 3 \(one per line"),

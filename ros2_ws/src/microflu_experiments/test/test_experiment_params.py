@@ -62,7 +62,7 @@ def test_compression_choices_are_the_writers():
 @pytest.mark.parametrize("table, name, value, match", [
     (RECORDER, "flush_period_s", 2.0, r"'flush_period_s' must be a number in s in "
                                       r"\[0.01, 1.0\], got 2.0"),
-    (RECORDER, "qos_depth", 0, r"'qos_depth' must be a integer in messages"),
+    (RECORDER, "qos_depth", 0, r"'qos_depth' must be an integer in messages"),
     (RECORDER, "topics", "flow_rates", r"'topics' must be a list of strings"),
     (RECORDER, "custom_data", [1], r"'custom_data' entry must be a string, got 1"),
     (REPLAY, "rate", 0.0, r"'rate' must be a number in \[0.001, 10000.0\], got 0.0"),

@@ -74,7 +74,7 @@ def test_params_files_hold_the_defaults_or_the_papers_gains(node, values):
 
 
 def test_params_values_are_checked_by_the_table():
-    with pytest.raises(ValueError, match=r"'horizon' must be a integer in steps in \[1, 200\]"):
+    with pytest.raises(ValueError, match=r"'horizon' must be an integer in steps in \[1, 200\]"):
         mpc_params.TABLE.check({"horizon": 2.5})
     with pytest.raises(ValueError, match=r"'kp_pa_s_m3' has 2 values, expected 3"):
         pi_params.TABLE.check({"kp_pa_s_m3": [1.0, 2.0]}, n_lines=3)
