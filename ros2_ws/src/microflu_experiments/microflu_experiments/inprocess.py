@@ -1,0 +1,444 @@
+"""The lockstep loop in one process: the node graph's cores stepped in the
+order the lockstep protocol (:mod:`microflu_common.lockstep`) imposes, with
+no DDS in between, written to the same bag layout as the recorder's.
+
+One sample ``t = k T`` is, as in the graph:
+
+1. **plant** (:class:`~microflu_plant.simulator.SimulatedBench` on the
+   :class:`~microflu_plant.full_model.FullModel` of the plant bench, seeded):
+   ``flow_rates`` stamped ``t`` (one noise draw) and ``plant_state``;
+2. **estimator** (MPC loop): the measurement goes through the filter's
+   :class:`~microflu_estimator.timeline.FilterTimeline`, which predicts with
+   the command stamped ``t - T`` and updates (the first sample: update only);
+   ``state_estimate`` and ``flow_estimate`` stamped ``t``;
+3. **controller**: the :class:`~microflu_mpc.supervisor.Supervisor` takes the
+   fresh input, the core (:class:`~microflu_mpc.mpc.MPCController` with the
+   measurement of the same stamp for its offset filter, or
+   :class:`~microflu_mpc.pi.PIController`) proposes a command, the
+   supervisor's safety clamp makes it final: ``pressure_commands`` and
+   ``flow_setpoints`` stamped ``t``; the filter gets the command;
+4. **reference** (:class:`~microflu_mpc.reference_player.ReferencePlayer`):
+   the setpoints due at the controller's next step ``t + T`` become its
+   parameters (as ``set_parameters`` would: checked by the controller's
+   table and rules, a change of limits rebuilds the MPC's bounds);
+5. the plant integrates to ``t + T`` holding the command.
+
+Every node's parameters come from the same sources as in the graph: its
+table's defaults, its params file, the role parameters the runner gives it
+(:func:`microflu_experiments.sim_graph.role_parameters`) and ``--set``
+overrides, checked by its table.  A seed gives the same flows as the node
+graph to the last bit (``tests/test_inprocess_graph.py`` compares them).
+Faster than the graph by the three DDS hops per sample: for parameter
+sweeps and Monte Carlo studies (``run_experiments --in-process``).  No rclpy.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from microflu_common.checks import read_yaml
+from microflu_common.graph import Composition, NodeEntry
+from microflu_common.units import s_to_ns
+from microflu_common.topics import (FLOW_ESTIMATE, FLOW_RATES, FLOW_SETPOINTS, JOINT_TOPICS,
+                                    PLANT_STATE, PRESSURE_COMMANDS, STATE_ESTIMATE)
+from microflu_estimator import timeline as tl
+from microflu_estimator.kalman import KalmanFilter
+from microflu_estimator.kalman_params import tuning
+from microflu_mpc.controller_config import config_from_values
+from microflu_mpc.controller_params import FLOW_SETPOINTS_PARAM, PRESSURE_MAX_PARAM
+from microflu_mpc.mpc import MPCController, MPCSettings
+from microflu_mpc.pi import PIController
+from microflu_mpc.profiles import load_profile
+from microflu_mpc.reference_player import PLAYING, ReferencePlayer
+from microflu_mpc.supervisor import Supervisor
+from microflu_plant.bench import load_bench
+from microflu_plant.full_model import FullModel
+from microflu_plant.plant_core import SimSchedule
+from microflu_plant.simplified_model import SimplifiedModel
+from microflu_plant.simulator import SimulatedBench
+
+from .inprocess_bag import LoopBag
+from .sim_graph import SimRun, role_parameters
+
+#: the controllers this loop has cores for (graph name -> input topic)
+CONTROLLER_INPUTS = {"mpc": STATE_ESTIMATE, "pi": FLOW_RATES}
+#: controller parameters written to /parameter_events (the analysis reads the limits)
+_EVENT_PARAMETERS = ("pressure_min_pa", "pressure_max_pa", "pressure_rate_max_pa_s",
+                     FLOW_SETPOINTS_PARAM)
+
+
+def params_file_values(path: Path | None, node: str) -> dict:
+    """The ``ros__parameters`` of ``node`` (or of ``/**``) in a ROS params file.
+
+    Raises
+    ------
+    ValueError
+        The file is not a ROS params file (the message names it).
+    """
+    if path is None:
+        return {}
+    data = read_yaml(path, "ROS params file") or {}
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: expected a ROS params file (a mapping of node names), "
+                         f"got {type(data).__name__}")
+    out: dict = {}
+    for key in ("/**", node, "/" + node):
+        section = data.get(key)
+        if section is not None:
+            if not isinstance(section, dict) or not isinstance(
+                    section.get("ros__parameters", {}), dict):
+                raise ValueError(f"{path}: section '{key}' must hold 'ros__parameters:'")
+            out.update(section.get("ros__parameters") or {})
+    return out
+
+
+def node_values(entry: NodeEntry, comp: Composition, run: SimRun, params_file: Path | None,
+                overrides: dict, bench) -> dict:
+    """The checked values of ``entry``'s table in ``run``: defaults, params
+    file, role parameters, overrides (later wins), as the node would declare them.
+
+    Raises
+    ------
+    ValueError
+        An override names no parameter of the node, or a value its table refuses.
+    """
+    table = entry.load_table()
+    values = table.defaults(bench, bench.n_lines)
+    given = {**params_file_values(params_file, entry.name),
+             **role_parameters(entry, comp, run)}
+    values.update({k: v for k, v in given.items() if k in table})
+    own = overrides.get(entry.name, {})
+    unknown = sorted(k for k in own if k not in table)
+    if unknown:
+        raise ValueError(f"--set {entry.name}.{unknown[0]}: node '{entry.name}' has no "
+                         f"parameter '{unknown[0]}' (it has {table.names})")
+    values.update(own)
+    return table.check(values, bench.n_lines)
+
+
+class _Controller:
+    """Supervisor + core of one controller, with its parameters (what
+    :class:`~microflu_mpc.controller_node.ControllerNode` does per step)."""
+
+    def __init__(self, name: str, values: dict, bench, table):
+        self.name, self.values, self.table = name, dict(values), table
+        self.n_lines, self.line_names = bench.n_lines, bench.line_names
+        self.config = config_from_values(self.values, self.n_lines)
+        self.supervisor = Supervisor(self.config, CONTROLLER_INPUTS[name], self.line_names)
+        self.bench = bench
+        self.build()
+
+    def set_parameters(self, changes: dict) -> None:
+        """Validate and apply ``changes`` as ``set_parameters`` would.
+
+        Raises
+        ------
+        ValueError
+            Refused (the reason), nothing changed.
+        """
+        values = self.table.check({**self.values, **changes}, self.n_lines)
+        config = config_from_values(values, self.n_lines)
+        self.check(config, values)
+        self.values, self.config = values, config
+        self.supervisor.config = config
+        self.apply()
+
+    def step(self, t_ns: int, inp: np.ndarray, y_meas: np.ndarray) -> np.ndarray:
+        """A control step on the fresh input of sample ``t_ns``: the final command."""
+        sup = self.supervisor
+        sup.input_arrived(t_ns)
+        if sup.begin_step():
+            self.reset()
+        try:
+            u = np.asarray(self.compute(inp, y_meas, sup.last_command.copy()), dtype=float)
+            if u.shape != (self.n_lines,):
+                raise ValueError(f"controller returned shape {u.shape}, expected "
+                                 f"({self.n_lines},)")
+        except ValueError as exc:
+            u = sup.compute_failed(str(exc))
+        return sup.step_done(u)
+
+    def build(self) -> None: ...
+
+    def check(self, config, values) -> None: ...
+
+    def apply(self) -> None: ...
+
+    def reset(self) -> None: ...
+
+    def compute(self, inp, y_meas, u_prev) -> np.ndarray:
+        raise NotImplementedError
+
+
+class _MPC(_Controller):
+    """``mpc_node``'s core: settings from the values as ``MPCNode._settings``."""
+
+    def settings(self, config, values) -> MPCSettings:
+        base = self.core.settings if hasattr(self, "core") else MPCSettings()
+        return base.replace(
+            horizon=int(values["horizon"]), alpha=float(values["alpha"]),
+            soft_penalty=float(values["flow_bound_penalty"]),
+            offset_filter_time_s=float(values["offset_filter_time_s"]),
+            u_min=config.pressure_min_pa, u_max=config.pressure_max_pa,
+            du_max=config.du_max_pa, y_min=config.flow_min_m3_s.copy(),
+            y_max=config.flow_max_m3_s.copy())
+
+    def build(self) -> None:
+        self.model = SimplifiedModel(self.bench)
+        self.core = MPCController(self.model.discretize(self.config.sample_time_s),
+                                  self.settings(self.config, self.values))
+
+    def check(self, config, values) -> None:
+        self.settings(config, values)
+
+    def apply(self) -> None:
+        model = None
+        if self.config.sample_time_s != self.core.model.dt:
+            model = self.model.discretize(self.config.sample_time_s)
+        self.core.update_settings(self.settings(self.config, self.values), model=model)
+
+    def reset(self) -> None:
+        self.core.reset()
+
+    def compute(self, inp, y_meas, u_prev) -> np.ndarray:
+        return self.core.step(inp, self.config.setpoints_m3_s, u_prev, y_meas=y_meas)
+
+
+class _PI(_Controller):
+    """``pi_node``'s core: the PI tracks the setpoints clipped to the flow bounds."""
+
+    def build(self) -> None:
+        c = self.config
+        self.core = PIController(self.values["kp_pa_s_m3"], self.values["ki_pa_m3"],
+                                 c.sample_time_s, c.pressure_min_pa, c.pressure_max_pa,
+                                 c.pressure_rate_max_pa_s)
+
+    def apply(self) -> None:
+        c = self.config
+        self.core.set_gains(self.values["kp_pa_s_m3"], self.values["ki_pa_m3"])
+        self.core.set_sample_time(c.sample_time_s)
+        self.core.set_limits(c.pressure_min_pa, c.pressure_max_pa, c.pressure_rate_max_pa_s)
+
+    def reset(self) -> None:
+        c = self.config
+        self.core.reset(np.clip(self.supervisor.last_command, c.pressure_min_pa,
+                                c.pressure_max_pa))
+
+    def compute(self, inp, y_meas, u_prev) -> np.ndarray:
+        c = self.config
+        self.core.last_command = np.asarray(u_prev, dtype=float).copy()
+        return self.core.step(inp, np.clip(c.setpoints_m3_s, c.flow_min_m3_s, c.flow_max_m3_s))
+
+
+class _Estimator:
+    """``kalman_node``'s filter and timeline (events carried out in order)."""
+
+    def __init__(self, values: dict, bench):
+        self.model = m = SimplifiedModel(bench)
+        cfg = tuning(m, values)
+        period_s = values["sample_time_s"]
+        self.kf = KalmanFilter(m.discretize(period_s), cfg.q, cfg.r, p0=cfg.p0)
+        self.p0 = cfg.p0
+        self.timeline = tl.FilterTimeline(s_to_ns(period_s), cfg.initial_command,
+                                          values["command_wait_s"])
+        self.flow_idx = m.flow_indices[:bench.n_lines]
+        self.reg_idx = m.regulator_pressure_indices
+
+    def measurement(self, t_ns: int, y: np.ndarray) -> bool:
+        """Filter the measurement of ``t_ns``; whether an estimate is out."""
+        return self._run(self.timeline.measurement(tl.Measurement(t_ns, y, "", t_ns)))
+
+    def command(self, t_ns: int, u: np.ndarray) -> None:
+        self._run(self.timeline.command(t_ns, u))
+
+    def _run(self, events) -> bool:
+        out = False
+        for ev in events:
+            if ev.kind == tl.STEP:
+                self.kf.step(ev.u, ev.y)
+            elif ev.kind == tl.PREDICT:
+                self.kf.predict(ev.u)
+            elif ev.kind == tl.UPDATE:
+                self.kf.update(ev.y)
+            elif ev.kind == tl.RESET:
+                self.kf.reset(p0=self.p0)
+            elif ev.kind == tl.ESTIMATE:
+                out = True
+            elif ev.kind == tl.WAIT:
+                raise RuntimeError("in-process loop: a measurement waits for its command, "
+                                   "which cannot happen when the loop runs in order")
+        return out
+
+
+class _Reference:
+    """``reference_node`` in lockstep: profile time 0 at node-clock 0 (the
+    service is there from the start), then the setpoints of each next step."""
+
+    def __init__(self, values: dict, bench, controller: _Controller, on_change):
+        profile = load_profile(values["profile_file"], values["profile_name"],
+                               n_lines=bench.n_lines)
+        self.player = ReferencePlayer(profile, values["ramp_update_period_s"],
+                                      values["start_time_s"], values["sample_time_s"])
+        self.controller, self.on_change = controller, on_change
+        self.player.start(0.0)
+        if profile.pressure_max_pa is not None:
+            self._set(0, {PRESSURE_MAX_PARAM: float(profile.pressure_max_pa)})
+        self._play(0, 0.0 - self.player.t0_s)
+
+    def controller_stepped(self, t_ns: int) -> None:
+        """The controller published its step ``t_ns``: prepare its next one."""
+        if self.player.state == PLAYING:
+            self._play(t_ns, self.player.step_time_s(t_ns))
+
+    def _play(self, t_ns: int, t: float) -> None:
+        update = self.player.due(t)
+        if update is not None:
+            self._set(t_ns, {FLOW_SETPOINTS_PARAM: update[1]})
+
+    def _set(self, t_ns: int, changes: dict) -> None:
+        self.controller.set_parameters(changes)     # ValueError: refused, with the reason
+        self.on_change(t_ns, changes)
+
+
+@dataclass
+class LoopRun:
+    """What :func:`run_loop` did: samples, wall seconds of the loop (set-up
+    and bag closing included), and the controller's counters."""
+
+    samples: int = 0
+    wall_s: float = 0.0
+    sim_s: float = 0.0
+    counters: dict = field(default_factory=dict)
+
+
+class Loop:
+    """The cores of ``comp`` (a :meth:`Graph.sim <microflu_common.graph.Graph.sim>`
+    composition), parameterised for ``run`` (see the module docstring).
+
+    Parameters
+    ----------
+    comp : Composition
+        Its controller must be one of :data:`CONTROLLER_INPUTS`.
+    run : SimRun
+    params_file : callable
+        Graph entry -> its params file (or None), as for the node graph.
+    overrides : dict
+        ``{node: {param: value}}`` (``--set``).
+
+    Raises
+    ------
+    ValueError
+        A controller without a core here, or a parameter its table refuses.
+    """
+
+    def __init__(self, comp: Composition, run: SimRun,
+                 params_file: Callable[[NodeEntry], Path | None], overrides: dict | None = None):
+        if comp.controller not in CONTROLLER_INPUTS:
+            raise ValueError(f"--in-process has cores for the controllers "
+                             f"{sorted(CONTROLLER_INPUTS)}, not '{comp.controller}'")
+        self.comp, self.run = comp, run
+        nominal, plant_bench = load_bench(run.nominal_bench), load_bench(run.plant_bench)
+        self.line_names = nominal.line_names
+
+        def values(role: str, bench) -> dict:
+            (entry,) = comp.role(role)
+            return node_values(entry, comp, run, params_file(entry), overrides or {}, bench)
+
+        self.plant_values = values("plant", plant_bench)
+        self.plant = SimulatedBench(FullModel(plant_bench), self.plant_values["noise_std_m3_s"],
+                                    self.plant_values["seed"], self.plant_values["max_substep_s"])
+        (ctrl_entry,) = comp.role("controller")
+        cls = _MPC if comp.controller == "mpc" else _PI
+        self.controller = cls(comp.controller, values("controller", nominal), nominal,
+                              ctrl_entry.load_table())
+        self.estimator = (_Estimator(values("estimator", nominal), nominal)
+                          if comp.role("estimator") else None)
+        self.reference_values = values("reference", nominal)
+        self.topics = self._recorded_topics()
+        self.bag: LoopBag | None = None
+
+    def _recorded_topics(self) -> list[str]:
+        (recorder,) = self.comp.role("recorder")
+        published = self.comp.published(("plant", "estimator", "controller", "reference"))
+        return ["/" + t for t in JOINT_TOPICS if t in published and t in recorder.subscribes]
+
+    # ------------------------------------------------------------ running
+    def execute(self) -> LoopRun:
+        """Run the whole profile and write the bag at ``run.bag``.
+
+        Raises
+        ------
+        ValueError
+            The reference's setpoints were refused by the controller.
+        BagError
+            The bag cannot be written.
+        """
+        t0 = time.monotonic()
+        pv = self.plant_values
+        schedule = SimSchedule(pv["sensor_rate_hz"], 0.0, pv["sim_duration_s"])
+        command = np.asarray(pv["initial_command_pa"], dtype=float)
+        self.bag = LoopBag(self.run.bag, self.topics, best_effort=["/" + FLOW_RATES],
+                           custom_data={"controller": self.comp.controller,
+                                        "profile": self.run.profile_name,
+                                        "in_process": "true"})
+        try:
+            self._declare_parameters()
+            reference = _Reference(self.reference_values, load_bench(self.run.nominal_bench),
+                                   self.controller, self._parameters_changed)
+            samples = 0
+            while True:
+                command = self._sample(schedule.t_ns, reference)
+                samples += 1
+                if schedule.finished():
+                    break
+                self.plant.advance(command, schedule.period_s)
+                schedule.advance()
+            self.bag.close()
+        except BaseException:
+            self.bag.abort()
+            raise
+        sup = self.controller.supervisor
+        return LoopRun(samples, time.monotonic() - t0, schedule.t_s,
+                       {"steps": sup.steps, "compute_errors": sup.compute_errors,
+                        "bound_jumps": sup.bound_jumps})
+
+    def _sample(self, t_ns: int, reference: _Reference) -> np.ndarray:
+        """Steps 1-4 of the module docstring for sample ``t_ns``; the command."""
+        q, p_reg = self.plant.measure()
+        self._write(FLOW_RATES, t_ns, self.line_names, velocity=q, effort=p_reg)
+        self._write(PLANT_STATE, t_ns, self.plant.model.state_names,
+                    position=self.plant.state)
+        inp = q
+        est = self.estimator
+        if est is not None:
+            if not est.measurement(t_ns, q):
+                raise RuntimeError(f"in-process loop: no estimate for t = {t_ns} ns")
+            inp = est.kf.x.copy()
+            self._write(STATE_ESTIMATE, t_ns, est.model.state_names, position=inp,
+                        velocity=est.kf.std())
+            self._write(FLOW_ESTIMATE, t_ns, self.line_names, velocity=inp[est.flow_idx],
+                        effort=inp[est.reg_idx])
+        u = self.controller.step(t_ns, inp, q)
+        self._write(PRESSURE_COMMANDS, t_ns, self.line_names, effort=u)
+        self._write(FLOW_SETPOINTS, t_ns, self.line_names,
+                    velocity=self.controller.config.setpoints_m3_s)
+        if est is not None:
+            est.command(t_ns, u)
+        reference.controller_stepped(t_ns)
+        return u
+
+    def _write(self, topic: str, t_ns: int, names, **fields) -> None:
+        if "/" + topic in self.topics:
+            self.bag.joint_state("/" + topic, t_ns, names, **fields)
+
+    def _declare_parameters(self) -> None:
+        values = {k: self.controller.values[k] for k in _EVENT_PARAMETERS}
+        self.bag.parameters(0, "/" + self.comp.controller, values, new=True)
+
+    def _parameters_changed(self, t_ns: int, changes: dict) -> None:
+        self.bag.parameters(t_ns, "/" + self.comp.controller, changes)
