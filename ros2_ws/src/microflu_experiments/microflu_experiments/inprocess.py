@@ -67,9 +67,9 @@ from .sim_graph import SimRun, role_parameters
 
 #: the controllers this loop has cores for (graph name -> input topic)
 CONTROLLER_INPUTS = {"mpc": STATE_ESTIMATE, "pi": FLOW_RATES}
-#: controller parameters written to /parameter_events (the analysis reads the limits)
-_EVENT_PARAMETERS = ("pressure_min_pa", "pressure_max_pa", "pressure_rate_max_pa_s",
-                     FLOW_SETPOINTS_PARAM)
+#: controller parameters written to /parameter_events: the limits, which the
+#: analysis reads from them (the setpoints are on flow_setpoints)
+_EVENT_PARAMETERS = ("pressure_min_pa", "pressure_max_pa", "pressure_rate_max_pa_s")
 
 
 def params_file_values(path: Path | None, node: str) -> dict:
@@ -115,8 +115,7 @@ def node_values(entry: NodeEntry, comp: Composition, run: SimRun, params_file: P
     own = overrides.get(entry.name, {})
     unknown = sorted(k for k in own if k not in table)
     if unknown:
-        raise ValueError(f"--set {entry.name}.{unknown[0]}: node '{entry.name}' has no "
-                         f"parameter '{unknown[0]}' (it has {table.names})")
+        raise ValueError(f"--set {entry.name}.{unknown[0]}: {table.unknown_message(unknown[0])}")
     values.update(own)
     return table.check(values, bench.n_lines)
 
@@ -141,12 +140,12 @@ class _Controller:
         ValueError
             Refused (the reason), nothing changed.
         """
-        values = self.table.check({**self.values, **changes}, self.n_lines)
+        values = {**self.values, **self.table.check(changes, self.n_lines)}
         config = config_from_values(values, self.n_lines)
         self.check(config, values)
         self.values, self.config = values, config
         self.supervisor.config = config
-        self.apply()
+        self.apply(set(changes))
 
     def step(self, t_ns: int, inp: np.ndarray, y_meas: np.ndarray) -> np.ndarray:
         """A control step on the fresh input of sample ``t_ns``: the final command."""
@@ -167,7 +166,7 @@ class _Controller:
 
     def check(self, config, values) -> None: ...
 
-    def apply(self) -> None: ...
+    def apply(self, changed: set) -> None: ...
 
     def reset(self) -> None: ...
 
@@ -196,7 +195,9 @@ class _MPC(_Controller):
     def check(self, config, values) -> None:
         self.settings(config, values)
 
-    def apply(self) -> None:
+    def apply(self, changed: set) -> None:
+        if changed <= {FLOW_SETPOINTS_PARAM}:
+            return          # the settings do not depend on the setpoints: nothing to update
         model = None
         if self.config.sample_time_s != self.core.model.dt:
             model = self.model.discretize(self.config.sample_time_s)
@@ -218,7 +219,7 @@ class _PI(_Controller):
                                  c.sample_time_s, c.pressure_min_pa, c.pressure_max_pa,
                                  c.pressure_rate_max_pa_s)
 
-    def apply(self) -> None:
+    def apply(self, changed: set) -> None:
         c = self.config
         self.core.set_gains(self.values["kp_pa_s_m3"], self.values["ki_pa_m3"])
         self.core.set_sample_time(c.sample_time_s)
@@ -441,4 +442,6 @@ class Loop:
         self.bag.parameters(0, "/" + self.comp.controller, values, new=True)
 
     def _parameters_changed(self, t_ns: int, changes: dict) -> None:
-        self.bag.parameters(t_ns, "/" + self.comp.controller, changes)
+        limits = {k: v for k, v in changes.items() if k in _EVENT_PARAMETERS}
+        if limits:
+            self.bag.parameters(t_ns, "/" + self.comp.controller, limits)

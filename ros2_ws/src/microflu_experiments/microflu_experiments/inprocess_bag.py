@@ -14,6 +14,7 @@ Log time = publish time = the header stamp (simulated time).  No rclpy here.
 
 from __future__ import annotations
 
+import struct
 from typing import Sequence
 
 import numpy as np
@@ -35,6 +36,62 @@ _TYPE_DOUBLE_ARRAY = 8
 
 def _encoder(msgtype: str):
     return serialize_dynamic(msgtype, full_definition(msgtype))[msgtype]
+
+
+def _cdr_string(text: str, offset: int) -> tuple[bytes, int]:
+    """A CDR string at byte ``offset`` (of the body): padding to 4, uint32
+    length with the NUL, the bytes, the NUL; (bytes, new offset)."""
+    pad = b"\0" * (-offset % 4)
+    raw = text.encode("utf-8") + b"\0"
+    out = pad + struct.pack("<I", len(raw)) + raw
+    return out, offset + len(out)
+
+
+def _cdr_doubles(values: np.ndarray, offset: int) -> tuple[bytes, int]:
+    """A CDR float64 sequence at byte ``offset``: padding to 4, uint32 count,
+    padding to 8 (if not empty), the doubles; (bytes, new offset)."""
+    pad = b"\0" * (-offset % 4)
+    offset += len(pad) + 4
+    out = [pad, struct.pack("<I", len(values))]
+    if len(values):
+        out.append(b"\0" * (-offset % 8))
+        offset += -offset % 8
+        out.append(np.asarray(values, dtype="<f8").tobytes())
+        offset += 8 * len(values)
+    return b"".join(out), offset
+
+
+class JointStateEncoder:
+    """CDR (little endian) of ``sensor_msgs/msg/JointState``, the name block
+    built once per list of names: the same bytes as rosbag2's serialisation
+    but with zero padding (:func:`mcap_ros2._dynamic.serialize_dynamic`
+    gives the same, four times slower; the tests compare the two)."""
+
+    def __init__(self):
+        self._names: dict[tuple[str, ...], bytes] = {}
+
+    def _name_block(self, names: tuple[str, ...]) -> bytes:
+        block = self._names.get(names)
+        if block is None:
+            frame, offset = _cdr_string("", 8)          # after the stamp
+            parts = [frame, b"\0" * (-offset % 4), struct.pack("<I", len(names))]
+            offset += -offset % 4 + 4
+            for name in names:
+                raw, offset = _cdr_string(name, offset)
+                parts.append(raw)
+            block = self._names[names] = b"".join(parts)
+        return block
+
+    def encode(self, t_ns: int, names, position=(), velocity=(), effort=()) -> bytes:
+        """The serialized message (4-byte encapsulation header included)."""
+        head = struct.pack("<iI", int(t_ns // 1_000_000_000), int(t_ns % 1_000_000_000))
+        names_block = self._name_block(tuple(names))
+        out = [b"\0\1\0\0", head, names_block]
+        offset = 8 + len(names_block)
+        for values in (position, velocity, effort):
+            raw, offset = _cdr_doubles(np.asarray(values, dtype=float), offset)
+            out.append(raw)
+        return b"".join(out)
 
 
 def _stamp(t_ns: int) -> dict:
@@ -81,7 +138,7 @@ class LoopBag:
     def __init__(self, path, joint_topics: Sequence[str], best_effort: Sequence[str] = (),
                  custom_data: dict | None = None):
         self.writer = BagWriter(path, custom_data=custom_data)
-        self._joint = _encoder(JOINT_STATE)
+        self._joint = JointStateEncoder()
         self._event = _encoder(PARAMETER_EVENT)
         for topic in joint_topics:
             rel = _BEST_EFFORT if topic in best_effort else _RELIABLE
@@ -96,11 +153,7 @@ class LoopBag:
     def joint_state(self, topic: str, t_ns: int, names: Sequence[str], *, position=(),
                     velocity=(), effort=()) -> None:
         """One JointState stamped ``t_ns`` (empty fields stay empty)."""
-        data = self._joint({
-            "header": {"stamp": _stamp(t_ns), "frame_id": ""}, "name": list(names),
-            "position": [float(v) for v in position],
-            "velocity": [float(v) for v in velocity],
-            "effort": [float(v) for v in effort]})
+        data = self._joint.encode(t_ns, names, position, velocity, effort)
         self.writer.write(topic, data, t_ns, t_ns)
 
     def parameters(self, t_ns: int, node: str, values: dict, *, new: bool = False) -> None:

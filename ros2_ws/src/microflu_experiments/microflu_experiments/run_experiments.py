@@ -58,6 +58,11 @@ class RunResult:
     steady_errors: dict = field(default_factory=dict)   # line -> uL/s per hold
     violations: int | None = None
     exit_codes: dict = field(default_factory=dict)
+    #: wall seconds: start-up (until time starts), loop (simulated time
+    #: running), stop (until every process has exited); see TimeSplit
+    startup_s: float = 0.0
+    loop_s: float = 0.0
+    stop_s: float = 0.0
 
 
 def _parse_args(argv, controllers=CONTROLLERS):
@@ -98,6 +103,10 @@ def _parse_args(argv, controllers=CONTROLLERS):
     ap.add_argument("--flow-source", choices=("true", "measured"), default="true",
                     help="flows for the RMSE: the plant's true flows or the noisy "
                          "measurements (default: true)")
+    ap.add_argument("--in-process", action="store_true",
+                    help="step the plant, filter, controller and reference cores in this "
+                         "process (no DDS; same bags, same flows per seed, ~10-50x faster): "
+                         "for parameter sweeps and Monte Carlo studies")
     return ap.parse_args(argv)
 
 
@@ -151,9 +160,13 @@ def _run_one(args, watcher, profile, controller: str, run_dir: Path, overrides: 
             if entry.role == "plant":     # the clock: time starts once the loop is up
                 _wait_until_up(procs, watcher, comp, initial)
             procs.start(specs[entry.name])
-        _follow(procs, watcher, duration, label, t_start)
+        t_loop = _follow(procs, watcher, duration, label, t_start)
+        result.startup_s = t_loop - t_start
         watcher.spin(0.5)  # let the last samples reach the recorder
+        t_stop = time.monotonic()
+        result.loop_s = t_stop - t_loop
         result.exit_codes = procs.stop(list(comp.stop_order))
+        result.stop_s = time.monotonic() - t_stop
         bad = {k: v for k, v in result.exit_codes.items() if v not in (0, None)}
         if bad:
             raise RuntimeError(f"nodes exited with errors {bad}")
@@ -204,8 +217,10 @@ def _wait_until_up(procs: ProcessGraph, watcher, comp: Composition, initial) -> 
 
 
 def _follow(procs: ProcessGraph, watcher, duration: float, label: str,
-            t_start: float) -> None:
-    """Until simulated time reaches ``duration``, with a progress line.
+            t_start: float) -> float:
+    """Until simulated time reaches ``duration``, with a progress line;
+    returns the wall time (``time.monotonic``) at which simulated time was
+    first seen past 0 (the end of the start-up).
 
     Raises
     ------
@@ -215,9 +230,12 @@ def _follow(procs: ProcessGraph, watcher, duration: float, label: str,
     timeout = max(RUN_TIMEOUT_MIN_S, RUN_TIMEOUT_FACTOR * duration)
     last_print = 0.0
     t_sim0 = time.monotonic()
+    t_moved = None
     while watcher.sim_time_s < duration - 1e-6:
         _raise_on_exit(procs)
         now = time.monotonic()
+        if t_moved is None and watcher.sim_time_s > 0:
+            t_moved = now
         if now - t_start > timeout:
             raise RuntimeError(f"timed out after {timeout:.0f} s wall at simulated "
                                f"t = {watcher.sim_time_s:.2f} s")
@@ -226,6 +244,24 @@ def _follow(procs: ProcessGraph, watcher, duration: float, label: str,
             _progress(label, watcher.sim_time_s, duration, now - t_sim0)
         watcher.spin(0.05)
     _progress(label, duration, duration, time.monotonic() - t_sim0, final=True)
+    return t_moved if t_moved is not None else time.monotonic()
+
+
+def time_split(results, runs_wall_s: float, analysis_s: float) -> str:
+    """Where the wall time went: start-up (processes up and discovered until
+    time starts), loop (simulated time running), stop (processes exiting),
+    the rest of the runs (between them) and the analysis (metrics, figures,
+    report)."""
+    startup = sum(r.startup_s for r in results)
+    loop = sum(r.loop_s for r in results)
+    stop = sum(r.stop_s for r in results)
+    other = max(runs_wall_s - startup - loop - stop, 0.0)
+    total = runs_wall_s + analysis_s
+    parts = [("start-up", startup), ("loop", loop), ("stop", stop), ("between runs", other),
+             ("analysis", analysis_s)]
+    return "time split: " + ", ".join(
+        f"{name} {sec:.1f} s ({100 * sec / total:.0f} %)" if total > 0 else f"{name} 0 s"
+        for name, sec in parts) + f"; total {total:.1f} s wall"
 
 
 def _raise_on_exit(graph: ProcessGraph) -> None:
@@ -295,25 +331,66 @@ def main(argv=None, graph: Graph = GRAPH) -> int:
         return _report(results, results_dir, runs_wall, args)
     results_dir = args.results or Path("results") / _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     results_dir.mkdir(parents=True, exist_ok=True)
-    print(f"run_experiments: {len(names)} profiles x {len(controllers)} controllers -> "
-          f"{results_dir}", flush=True)
+    how = "in process" if args.in_process else "through the node graph"
+    print(f"run_experiments: {len(names)} profiles x {len(controllers)} controllers {how} "
+          f"-> {results_dir}", flush=True)
+    plan = []
+    for profile_name in names:
+        for controller in controllers:
+            run_dir = results_dir / f"{profile_name}_{controller}"
+            if run_dir.exists():
+                raise SystemExit(f"run_experiments: {run_dir} exists; choose a new "
+                                 "--results folder")
+            plan.append((profiles[profile_name], controller, run_dir))
+    t0 = time.monotonic()
+    results = _run_all(args, plan, overrides, graph)
+    return _report(results, results_dir, time.monotonic() - t0, args)
+
+
+def _run_all(args, plan, overrides: dict, graph: Graph) -> list[RunResult]:
+    """Every (profile, controller, run folder) of ``plan``, in order."""
+    results: list[RunResult] = []
+    if args.in_process:
+        for profile, controller, run_dir in plan:
+            results.append(_run_in_process(args, profile, controller, run_dir, overrides,
+                                           len(results) + 1, len(plan), graph))
+        return results
     from .graph_watch_node import GraphWatch
     watcher = GraphWatch()
-    results: list[RunResult] = []
-    t0 = time.monotonic()
     try:
-        total = len(names) * len(controllers)
-        for profile_name in names:
-            for controller in controllers:
-                run_dir = results_dir / f"{profile_name}_{controller}"
-                if run_dir.exists():
-                    raise SystemExit(f"run_experiments: {run_dir} exists; choose a new "
-                                     "--results folder")
-                results.append(_run_one(args, watcher, profiles[profile_name], controller,
-                                        run_dir, overrides, len(results) + 1, total, graph))
+        for profile, controller, run_dir in plan:
+            results.append(_run_one(args, watcher, profile, controller, run_dir, overrides,
+                                    len(results) + 1, len(plan), graph))
     finally:
         watcher.close()
-    return _report(results, results_dir, time.monotonic() - t0, args)
+    return results
+
+
+def _run_in_process(args, profile, controller: str, run_dir: Path, overrides: dict,
+                    index: int, total: int, graph: Graph = GRAPH) -> RunResult:
+    """The run of :func:`_run_one` with the cores stepped in this process
+    (:mod:`microflu_experiments.inprocess`); the bag goes to ``run_dir/bag``."""
+    from .inprocess import Loop
+    duration = profile.duration_s if args.duration is None else min(args.duration,
+                                                                     profile.duration_s)
+    result = RunResult(profile=profile.name, controller=controller, bag=run_dir / "bag",
+                       sim_s=duration, kind=profile.kind)
+    t_start = time.monotonic()
+    label = f"[{index}/{total}] {profile.name} / {controller}"
+    try:
+        loop = Loop(graph.sim(controller), _sim_run(args, profile, duration, result.bag),
+                    _params_file(args.config_dir), overrides)
+        result.startup_s = time.monotonic() - t_start
+        done = loop.execute()
+        result.loop_s = done.wall_s
+        result.ok = True
+        _progress(label, done.sim_s, duration, done.wall_s, final=True)
+    except (ValueError, RuntimeError, OSError) as exc:
+        result.error = str(exc)
+        print(f"{label}: FAILED: {exc}", file=sys.stderr, flush=True)
+    finally:
+        result.wall_s = time.monotonic() - t_start
+    return result
 
 
 def _recorded_runs(results_dir: Path, names, controllers, profiles, args):
@@ -344,10 +421,12 @@ def _recorded_runs(results_dir: Path, names, controllers, profiles, args):
 
 def _report(results, results_dir: Path, runs_wall: float, args) -> int:
     from .experiment_report import analyse_runs, write_report
+    t0 = time.monotonic()
     violations = analyse_runs(results, _config_file(args.config_dir, "microflu_plant",
                                                     "bench.yaml"), args)
     report = write_report(results, results_dir, runs_wall, args)
     print(f"report: {report}")
+    print(time_split(results, runs_wall, time.monotonic() - t0), flush=True)
     failed = [r for r in results if not r.ok]
     if failed:
         print(f"run_experiments: {len(failed)} run(s) failed: "
