@@ -1,26 +1,31 @@
 #!/usr/bin/env python3
-"""Time one MPC step (estimate in, command out) at N = 10, 20, 50.
+"""Time one MPC step (estimate in, command out): QP back-ends side by side.
 
 The step timed is ``MPCController.step``: augmented state, reference and
-bounds vectors, OSQP update + warm-started solve + polish, status checks and
-the safety clamp.  The estimates are realistic: the full nonlinear plant with
+bounds vectors, QP update + hot/warm-started solve, status checks and the
+safety clamp.  The estimates are realistic: the full nonlinear plant with
 flow-meter noise, the paper's Kalman filter, the ``different_steps`` profile
-(setpoint changes every 10 s) with the default limits, so the timings include
-the transients after each step, not only the quiet steady state.  Set-up
-(matrix build, QP back-end set-up and factorisation) is timed separately.
-Tuning: the defaults of mpc_node's parameter table (T, alpha) and the paper's
-filter tuning; limits from the bench file.  ``--solver`` picks the QP
-back-end (a key of ``microflu_mpc.qp.BACKENDS``).
+(setpoint changes every 10 s) with the default limits, and the measured flows
+go to the offset filter as in ``mpc_node``; so the timings include the
+transients after each step, not only the quiet steady state.  Set-up (matrix
+build, back-end set-up) is timed separately.  Tuning: the defaults of
+mpc_node's parameter table; limits from the bench file.
 
-Usage:  . scripts/env.sh && python scripts/bench_mpc_step.py [--seconds 30] [--repeat 3]
-Prints p50 / p99 / max (ms), the OSQP iterations, and the p99 as a fraction of
-the 100 ms sample period.  The machine is shared: read the figures side by
-side (same run), not as absolute truths.
+Every repeat runs every horizon with every solver, one after the other, so the
+solvers are compared in the same minute of a shared machine; the ratio column
+is OSQP's p50 over the other solver's, in that repeat.
+
+Usage:  . scripts/env.sh && python scripts/bench_mpc_step.py [--seconds 30]
+        [--repeat 3] [--horizons 10 20 50] [--solvers osqp daqp]
+Prints per repeat, horizon and solver: set-up (ms), p50 / p99 / max (ms),
+iterations p50 / p99, fallbacks, and the largest command difference to the
+first solver (Pa) on the same estimates.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -30,50 +35,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _time_horizon(horizon: int, args, bench, model, discrete, setpoints, dt, alpha) -> str:
-    """``args.repeat`` closed-loop runs at one horizon; one table row."""
-    from microflu_estimator.kalman import (KalmanFilter, paper_measurement_noise,
-                                           paper_process_noise)
-    from microflu_mpc.mpc import MPCController, MPCSettings
-    from microflu_plant.full_model import FullModel
-    from microflu_plant.simulator import SimulatedBench
-
-    lim = bench.limits
-    times, iters, fallbacks, setups = [], [], 0, []
-    for rep in range(args.repeat):
-        settings = MPCSettings(horizon=horizon, alpha=alpha, u_min=lim.pressure_min_pa,
-                               u_max=lim.pressure_max_pa,
-                               du_max=lim.pressure_rate_max_pa_s * dt, solver=args.solver)
-        t0 = time.perf_counter()
-        mpc = MPCController(discrete, settings)
-        setups.append(time.perf_counter() - t0)
-        kf = KalmanFilter(discrete, paper_process_noise(model), paper_measurement_noise(model))
-        sim = SimulatedBench(FullModel(bench), bench.flowmeter_noise_std_m3_s, seed=rep)
-        u = np.full(bench.n_lines, lim.pressure_min_pa)
-        for k in range(len(setpoints)):
-            y, _ = sim.measure()
-            x_hat = kf.step(u, y)
-            t0 = time.perf_counter()
-            u = mpc.step(x_hat, setpoints[k], u)
-            times.append(time.perf_counter() - t0)
-            iters.append(mpc.last_status.iterations)
-            sim.advance(u, dt)
-        fallbacks += mpc.last_status.fallbacks
-    ms = np.array(times) * 1e3
-    p50, p99 = np.percentile(ms, [50, 99])
-    return (f"{horizon:>4} {np.median(setups) * 1e3:>9.2f} {p50:>8.3f} {p99:>8.3f} "
-            f"{ms.max():>8.3f} {np.percentile(iters, 50):>9.0f} "
-            f"{np.percentile(iters, 99):>9.0f} {p99 / (dt * 1e3):>7.3f} {fallbacks:>9d}")
-
-
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=30.0, help="simulated seconds per run")
-    ap.add_argument("--repeat", type=int, default=3, help="runs per horizon (pooled)")
-    ap.add_argument("--horizons", type=int, nargs="+", default=[10, 20, 50])
-    ap.add_argument("--solver", default="osqp", help="QP back-end (default osqp)")
-    args = ap.parse_args()
-
+def context(seconds: float) -> dict:
+    """Bench, models, tuning and the setpoint sequence."""
     from microflu_common.units import M3_S_PER_UL_S
     from microflu_mpc.mpc_params import TABLE
     from microflu_mpc.profiles import load_profile
@@ -82,21 +45,88 @@ def main() -> int:
 
     bench = load_bench(ROOT / "config" / "bench.yaml")
     tune = TABLE.defaults(bench)
-    dt, alpha = tune["sample_time_s"], tune["alpha"]
+    dt = tune["sample_time_s"]
     model = SimplifiedModel(bench)
-    discrete = model.discretize(dt)
     profile = load_profile(ROOT / "config" / "profiles.yaml", "different_steps", bench.n_lines)
-    k_total = int(round(args.seconds / dt))
+    k_total = int(round(seconds / dt))
     setpoints = (profile.setpoints_ul_s(np.arange(k_total) * dt % profile.duration_s)
                  * M3_S_PER_UL_S)
+    return {"bench": bench, "tune": tune, "dt": dt, "model": model,
+            "discrete": model.discretize(dt), "setpoints": setpoints}
 
-    print(f"one MPC step on {bench.n_lines} lines, {model.n_states} states, T = {dt:g} s, "
-          f"alpha = {alpha:g}, {args.solver}; {args.repeat} x {k_total} steps per horizon "
-          f"(different_steps profile, noise {bench.flowmeter_noise_std_m3_s:g} m^3/s)")
-    print(f"{'N':>4} {'setup ms':>9} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8} "
-          f"{'iter p50':>9} {'iter p99':>9} {'p99/T':>7} {'fallbacks':>9}")
-    for horizon in args.horizons:
-        print(_time_horizon(horizon, args, bench, model, discrete, setpoints, dt, alpha))
+
+def closed_loop(ctx: dict, horizon: int, solver: str, seed: int) -> dict:
+    """One closed-loop run; step times (s), iterations, commands, set-up time."""
+    from microflu_estimator.kalman import (KalmanFilter, paper_measurement_noise,
+                                           paper_process_noise)
+    from microflu_mpc.mpc import MPCController, MPCSettings
+    from microflu_plant.full_model import FullModel
+    from microflu_plant.simulator import SimulatedBench
+
+    bench, tune, dt = ctx["bench"], ctx["tune"], ctx["dt"]
+    lim = bench.limits
+    settings = MPCSettings(horizon=horizon, alpha=tune["alpha"], u_min=lim.pressure_min_pa,
+                           u_max=lim.pressure_max_pa, du_max=lim.pressure_rate_max_pa_s * dt,
+                           soft_penalty=tune["flow_bound_penalty"],
+                           offset_filter_time_s=tune["offset_filter_time_s"], solver=solver)
+    t0 = time.perf_counter()
+    mpc = MPCController(ctx["discrete"], settings)
+    setup_s = time.perf_counter() - t0
+    kf = KalmanFilter(ctx["discrete"], paper_process_noise(ctx["model"]),
+                      paper_measurement_noise(ctx["model"]))
+    sim = SimulatedBench(FullModel(bench), bench.flowmeter_noise_std_m3_s, seed=seed)
+    u = np.full(bench.n_lines, lim.pressure_min_pa)
+    times, iters, commands = [], [], []
+    for ref in ctx["setpoints"]:
+        y, _ = sim.measure()
+        x_hat = kf.step(u, y)
+        t0 = time.perf_counter()
+        u = mpc.step(x_hat, ref, u, y_meas=y)
+        times.append(time.perf_counter() - t0)
+        iters.append(mpc.last_status.iterations)
+        commands.append(u)
+        sim.advance(u, dt)
+    return {"times": np.array(times), "iters": np.array(iters), "u": np.array(commands),
+            "setup_s": setup_s, "fallbacks": mpc.last_status.fallbacks}
+
+
+def row(rep: int, horizon: int, solver: str, run: dict, first: dict, dt: float) -> str:
+    """One table row (times in ms)."""
+    ms = run["times"] * 1e3
+    p50, p99 = np.percentile(ms, [50, 99])
+    f50 = np.percentile(first["times"] * 1e3, 50)
+    du = np.max(np.abs(run["u"] - first["u"]))
+    return (f"{rep:>3} {horizon:>4} {solver:>6} {run['setup_s'] * 1e3:>9.2f} {p50:>8.4f} "
+            f"{p99:>8.4f} {ms.max():>8.3f} {np.percentile(run['iters'], 50):>8.0f} "
+            f"{np.percentile(run['iters'], 99):>8.0f} {run['fallbacks']:>9d} "
+            f"{f50 / p50:>7.2f} {du:>10.2e}")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=30.0, help="simulated seconds per run")
+    ap.add_argument("--repeat", type=int, default=3, help="repeats of the whole table")
+    ap.add_argument("--horizons", type=int, nargs="+", default=[10, 20, 50])
+    ap.add_argument("--solvers", nargs="+", default=["osqp", "daqp"],
+                    help="QP back-ends (keys of microflu_mpc.qp.BACKENDS); the first is "
+                         "the reference of the ratio and the command difference")
+    args = ap.parse_args()
+    ctx = context(args.seconds)
+    bench = ctx["bench"]
+    print(f"one MPC step on {bench.n_lines} lines, {ctx['model'].n_states} states, "
+          f"T = {ctx['dt']:g} s, alpha = {ctx['tune']['alpha']:g}; {len(ctx['setpoints'])} "
+          f"steps per run (different_steps, noise {bench.flowmeter_noise_std_m3_s:g} m^3/s); "
+          f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
+    print(f"{'rep':>3} {'N':>4} {'solver':>6} {'setup ms':>9} {'p50 ms':>8} {'p99 ms':>8} "
+          f"{'max ms':>8} {'it p50':>8} {'it p99':>8} {'fallbacks':>9} "
+          f"{args.solvers[0] + '/':>7} {'max |du| Pa':>10}")
+    for rep in range(1, args.repeat + 1):
+        for horizon in args.horizons:
+            runs = {s: closed_loop(ctx, horizon, s, seed=rep) for s in args.solvers}
+            first = runs[args.solvers[0]]
+            for solver, run in runs.items():
+                print(row(rep, horizon, solver, run, first, ctx["dt"]), flush=True)
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
     return 0
 
 

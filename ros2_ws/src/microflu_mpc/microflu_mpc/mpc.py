@@ -90,6 +90,7 @@ class MPCController:
         self._filter: OutputDisturbanceFilter | None = None
         self.last_du: np.ndarray | None = None
         self.rebuilds = 0
+        self._backend = None
         self.update_settings(settings or MPCSettings(), model=model)
 
     # ------------------------------------------------------------ properties
@@ -172,8 +173,12 @@ class MPCController:
         rebuild = (old_s is None or old_m is None or model is not None and (
             model is not old_m and not same_model(model, old_m))
             or any(getattr(new, k) != getattr(old_s, k) for k in STRUCTURAL))
+        finite = (np.isfinite(bounds["y_min"]), np.isfinite(bounds["y_max"]))
+        rebuild = rebuild or (self._backend is not None
+                              and self._backend.drop_infinite_slack and not all(
+            np.array_equal(a, b) for a, b in zip(finite, self._finite)))
         if rebuild:
-            self._build(new_model, new)
+            self._build(new_model, new, finite)
             self.rebuilds += 1
             if old_m is not None and (old_m.f.shape != new_model.f.shape
                                       or old_m.g.shape != new_model.g.shape):
@@ -181,16 +186,18 @@ class MPCController:
         if self._filter is None or self._filter.n_outputs != p:
             self._filter = OutputDisturbanceFilter(p)
         self._model, self._settings, self._bounds = new_model, new, bounds
+        self._qp.set_bounds(bounds, new.soft_penalty)
         return rebuild
 
-    def _build(self, model: DiscreteModel, s: MPCSettings) -> None:
+    def _build(self, model: DiscreteModel, s: MPCSettings, finite) -> None:
         pred = Prediction.from_model(model, s.horizon)
-        qp = CondensedQP(pred, s.alpha, s.soft_penalty_quadratic)
         backend = make_backend(s.solver)
+        qp = CondensedQP(pred, s.alpha, s.soft_penalty_quadratic,
+                         finite if backend.drop_infinite_slack else None)
         rows = qp.a_mat.shape[0]
         backend.setup(qp.p_mat, np.zeros(qp.n_variables), qp.a_mat, np.full(rows, -np.inf),
                       np.full(rows, np.inf), s.qp_settings())
-        self._pred, self._qp, self._backend = pred, qp, backend
+        self._pred, self._qp, self._backend, self._finite = pred, qp, backend, finite
         self._n, self._m, self._p = pred.n_states, pred.n_inputs, pred.n_outputs
 
     # ------------------------------------------------------------ running
@@ -268,22 +275,22 @@ class MPCController:
                                 tau=self._settings.offset_filter_time_s)
         xa = self.augmented_state(x_hat, self._x_prev, d)
         self._x_prev = x_hat.copy()
-        prob = self._qp.bounds(self._pred.free_response(xa), yd, u_prev, self._bounds)
-        q, lo, hi = self._qp.vectors(prob, self._settings.soft_penalty)
+        free = self._pred.free_response(xa)
+        q, lo, hi = self._qp.step_vectors(free, yd, u_prev)
         st = self.last_status
         st.steps += 1
         t0 = time.perf_counter()
         self._backend.update(q=q, l=lo, u=hi)
         res = self._backend.solve()
         st.solve_time_s = time.perf_counter() - t0
-        u = self._apply(res, u_prev, prob)
+        u = self._apply(res, u_prev, free)
         safe = self.safety_clamp(u, u_prev)
         st.clamped = bool(np.max(np.abs(safe - u)) > 1e-6 * (1.0 + np.max(np.abs(u)))) \
             if np.all(np.isfinite(u)) else True
         self._u_last = safe.copy()
         return safe
 
-    def _apply(self, res: QPResult, u_prev: np.ndarray, prob: dict) -> np.ndarray:
+    def _apply(self, res: QPResult, u_prev: np.ndarray, free: np.ndarray) -> np.ndarray:
         """The command before the clamp from a solve; fills :attr:`last_status`."""
         st = self.last_status
         st.refined = res.refined
@@ -301,14 +308,14 @@ class MPCController:
             self.last_du = None
             st.fallbacks += 1
             st.objective = float("nan")
-            st.active, st.active_now = {}, ()
+            st.on_demand(None)
             return u_prev.copy()
         if res.status is QPStatus.SOLVED_INACCURATE:
             st.inaccurate += 1
-        du, slack = self._qp.split(x)
+        du = x[:self._qp.n_moves] * self._qp.u_scale
         st.objective = float(res.objective)
-        st.slack_max_ul_s = float(max(0.0, np.max(slack))) if self._qp.n_slack else 0.0
-        self._record_active(du, u_prev, prob)
+        # active set and slack are for diagnostics: computed when asked for
+        st.on_demand(lambda: self._diagnose(x, u_prev, free, self._bounds))
         self.last_du = du
         return u_prev + du[:self._m]
 
@@ -320,9 +327,12 @@ class MPCController:
         return clamp_command(u, u_prev, u_min_pa=b["u_min"], u_max_pa=b["u_max"],
                              du_max_pa=b["du_max"])
 
-    def _record_active(self, du: np.ndarray, u_prev: np.ndarray, prob: dict) -> None:
-        m, p, big_n = self._m, self._p, self.horizon
-        u_traj = (np.tile(u_prev, big_n) + self._qp.c2 @ du).reshape(big_n, m)
-        y_pred = (prob["free_response"] + self._pred.phi @ du).reshape(big_n, p)
-        masks = active_masks(u_traj, du.reshape(big_n, m), y_pred, self._bounds)
-        self.last_status.active, self.last_status.active_now = summarize(masks)
+    def _diagnose(self, x: np.ndarray, u_prev: np.ndarray, free: np.ndarray,
+                  bounds: dict) -> tuple[dict, tuple, float]:
+        """``(active counts, active now, largest slack in uL/s)`` of a solution."""
+        m, p, big_n, qp = self._m, self._p, self.horizon, self._qp
+        du, slack = qp.split(x)
+        u_traj = (np.tile(u_prev, big_n) + qp.c2 @ du).reshape(big_n, m)
+        y_pred = (free + qp.pred.phi @ du).reshape(big_n, p)
+        counts, now = summarize(active_masks(u_traj, du.reshape(big_n, m), y_pred, bounds))
+        return counts, now, float(max(0.0, np.max(slack))) if qp.n_slack else 0.0

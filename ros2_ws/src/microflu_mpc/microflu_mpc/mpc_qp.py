@@ -35,6 +35,14 @@ In the solver's problem the slack is split into ``s_lo, s_hi >= 0`` with one
 row block ``Y_min <= Psi x + Phi dU + s_lo - s_hi <= Y_max`` (the same optimum:
 at most one of them is non-zero), which halves the dense rows of the KKT
 system.  The variable is ``z = [v; s_lo; s_hi]``, ``v = dU / u_scale``.
+With ``finite=(lo, hi)`` (per output: is ``Y_min`` / ``Y_max`` finite) the
+slack of an infinite bound is dropped (it is 0 at the optimum), and so is the
+output row of a line with no finite bound: the same minimiser with fewer
+variables and rows.  Which bounds are finite is then part of the structure.
+
+Per step only ``u(k-1)``, the free response and the reference change:
+:meth:`CondensedQP.set_bounds` tiles the bounds once (when they change) and
+:meth:`CondensedQP.step_vectors` fills ``q, l, u`` in place from them.
 
 If the previous command lies outside a bound that was just tightened beyond
 one move, the first move's rate bound is widened just enough to reach the
@@ -80,46 +88,62 @@ class CondensedQP:
         Move weight ((uL/s)^2 per Pa^2).
     soft_penalty_quadratic : float
         ``w`` (cost per (uL/s)^2).
+    finite : (lo, hi) of (p,) bool arrays, optional
+        Which output bounds are finite; the slack (and rows) of infinite ones
+        are dropped.  Default: every slack kept.
 
     Attributes
     ----------
     p_mat, a_mat : scipy.sparse.csc_matrix
         Full symmetric ``P`` and constraint matrix ``A`` (rows: input bounds,
-        move bounds, output bounds, slack >= 0).
+        move bounds, output bounds of the kept rows, slack >= 0).
     u_scale : float
         Pa per unit of ``v``.
     c2 : (N m, N m) ndarray
         ``C_2`` (cumulative sum of the moves).
     n_moves, n_slack : int
-        ``N m`` and ``N p``.
+        ``N m`` and ``N p`` (the physical slack, one per output and step).
+    n_lo, n_hi : int
+        Slack variables kept for the lower and the upper bounds.
     """
 
-    def __init__(self, pred: Prediction, alpha: float, soft_penalty_quadratic: float):
+    def __init__(self, pred: Prediction, alpha: float, soft_penalty_quadratic: float,
+                 finite: tuple[np.ndarray, np.ndarray] | None = None):
         big_n, m, p = pred.horizon, pred.n_inputs, pred.n_outputs
         u_scale = move_scale(pred)
         phi_s = pred.phi * u_scale
         nv, ns = big_n * m, big_n * p
+        lo_f, hi_f = (np.ones(p, bool), np.ones(p, bool)) if finite is None else finite
+        rows = np.flatnonzero(np.tile(np.asarray(lo_f) | np.asarray(hi_f), big_n))
+        self.lo_idx = np.flatnonzero(np.tile(np.asarray(lo_f, bool), big_n))
+        self.hi_idx = np.flatnonzero(np.tile(np.asarray(hi_f, bool), big_n))
+        n_lo, n_hi = len(self.lo_idx), len(self.hi_idx)
         hess = 2.0 * (phi_s.T @ phi_s + alpha * u_scale**2 * np.eye(nv))
         hess = 0.5 * (hess + hess.T)
         # z = [v; s_lo; s_hi]: one dense Phi row block, y + s_lo - s_hi in [y_lo, y_hi]
         self.p_mat = sparse.block_diag([sparse.csc_matrix(hess),
-                                        2.0 * soft_penalty_quadratic * sparse.eye(2 * ns)],
+                                        2.0 * soft_penalty_quadratic * sparse.eye(n_lo + n_hi)],
                                        format="csc")
+        pick = sparse.eye(ns, format="csr")[rows]
         c2 = np.kron(np.tril(np.ones((big_n, big_n))), np.eye(m))
         self.a_mat = sparse.vstack([
-            sparse.hstack([sparse.csc_matrix(c2), sparse.csc_matrix((nv, 2 * ns))]),
-            sparse.hstack([sparse.eye(nv), sparse.csc_matrix((nv, 2 * ns))]),
-            sparse.hstack([sparse.csc_matrix(phi_s), sparse.eye(ns), -sparse.eye(ns)]),
-            sparse.hstack([sparse.csc_matrix((2 * ns, nv)), sparse.eye(2 * ns)]),
+            sparse.hstack([sparse.csc_matrix(c2), sparse.csc_matrix((nv, n_lo + n_hi))]),
+            sparse.hstack([sparse.eye(nv), sparse.csc_matrix((nv, n_lo + n_hi))]),
+            sparse.hstack([sparse.csc_matrix(phi_s[rows]), pick[:, self.lo_idx],
+                           -pick[:, self.hi_idx]]),
+            sparse.hstack([sparse.csc_matrix((n_lo + n_hi, nv)), sparse.eye(n_lo + n_hi)]),
         ], format="csc")
         self.pred, self.alpha = pred, alpha
         self.u_scale, self.c2, self.phi_s = u_scale, c2, phi_s
-        self.n_moves, self.n_slack = nv, ns
+        self.n_moves, self.n_slack, self.n_lo, self.n_hi = nv, ns, n_lo, n_hi
+        self._rows = rows
+        self._grad = 2.0 * phi_s.T            # q of v = 2 Phi_s^T (free - yd)
+        self._tiled: dict | None = None
 
     @property
     def n_variables(self) -> int:
         """Length of ``z``."""
-        return self.n_moves + 2 * self.n_slack
+        return self.n_moves + self.n_lo + self.n_hi
 
     def bounds(self, free: np.ndarray, yd: np.ndarray, u_prev: np.ndarray,
                b: dict) -> dict:
@@ -162,20 +186,59 @@ class CondensedQP:
 
     def vectors(self, prob: dict, soft_penalty: float):
         """``(q, l, u)`` of the scaled QP from :meth:`bounds` (``inf`` where unbounded)."""
-        us, ns = self.u_scale, self.n_slack
+        us, nsl, rows = self.u_scale, self.n_lo + self.n_hi, self._rows
         q = np.concatenate([2.0 * self.phi_s.T @ prob["tracking_error"],
-                            np.full(2 * ns, soft_penalty)])
+                            np.full(nsl, soft_penalty)])
         lo = np.concatenate([prob["u_lo"] / us, prob["du_lo"] / us,
-                             prob["y_lo"], np.zeros(2 * ns)])
+                             prob["y_lo"][rows], np.zeros(nsl)])
         hi = np.concatenate([prob["u_hi"] / us, prob["du_hi"] / us,
-                             prob["y_hi"], np.full(2 * ns, np.inf)])
+                             prob["y_hi"][rows], np.full(nsl, np.inf)])
+        return q, lo, hi
+
+    def set_bounds(self, b: dict, soft_penalty: float) -> None:
+        """Tile the bounds ``b`` (see :meth:`bounds`) and the constant parts of
+        ``q, l, u`` once, for :meth:`step_vectors`."""
+        big_n, nv, nsl = self.pred.horizon, self.n_moves, self.n_lo + self.n_hi
+        ny = len(self._rows)
+        q = np.empty(nv + nsl)
+        q[nv:] = soft_penalty
+        lo, hi = np.empty(2 * nv + ny + nsl), np.empty(2 * nv + ny + nsl)
+        lo[2 * nv + ny:], hi[2 * nv + ny:] = 0.0, np.inf
+        lo[nv:2 * nv] = np.tile(-b["du_max"], big_n) / self.u_scale
+        hi[nv:2 * nv] = np.tile(b["du_max"], big_n) / self.u_scale
+        self._tiled = {
+            "b": b, "q": q, "lo": lo, "hi": hi, "ny": ny,
+            "u_min": np.tile(b["u_min"], big_n), "u_max": np.tile(b["u_max"], big_n),
+            "du_lo": np.tile(-b["du_max"], big_n)[:self.pred.n_inputs],
+            "du_hi": np.tile(b["du_max"], big_n)[:self.pred.n_inputs],
+            "y_min": np.tile(b["y_min"] * UL_S_PER_M3_S, big_n)[self._rows],
+            "y_max": np.tile(b["y_max"] * UL_S_PER_M3_S, big_n)[self._rows],
+        }
+
+    def step_vectors(self, free: np.ndarray, yd: np.ndarray, u_prev: np.ndarray):
+        """``(q, l, u)`` of one step, the same numbers as :meth:`vectors` of
+        :meth:`bounds` with the bounds of :meth:`set_bounds`, filled into
+        arrays kept between steps (copy them to keep them)."""
+        t, nv, m, us = self._tiled, self.n_moves, self.pred.n_inputs, self.u_scale
+        b, q, lo, hi, ny = t["b"], t["q"], t["lo"], t["hi"], t["ny"]
+        q[:nv] = self._grad @ (free - yd)
+        u_prev_n = np.tile(u_prev, self.pred.horizon)
+        lo[:nv] = (t["u_min"] - u_prev_n) / us
+        hi[:nv] = (t["u_max"] - u_prev_n) / us
+        lo[nv:nv + m] = np.minimum(t["du_lo"], b["u_max"] - u_prev) / us
+        hi[nv:nv + m] = np.maximum(t["du_hi"], b["u_min"] - u_prev) / us
+        lo[2 * nv:2 * nv + ny] = t["y_min"] - free[self._rows]
+        hi[2 * nv:2 * nv + ny] = t["y_max"] - free[self._rows]
         return q, lo, hi
 
     def split(self, z: np.ndarray):
-        """``(dU in Pa (N m,), slack in uL/s (N p,))`` from a solution ``z``."""
-        nv, ns = self.n_moves, self.n_slack
+        """``(dU in Pa (N m,), slack in uL/s (N p,))`` from a solution ``z``
+        (0 where a slack was dropped)."""
+        nv, n_lo = self.n_moves, self.n_lo
         du = z[:nv] * self.u_scale
-        slack = np.maximum(z[nv:nv + ns], z[nv + ns:])     # s_lo, s_hi
+        slack = np.zeros(self.n_slack)
+        slack[self.lo_idx] = z[nv:nv + n_lo]
+        slack[self.hi_idx] = np.maximum(slack[self.hi_idx], z[nv + n_lo:])   # s_lo, s_hi
         return du, slack
 
     def physical(self, prob: dict) -> dict:

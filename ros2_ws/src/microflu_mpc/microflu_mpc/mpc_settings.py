@@ -181,7 +181,32 @@ class MPCStatus:
     refinements: int = 0
     steps: int = 0
     objective: float = math.nan
-    slack_max_ul_s: float = 0.0
-    active: dict = field(default_factory=dict)
-    active_now: tuple = ()
     clamped: bool = False
+    _diagnose: object = field(default=None, repr=False, compare=False)
+    _diagnosis: tuple | None = field(default=None, repr=False, compare=False)
+
+    def on_demand(self, diagnose) -> None:
+        """Set how :attr:`active`, :attr:`active_now` and :attr:`slack_max_ul_s`
+        are computed for the last step (a callable returning the three; ``None``:
+        no solution), so the per-step cost is only paid when diagnostics ask."""
+        self._diagnose, self._diagnosis = diagnose, None
+
+    def _diagnosed(self) -> tuple:
+        if self._diagnosis is None:
+            self._diagnosis = self._diagnose() if self._diagnose is not None else ({}, (), 0.0)
+        return self._diagnosis
+
+    @property
+    def active(self) -> dict:
+        """Active constraints over the horizon by kind (class doc)."""
+        return self._diagnosed()[0]
+
+    @property
+    def active_now(self) -> tuple:
+        """The active constraints acting on the applied move."""
+        return self._diagnosed()[1]
+
+    @property
+    def slack_max_ul_s(self) -> float:
+        """Largest output-bound violation planned over the horizon (uL/s)."""
+        return self._diagnosed()[2]

@@ -126,7 +126,18 @@ class QPResult:
 
 
 class QPBackend(abc.ABC):
-    """A QP solver set up once and updated per step (module doc)."""
+    """A QP solver set up once and updated per step (module doc).
+
+    Attributes
+    ----------
+    drop_infinite_slack : bool
+        Class attribute: the MPC builds this back-end's QP without the slack
+        of infinite flow bounds (:class:`microflu_mpc.mpc_qp.CondensedQP`).
+        False for OSQP, whose runs then stay bit-identical to those recorded
+        before the reduction; True for DAQP.
+    """
+
+    drop_infinite_slack: bool = False
 
     @abc.abstractmethod
     def setup(self, p, q: np.ndarray, a, l: np.ndarray, u: np.ndarray,
@@ -155,6 +166,7 @@ class QPBackend(abc.ABC):
 #: back-end name -> "module:Class" (imported when first used) or the class itself
 BACKENDS: dict[str, str | type[QPBackend]] = {
     "osqp": "microflu_mpc.qp_osqp:OSQPBackend",
+    "daqp": "microflu_mpc.qp_daqp:DAQPBackend",
 }
 
 

@@ -301,7 +301,7 @@ def test_bounds_change_takes_effect_without_rebuild():
     ({"u_max": [1.0, 2.0]}, r"u_max must be a number or have one value per line \(shape \(3,\)"),
     ({"u_max": float("inf")}, "u_max must be finite"),
     ({"soft_penalty": 0.0}, "soft_penalty must be a finite number > 0"),
-    ({"solver": "daqp"}, r"solver must be one of \['osqp'\], got 'daqp'"),
+    ({"solver": "qpoases"}, r"solver must be one of \['daqp', 'osqp'\], got 'qpoases'"),
 ])
 def test_invalid_settings_are_refused_and_nothing_changes(changes, match):
     ctrl = MPCController(DM, _settings())
