@@ -1,0 +1,259 @@
+"""Excitation records: the commands, measured regulator pressures and flows
+of one bag on the measurement grid, checked before anything is fitted.
+
+Alignment (see :mod:`microflu_common.lockstep`): sample ``k`` is the
+measurement stamped ``t_k``; the command in force over ``(t_k, t_{k+1}]`` is
+the last one stamped at or before ``t_k``.  So ``u[k]`` acts on ``p[k + 1]``
+and ``q[k + 1]`` (zero-order hold), which is how the plant integrates in
+lockstep and, up to the command's transport delay, how the rig behaves.
+
+``plant_state`` (simulation only) is never read here: the fit uses what a
+rig would give.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from microflu_common.topics import FLOW_RATES, PRESSURE_COMMANDS
+
+#: fewer samples than this (per record) cannot support a fit
+MIN_SAMPLES = 200
+#: sample intervals this many times the median are a gap in the record
+GAP_FACTOR = 1.5
+#: a command whose standard deviation is below this fraction of the pressure
+#: range (limits) does not excite its line
+MIN_EXCITATION_FRACTION = 1.0e-3
+#: a measured pressure at the top limit (within this fraction of the range)
+#: on more than SATURATED_SHARE of the samples is a saturated regulator
+SATURATION_TOL_FRACTION = 1.0e-3
+SATURATED_SHARE = 0.05
+#: stamps within this of a measurement count as at that measurement (s)
+STAMP_TOL_S = 1.0e-6
+
+
+class IdentificationError(ValueError):
+    """The data cannot support a fit; the message names what is missing."""
+
+
+@dataclass
+class Record:
+    """One excitation record on its measurement grid.
+
+    Attributes
+    ----------
+    source : str
+        Where it came from (bag path).
+    names : list of str
+        Line names, in the bench's order.
+    t : (K,) ndarray
+        Measurement times (s).
+    u : (K, N) ndarray
+        Command in force from ``t[k]`` to ``t[k + 1]`` (Pa gauge).
+    p : (K, N) ndarray
+        Measured regulator pressures at ``t[k]`` (Pa gauge).
+    q : (K, N) ndarray
+        Measured line flows at ``t[k]`` (m^3/s).
+    """
+
+    source: str
+    names: list[str]
+    t: np.ndarray
+    u: np.ndarray
+    p: np.ndarray
+    q: np.ndarray
+
+    @property
+    def sample_time_s(self) -> float:
+        return float(np.median(np.diff(self.t)))
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+
+def _series(bag, base: str, source: str):
+    s = bag.series(base)
+    if s is None or len(s) == 0:
+        raise IdentificationError(f"{source}: no '{base}' messages in the bag (the fit needs "
+                                  f"'{FLOW_RATES}' and '{PRESSURE_COMMANDS}')")
+    return s
+
+
+def _columns(series, field: str, names, source: str) -> np.ndarray:
+    try:
+        return series.columns(field, names)
+    except KeyError as exc:
+        raise IdentificationError(f"{source}: {exc.args[0]}") from None
+
+
+def held_commands(t_meas: np.ndarray, t_cmd: np.ndarray, u_cmd: np.ndarray) -> np.ndarray:
+    """For each measurement time, the last command stamped at or before it
+    (rows of ``u_cmd``; ``t_cmd`` need not be sorted).  NaN before the first."""
+    order = np.argsort(t_cmd, kind="stable")
+    t_cmd, u_cmd = t_cmd[order], u_cmd[order]
+    idx = np.searchsorted(t_cmd, t_meas + STAMP_TOL_S, side="right") - 1
+    out = np.full((len(t_meas), u_cmd.shape[1]), np.nan)
+    ok = idx >= 0
+    out[ok] = u_cmd[idx[ok]]
+    return out
+
+
+def record_from_bagdata(bag, names, source: str) -> Record:
+    """Build a :class:`Record` from a decoded bag (:func:`bagdata.load_bag`).
+
+    Raises
+    ------
+    IdentificationError
+        A topic or line is missing, the record has no regulator pressures
+        (``flow_rates.effort``), or no command precedes the measurements.
+    """
+    flows = _series(bag, FLOW_RATES, source)
+    cmds = _series(bag, PRESSURE_COMMANDS, source)
+    t = np.asarray(flows.t, float)
+    order = np.argsort(t, kind="stable")
+    t = t[order]
+    q = _columns(flows, "velocity", names, source)[order]
+    p = _columns(flows, "effort", names, source)[order]
+    for i, name in enumerate(names):
+        if not np.any(np.isfinite(p[:, i])):
+            raise IdentificationError(
+                f"{source}: flow_rates carries no regulator pressure (effort) for {name}: "
+                "the regulator fit needs the measured pressures")
+    u = held_commands(t, np.asarray(cmds.t, float),
+                      _columns(cmds, "effort", names, source))
+    first = np.flatnonzero(np.all(np.isfinite(u), axis=1))
+    if len(first) == 0:
+        raise IdentificationError(f"{source}: no pressure command is stamped at or before "
+                                  "any measurement")
+    k0 = first[0]
+    return Record(source, list(names), t[k0:], u[k0:], p[k0:], q[k0:])
+
+
+def load_record(path, names) -> Record:
+    """Read one bag into a :class:`Record` (see :func:`record_from_bagdata`).
+
+    Raises
+    ------
+    IdentificationError
+        The bag cannot be read or lacks what the fit needs.
+    """
+    from ..bag import BagError
+    from ..bagdata import load_bag
+    try:
+        bag = load_bag(str(path))
+    except (BagError, OSError) as exc:
+        raise IdentificationError(f"{path}: cannot read the bag: {exc}") from None
+    return record_from_bagdata(bag, names, str(path))
+
+
+def _check_grid(rec: Record) -> None:
+    if len(rec) < MIN_SAMPLES:
+        raise IdentificationError(
+            f"{rec.source}: too short: {len(rec)} samples after the first command, at least "
+            f"{MIN_SAMPLES} are needed")
+    dt = np.diff(rec.t)
+    period = float(np.median(dt))
+    if not period > 0:
+        raise IdentificationError(f"{rec.source}: measurement stamps do not advance")
+    gaps = np.flatnonzero((dt > GAP_FACTOR * period) | (dt < period / GAP_FACTOR))
+    if len(gaps):
+        k = gaps[0]
+        raise IdentificationError(
+            f"{rec.source}: gap in flow_rates: {dt[k]:.6g} s between t = {rec.t[k]:.6g} s and "
+            f"the next sample (sample period {period:.6g} s); record without gaps or split")
+
+
+def _check_finite(rec: Record) -> None:
+    for label, arr in (("flow_rates.velocity (flow)", rec.q),
+                       ("flow_rates.effort (pressure)", rec.p),
+                       ("pressure_commands.effort", rec.u)):
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            k, i = np.argwhere(bad)[0]
+            raise IdentificationError(
+                f"{rec.source}: NaN gap in {label} of {rec.names[i]} at t = {rec.t[k]:.6g} s "
+                f"({int(bad[:, i].sum())} samples): the fit needs every sample")
+
+
+def _check_excitation(rec: Record, p_min: float, p_max: float,
+                      pressure_noise_pa: float) -> None:
+    span = p_max - p_min
+    for i, name in enumerate(rec.names):
+        u, p = rec.u[:, i], rec.p[:, i]
+        if np.std(u) < MIN_EXCITATION_FRACTION * span:
+            raise IdentificationError(
+                f"{rec.source}: no excitation on {name}: its command stays at "
+                f"{np.mean(u):.6g} Pa (std {np.std(u):.3g} Pa)")
+        if np.std(p) < max(5.0 * pressure_noise_pa, MIN_EXCITATION_FRACTION * span):
+            raise IdentificationError(
+                f"{rec.source}: constant pressure on {name}: the measured regulator pressure "
+                f"stays at {np.mean(p):.6g} Pa (std {np.std(p):.3g} Pa) while the command "
+                "varies (regulator not supplied, or saturated)")
+        top = np.mean(p >= p_max - SATURATION_TOL_FRACTION * span)
+        if top > SATURATED_SHARE:
+            raise IdentificationError(
+                f"{rec.source}: saturated pressure on {name}: {100 * top:.1f} % of the samples "
+                f"at the {p_max:.6g} Pa limit (at most {100 * SATURATED_SHARE:.0f} % allowed): "
+                "excite below the limit")
+
+
+def check_record(rec: Record, p_min: float, p_max: float, pressure_noise_pa: float = 0.0
+                 ) -> None:
+    """Refuse a record that cannot support a fit.
+
+    Parameters
+    ----------
+    rec : Record
+    p_min, p_max : float
+        The bench's pressure limits (Pa gauge).
+    pressure_noise_pa : float
+        The pressure sensor's noise standard deviation (Pa), if known.
+
+    Raises
+    ------
+    IdentificationError
+        Too short, gaps in time, NaN gaps, no excitation on a line, constant
+        or saturated measured pressures; one line naming the record and line.
+    """
+    _check_grid(rec)
+    _check_finite(rec)
+    _check_excitation(rec, p_min, p_max, pressure_noise_pa)
+
+
+def records_from_bags(bags, bench) -> list[Record]:
+    """Load and check every bag against ``bench`` (line names, limits).
+
+    Raises
+    ------
+    IdentificationError
+        No bags, or any bag fails :func:`load_record` / :func:`check_record`,
+        or the bags disagree on the sample period.
+    """
+    if not bags:
+        raise IdentificationError("no bags given")
+    lim = bench.limits
+    noise = float(getattr(bench, "pressure_noise_std_pa", 0.0))
+    recs = []
+    for path in bags:
+        rec = load_record(path, bench.line_names)
+        check_record(rec, lim.pressure_min_pa, lim.pressure_max_pa, noise)
+        recs.append(rec)
+    check_same_period(recs)
+    return recs
+
+
+def check_same_period(recs: list[Record], rtol: float = 1e-6) -> float:
+    """The common sample period of ``recs`` (s).
+
+    Raises
+    ------
+    IdentificationError
+        The records' periods differ.
+    """
+    periods = [r.sample_time_s for r in recs]
+    if max(periods) - min(periods) > rtol * max(periods):
+        raise IdentificationError(
+            f"the bags have different sample periods {periods} s: fit bags of one rate")
+    return periods[0]
