@@ -20,3 +20,4 @@
     alpha: 1.0e-7                        # (uL/s)^2/Pa^2
     flow_bound_penalty: 1000.0           # cost/(uL/s)
     offset_filter_time_s: 1.0            # s
+    qp_solver: daqp                      # daqp | osqp

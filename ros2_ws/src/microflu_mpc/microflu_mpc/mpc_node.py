@@ -14,13 +14,16 @@ of violation per step) and ``offset_filter_time_s`` (s, ``.inf`` = off): the
 time constant of the output-disturbance filter that compares the measured
 flows on ``flow_rates`` (sensor-data QoS, matched to the estimate by stamp:
 :mod:`microflu_mpc.matching`) with the estimate and makes tracking
-offset-free on a mismatched model (see :class:`microflu_mpc.mpc.MPCSettings`).
+offset-free on a mismatched model (see :class:`microflu_mpc.mpc.MPCSettings`);
+``qp_solver`` (read-only): the QP back-end, ``daqp`` (default) or ``osqp``
+(:mod:`microflu_mpc.qp`).
 Changing ``horizon``, ``alpha``, ``flow_bound_penalty`` or ``sample_time_s``
-rebuilds the prediction matrices and the OSQP problem; the other parameters
+rebuilds the prediction matrices and the QP; the other parameters
 only change the bounds and the reference of the next step.
 
 Diagnostics add: ``solver_status``, ``iterations``, ``solve_time_ms``,
-``fallbacks`` (steps that held the last command because OSQP did not solve),
+``qp_solver``, ``fallbacks`` (steps that held the last command because the
+QP was not solved),
 ``inaccurate`` (solved-inaccurate steps used), ``refinements`` (steps that
 needed the second, tight solver pass), ``active_constraints`` (counts
 over the horizon by kind), ``active_now`` (those on the applied move),
@@ -78,6 +81,7 @@ class MPCNode(ControllerNode):
             horizon=int(values["horizon"]), alpha=float(values["alpha"]),
             soft_penalty=float(values["flow_bound_penalty"]),
             offset_filter_time_s=float(values["offset_filter_time_s"]),
+            solver=str(values["qp_solver"]),
             u_min=config.pressure_min_pa, u_max=config.pressure_max_pa,
             du_max=config.du_max_pa, y_min=config.flow_min_m3_s.copy(),
             y_max=config.flow_max_m3_s.copy())
@@ -147,6 +151,7 @@ class MPCNode(ControllerNode):
             message = (message + "; " if message else "") + f"{st.fallbacks} solver fallbacks"
         disturbance = ctrl.output_disturbance
         return level, message, {
+            "qp_solver": ctrl.settings.solver,
             "solver_status": st.status,
             "iterations": st.iterations,
             # no figure before the first solve, so statistics see real solves only

@@ -13,6 +13,11 @@ from microflu_common.params import Param, ParamTable
 
 from .controller_params import SHARED
 from .mpc import MPCSettings
+from .qp import BACKENDS
+
+#: the QP back-end mpc_node uses unless told otherwise (README: DAQP is 2-8x
+#: faster per step on this QP, exact, and gives the same commands as OSQP)
+DEFAULT_QP_SOLVER = "daqp"
 
 #: parameters whose change rebuilds the prediction matrices and the QP
 STRUCTURAL = ("horizon", "alpha", "flow_bound_penalty", "sample_time_s")
@@ -37,6 +42,10 @@ OWN = ParamTable(
               "Time constant of the output-disturbance filter on the measured flows "
               "(flow_rates) that removes steady-state offset from model mismatch; .inf = "
               "off (the paper's y(k) = H x_hat)", range=(1.0e-3, math.inf), allow_inf=True),
+        Param("qp_solver", "str", DEFAULT_QP_SOLVER, "-",
+              "QP back-end of the MPC step: 'daqp' (dense active set, exact) or 'osqp' "
+              "(ADMM + polish); the same commands to 1e-6 Pa", read_only=True,
+              choices=tuple(sorted(BACKENDS)), yaml_comment=" | ".join(sorted(BACKENDS))),
     ])
 
 #: every mpc_node parameter (bench_file aside)

@@ -128,10 +128,14 @@ CASES = {
 }
 
 
+SOLVERS = ["osqp", "daqp"]
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
 @pytest.mark.parametrize("name", list(CASES))
-def test_one_step_equals_cvxpy_clarabel(name):
+def test_one_step_equals_cvxpy_clarabel(name, solver):
     changes, y_ref, u_prev, p_start = CASES[name]
-    s = _settings(**changes)
+    s = _settings(solver=solver, **changes)
     ctrl = MPCController(DM, s)
     u_prev = np.array(u_prev)
     x_prev = SM.steady_state(np.array(p_start))
@@ -163,12 +167,13 @@ def test_cases_exercise_the_constraints_they_name():
 
 
 # ------------------------------------------------------------------ soft bounds
+@pytest.mark.parametrize("solver", SOLVERS)
 @pytest.mark.parametrize("du_max, flow_ul_s", [(200.0, -0.05), (10000.0, -0.3), (200.0, -0.2)])
-def test_negative_estimated_flow_is_infeasible_hard_but_solved_soft(du_max, flow_ul_s):
+def test_negative_estimated_flow_is_infeasible_hard_but_solved_soft(du_max, flow_ul_s, solver):
     """Estimated flows slightly below y_min = 0 (flow-meter noise is 0.1 uL/s):
     u(k) moves y(k+1) only through the regulator lag, so hard output bounds
     make the QP infeasible (Clarabel says so) -- the soft ones do not."""
-    s = _settings(du_max=du_max)
+    s = _settings(du_max=du_max, solver=solver)
     x = SM.steady_state(np.zeros(3))
     x[:3] = flow_ul_s * UL
     _, hard_status = _cvxpy_move(x, x, np.zeros(3), np.zeros(3), s, hard=True)
@@ -201,8 +206,9 @@ def test_failed_polish_is_refined_to_the_exact_solution():
     assert ctrl._backend.solver.settings.eps_abs == s.eps_abs
 
 
-def test_exact_penalty_gives_the_hard_solution_when_that_exists():
-    s = _settings(y_max=np.array([0.8, 1.5, 2.5]) * UL)
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_exact_penalty_gives_the_hard_solution_when_that_exists(solver):
+    s = _settings(y_max=np.array([0.8, 1.5, 2.5]) * UL, solver=solver)
     u_prev = np.array([3000.0, 7000.0, 6000.0])
     x_prev = SM.steady_state(u_prev)
     ctrl = MPCController(DM, s)
@@ -280,6 +286,28 @@ def test_rebuild_only_when_structure_changes():
     assert ctrl.update_settings(horizon=20) and ctrl.psi.shape == (60, 16)
     assert ctrl.update_settings(model=SM.discretize(0.05)) and ctrl.model.dt == 0.05
     assert ctrl.rebuilds == 4
+
+
+def test_daqp_drops_infinite_slack_and_rebuilds_when_a_bound_becomes_finite():
+    """DAQP's QP has no slack for y_max = inf (N p = 30 fewer variables);
+    a finite y_max on one line brings that line's slack back (a rebuild), a
+    new finite value does not; the commands equal OSQP's full problem."""
+    ctrl = MPCController(DM, _settings(solver="daqp"))
+    full = MPCController(DM, _settings(solver="osqp"))
+    assert ctrl._qp.n_variables == 30 + 30 and full._qp.n_variables == 30 + 60
+    y_max = np.array([0.8, math.inf, math.inf]) * UL
+    assert ctrl.update_settings(y_max=y_max) and ctrl._qp.n_variables == 30 + 40
+    assert not ctrl.update_settings(y_max=np.array([0.7, math.inf, math.inf]) * UL)
+    assert ctrl.rebuilds == 2
+    full.update_settings(y_max=np.array([0.7, math.inf, math.inf]) * UL)
+    u_prev = np.array([3000.0, 7000.0, 6000.0])
+    x = SM.steady_state(u_prev)
+    for _ in range(3):
+        u, u_full = ctrl.step(x, REF, u_prev), full.step(x, REF, u_prev)
+        np.testing.assert_allclose(u, u_full, rtol=0, atol=1e-6)
+        assert ctrl.last_status.active == full.last_status.active
+        assert ctrl.last_status.active["y_max"] > 0
+        x, u_prev = DM.f @ x + DM.g @ u, u
 
 
 def test_bounds_change_takes_effect_without_rebuild():

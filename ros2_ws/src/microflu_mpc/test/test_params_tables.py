@@ -34,7 +34,8 @@ EXPECTED = {
         "horizon": (10, (1, 200), False),
         "alpha": (1.0e-7, (1.0e-15, 1.0e6), False),
         "flow_bound_penalty": (1.0e3, (1.0e-3, 1.0e9), False),
-        "offset_filter_time_s": (1.0, (1.0e-3, INF), False)})),
+        "offset_filter_time_s": (1.0, (1.0e-3, INF), False),
+        "qp_solver": ("daqp", None, True)})),
     "pi": (pi_params.TABLE, dict(SHARED, **{
         "kp_pa_s_m3": ([5.0e11] * 3, (0.0, INF), False),
         "ki_pa_m3": ([2.5e12] * 3, (0.0, INF), False)})),
@@ -60,6 +61,14 @@ def test_tables_keep_names_defaults_ranges_and_read_only(node):
         assert defaults[name] == default, name
         assert table[name].range == rng, name
         assert table[name].read_only is read_only, name
+
+
+def test_qp_solver_choices_are_the_back_ends_and_others_are_refused():
+    param = mpc_params.TABLE["qp_solver"]
+    assert param.choices == ("daqp", "osqp")
+    assert param.check("osqp") == "osqp"
+    with pytest.raises(ValueError, match=r"qp_solver"):
+        param.check("qpoases")
 
 
 @pytest.mark.parametrize("node, values", [("mpc", {}), ("pi", pi_params.PAPER_GAINS),
