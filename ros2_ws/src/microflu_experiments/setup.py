@@ -14,7 +14,8 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config",
-         [os.path.join(config_dir, f) for f in ("recorder.yaml", "replay.yaml")]),
+         [os.path.join(config_dir, f)
+          for f in ("recorder.yaml", "replay.yaml", "excitation.yaml")]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -29,6 +30,9 @@ setup(
             "replay = microflu_experiments.replay:main",
             "analyze = microflu_experiments.analyze:main",
             "run_experiments = microflu_experiments.run_experiments:main",
+            "identify_fit = microflu_experiments.identification.cli:main",
+            "excitation = microflu_experiments.excitation_node:main",
+            "identify = microflu_experiments.identify:main",
         ],
     },
 )

@@ -24,6 +24,13 @@ Two compositions, each with its start and stop order by role:
   first command; the others start once it logs its ready line), then
   estimator, controller, recorder.  Stop: the driver first (every pressure to
   the safe value), then controller, estimator, recorder last.
+* ``identification`` (:meth:`Graph.identification`, ``scripts/identify.sh``
+  and its rig path): the measurement source (plant in ``sim``, driver on the
+  ``hardware``), the recorder and the open-loop excitation that takes the
+  controller's place.  Sim: recorder, excitation, plant last (the clock);
+  hardware: driver, recorder, excitation (it commands once everything
+  records).  The excitation exits by itself once its schedule is played;
+  stop: excitation, source, recorder.
 
 Adding a controller is one entry (role ``controller``) besides its module and
 entry point; a test or a study adds entries without editing this file with
@@ -58,7 +65,8 @@ from .topics import (CLOCK, DIAGNOSTICS, FLOW_ESTIMATE, FLOW_RATES, FLOW_SETPOIN
                      REFERENCE_ACK, STATE_ESTIMATE, TOPICS)
 
 #: what a node is for; a composition picks nodes by role
-ROLES = ("plant", "driver", "estimator", "controller", "reference", "recorder", "replay")
+ROLES = ("plant", "driver", "estimator", "controller", "reference", "recorder", "replay",
+         "excitation")
 #: topic names an entry may list: the contract's and the parameter events
 KNOWN_TOPICS = tuple(t.name for t in TOPICS) + (PARAMETER_EVENTS,)
 
@@ -67,6 +75,11 @@ SIM_START = ("recorder", "estimator", "controller", "reference", "plant")
 SIM_STOP = ("reference", "controller", "estimator", "plant", "recorder")
 HARDWARE_START = ("driver", "estimator", "controller", "recorder")
 HARDWARE_STOP = ("driver", "controller", "estimator", "recorder")
+#: identification graphs (an excitation in the controller's place), by source kind
+IDENT_START = {"sim": ("recorder", "excitation", "plant"),
+               "hardware": ("driver", "recorder", "excitation")}
+IDENT_STOP = {"sim": ("excitation", "plant", "recorder"),
+              "hardware": ("excitation", "driver", "recorder")}
 #: the role of each composition's measurement source
 SOURCE_ROLE = {"sim": "plant", "hardware": "driver"}
 
@@ -300,10 +313,27 @@ class Graph:
         roles = {"controller", "estimator", "driver"} | ({"recorder"} if recorder else set())
         return self._compose("hardware", controller, roles, HARDWARE_START, HARDWARE_STOP)
 
+    def identification(self, source: str = "sim") -> Composition:
+        """The identification graph on ``source`` ('sim': the plant,
+        'hardware': the driver): source, recorder and the excitation (see the
+        module docstring); its ``controller`` is ''.
+
+        Raises
+        ------
+        ValueError
+            ``source`` is neither 'sim' nor 'hardware'.
+        """
+        if source not in IDENT_START:
+            raise ValueError(f"identification source '{source}', expected one of "
+                             f"{sorted(IDENT_START)}")
+        roles = {SOURCE_ROLE[source], "recorder", "excitation"}
+        return self._compose(f"identification ({source})", "", roles, IDENT_START[source],
+                             IDENT_STOP[source])
+
     def _compose(self, kind: str, controller: str, roles: set, start: Sequence[str],
                  stop: Sequence[str]) -> Composition:
         chosen = {"controller": (self.controller(controller),),
-                  "estimator": self.estimators_for(controller)}
+                  "estimator": self.estimators_for(controller)} if controller else {}
         for role in roles - set(chosen):
             found = self.role(role)
             if len(found) != 1:
@@ -348,6 +378,12 @@ def _entries() -> tuple[NodeEntry, ...]:
                   "recorder.yaml", "microflu_experiments.recorder_params:TABLE",
                   subscribes=JOINT_TOPICS + (DIAGNOSTICS, PARAMETER_EVENTS, CLOCK),
                   publishes=(DIAGNOSTICS,), description="MCAP bag of the contract's topics"),
+        NodeEntry("excitation", "excitation", "microflu_experiments", "excitation",
+                  "excitation.yaml", "microflu_experiments.excitation_params:TABLE",
+                  subscribes=(FLOW_RATES,), publishes=(PRESSURE_COMMANDS, DIAGNOSTICS),
+                  ready_line="excitation ready:",
+                  description="open-loop identification experiment (steps, PRBS) on "
+                              "pressure_commands"),
         NodeEntry("replay", "replay", "microflu_experiments", "replay", "replay.yaml",
                   "microflu_experiments.replay_params:TABLE",
                   publishes=JOINT_TOPICS + (DIAGNOSTICS, CLOCK),
@@ -370,13 +406,16 @@ def _parser() -> argparse.ArgumentParser:
     for command, text in (("start", "start order: 'name<TAB>role<TAB>ready line' per node"),
                           ("stop", "stop order: one name a line")):
         p = sub.add_parser(command, help=text)
-        p.add_argument("kind", choices=("sim", "hardware"))
+        p.add_argument("kind", choices=("sim", "hardware", "identification"),
+                       help="identification: the rig's (driver, recorder, excitation)")
         p.add_argument("--controller", default="mpc")
         p.add_argument("--no-recorder", action="store_true")
     return ap
 
 
 def _composition(args, graph: Graph) -> Composition:
+    if args.kind == "identification":
+        return graph.identification("hardware")
     if args.kind == "sim":
         return graph.sim(args.controller, recorder=not args.no_recorder)
     return graph.hardware(args.controller, recorder=not args.no_recorder)

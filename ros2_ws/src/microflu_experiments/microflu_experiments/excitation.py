@@ -5,7 +5,8 @@ The schedule is sampled at ``sample_time_s`` (the flow-meter period) and has
 three phases, in this order:
 
 1. **steps**: multi-level steps over ``step_levels_pa`` (default 0 to
-   150 kPa, the paper's range, within the bench limits).  Each line visits
+   140 kPa: the paper's 0-150 kPa range, the top level kept below the
+   limit, where a regulator is saturated).  Each line visits
    every level ``step_cycles`` times in a seeded random order of its own, and
    each level is held for the ramp at the rate limit plus ``hold_s``, so the
    flows settle (steady pressure -> flow map of the coupled lines).  With
@@ -46,8 +47,9 @@ import numpy as np
 from microflu_common.clamp import clamp_command
 
 MODES = ("together", "one_at_a_time")
-#: the paper's identification range (Pa gauge)
-PAPER_LEVELS_PA = (0.0, 30.0e3, 60.0e3, 90.0e3, 120.0e3, 150.0e3)
+#: step levels over the paper's identification range 0-150 kPa (Pa gauge), the top one
+#: 10 kPa below the limit: a regulator held at its limit is saturated, not excited
+PAPER_LEVELS_PA = (0.0, 28.0e3, 56.0e3, 84.0e3, 112.0e3, 140.0e3)
 
 
 @dataclass(frozen=True)
@@ -62,7 +64,7 @@ class ExcitationDesign:
         Command period (s), the flow-meter period; > 0.
     pressure_min_pa, pressure_max_pa : float
         Pressure bounds (Pa gauge), min < max.
-    rate_max_pa_s : float
+    pressure_rate_max_pa_s : float
         Largest slope of the commands (Pa/s), > 0.
     step_levels_pa : tuple of float
         At least two distinct step levels (Pa gauge) within the bounds.
@@ -91,7 +93,7 @@ class ExcitationDesign:
     sample_time_s: float = 0.1
     pressure_min_pa: float = 0.0
     pressure_max_pa: float = 150.0e3
-    rate_max_pa_s: float = 100.0e3
+    pressure_rate_max_pa_s: float = 100.0e3
     step_levels_pa: tuple = PAPER_LEVELS_PA
     hold_s: float = 3.0
     step_cycles: int = 2
@@ -127,8 +129,8 @@ def check_design(d: ExcitationDesign) -> None:
     """Raise ValueError naming the first parameter that is wrong and what is expected."""
     _require(isinstance(d.n_lines, int) and d.n_lines >= 1,
              f"n_lines must be an integer >= 1, got {d.n_lines!r}")
-    for name in ("sample_time_s", "rate_max_pa_s", "prbs_amplitude_pa", "prbs_duration_s",
-                 "prbs_switch_s"):
+    for name in ("sample_time_s", "pressure_rate_max_pa_s", "prbs_amplitude_pa",
+                 "prbs_duration_s", "prbs_switch_s"):
         value = getattr(d, name)
         _require(math.isfinite(value) and value > 0, f"{name} must be a finite number > 0, "
                  f"got {value!r}")
@@ -252,11 +254,11 @@ def design_schedule(d: ExcitationDesign) -> Schedule:
     """The schedule of ``d`` (see the module docstring); deterministic per seed."""
     rng = np.random.default_rng(d.seed)
     span = max(d.step_levels_pa) - min(d.step_levels_pa)
-    step_len = d.samples(span / d.rate_max_pa_s + d.hold_s)
+    step_len = d.samples(span / d.pressure_rate_max_pa_s + d.hold_s)
     steps = np.repeat(_step_targets(d, rng), step_len, axis=0)
     prbs = _prbs_targets(d, rng)
     start_gap = abs(max(d.step_levels_pa + d.operating_points_pa) - d.safe_pressure_pa)
-    end_len = d.samples(max(span, start_gap) / d.rate_max_pa_s + d.hold_s)
+    end_len = d.samples(max(span, start_gap) / d.pressure_rate_max_pa_s + d.hold_s)
     end = np.full((end_len, d.n_lines), d.safe_pressure_pa)
     targets = np.vstack([steps, prbs, end])
     lengths = np.cumsum([0, len(steps), len(prbs), len(end)])
@@ -269,7 +271,7 @@ def design_schedule(d: ExcitationDesign) -> Schedule:
 def shape_commands(targets: np.ndarray, d: ExcitationDesign) -> np.ndarray:
     """Rate-limit and bound ``targets`` sample by sample with the one command
     clamp, starting from the safe pressure (what the source holds before)."""
-    du = d.rate_max_pa_s * d.sample_time_s
+    du = d.pressure_rate_max_pa_s * d.sample_time_s
     last = np.full(d.n_lines, d.safe_pressure_pa)
     out = np.empty_like(targets, dtype=float)
     for k, target in enumerate(targets):

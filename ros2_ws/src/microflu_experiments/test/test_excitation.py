@@ -25,10 +25,10 @@ def test_every_command_within_the_bounds_and_the_rate_limit(default_schedule):
     u = default_schedule.commands_pa
     assert u.min() >= d.pressure_min_pa and u.max() <= d.pressure_max_pa
     moves = np.abs(np.diff(np.vstack([np.full(3, d.safe_pressure_pa), u]), axis=0))
-    assert moves.max() <= d.rate_max_pa_s * T * (1 + 1e-12)
-    # the whole paper range is used, on every line
+    assert moves.max() <= d.pressure_rate_max_pa_s * T * (1 + 1e-12)
+    # the paper's range is used, on every line
     np.testing.assert_array_equal(u.min(axis=0), 0.0)
-    np.testing.assert_array_equal(u.max(axis=0), 150.0e3)
+    np.testing.assert_array_equal(u.max(axis=0), 140.0e3)   # below the limit: not saturated
 
 
 def test_ends_at_the_safe_pressure_after_a_hold(default_schedule):
@@ -95,10 +95,14 @@ def test_the_same_seed_gives_the_same_schedule_another_seed_another():
 def test_one_at_a_time_moves_a_single_line_and_holds_the_others_low():
     d = _design(mode="one_at_a_time", step_cycles=1, prbs_duration_s=4.0)
     s = design_schedule(d)
-    for phase in s.phases[:2]:
-        seg = s.targets_pa[phase.start:phase.stop]
-        moving = [np.unique(seg[i:i + 10], axis=0) for i in range(0, len(seg), 10)]
-        assert all(np.count_nonzero(np.ptp(m, axis=0)) <= 1 for m in moving)
+    steps, prbs = s.phases[:2]
+    # at every sample at most one line is off its resting value
+    off = s.targets_pa[steps.start:steps.stop] != d.pressure_min_pa
+    assert off.sum(axis=1).max() == 1
+    seg = s.targets_pa[prbs.start:prbs.stop]
+    for op_block in np.split(seg, len(d.operating_points_pa)):
+        rest = np.median(op_block)
+        assert (op_block != rest).sum(axis=1).max() == 1
     steps = s.targets_pa[s.phases[0].start:s.phases[0].stop]
     third = len(steps) // 3
     np.testing.assert_array_equal(steps[:third, 1:], d.pressure_min_pa)
@@ -108,7 +112,7 @@ def test_one_at_a_time_moves_a_single_line_and_holds_the_others_low():
 
 def test_a_narrow_bench_range_bounds_the_commands():
     d = _design(pressure_max_pa=60.0e3, step_levels_pa=(0.0, 20.0e3, 60.0e3),
-                operating_points_pa=(30.0e3,), rate_max_pa_s=20.0e3)
+                operating_points_pa=(30.0e3,), pressure_rate_max_pa_s=20.0e3)
     s = design_schedule(d)
     assert s.commands_pa.max() == 60.0e3
     assert np.abs(np.diff(s.commands_pa, axis=0)).max() <= 2.0e3 * (1 + 1e-12)
@@ -126,7 +130,7 @@ def test_a_narrow_bench_range_bounds_the_commands():
     (dict(prbs_switch_s=0.15), r"prbs_switch_s \(0.15 s\) must be a whole number of samples"),
     (dict(mode="sideways"), "mode must be one of"),
     (dict(hold_s=0.0), "hold_s must be at least one sample"),
-    (dict(rate_max_pa_s=0.0), "rate_max_pa_s must be a finite number > 0"),
+    (dict(pressure_rate_max_pa_s=0.0), "pressure_rate_max_pa_s must be a finite number > 0"),
     (dict(pressure_min_pa=10.0, pressure_max_pa=5.0), "must be below pressure_max_pa"),
     (dict(safe_pressure_pa=-1.0), r"safe_pressure_pa \(-1\) must lie within"),
     (dict(step_cycles=0), "step_cycles must be an integer >= 1"),
