@@ -183,6 +183,7 @@ class _MPC(_Controller):
             horizon=int(values["horizon"]), alpha=float(values["alpha"]),
             soft_penalty=float(values["flow_bound_penalty"]),
             offset_filter_time_s=float(values["offset_filter_time_s"]),
+            solver=str(values["qp_solver"]),
             u_min=config.pressure_min_pa, u_max=config.pressure_max_pa,
             du_max=config.du_max_pa, y_min=config.flow_min_m3_s.copy(),
             y_max=config.flow_max_m3_s.copy())
@@ -351,8 +352,10 @@ class Loop:
             return node_values(entry, comp, run, params_file(entry), overrides or {}, bench)
 
         self.plant_values = values("plant", plant_bench)
-        self.plant = SimulatedBench(FullModel(plant_bench), self.plant_values["noise_std_m3_s"],
-                                    self.plant_values["seed"], self.plant_values["max_substep_s"])
+        pv = self.plant_values
+        self.plant = SimulatedBench(FullModel(plant_bench), pv["noise_std_m3_s"], pv["seed"],
+                                    pv["max_substep_s"],
+                                    pressure_noise_std_pa=plant_bench.pressure_noise_std_pa)
         (ctrl_entry,) = comp.role("controller")
         cls = _MPC if comp.controller == "mpc" else _PI
         self.controller = cls(comp.controller, values("controller", nominal), nominal,
