@@ -30,6 +30,11 @@ MIN_EXCITATION_FRACTION = 1.0e-3
 #: on more than SATURATED_SHARE of the samples is a saturated regulator
 SATURATION_TOL_FRACTION = 1.0e-3
 SATURATED_SHARE = 0.05
+#: a measured pressure within CEILING_TOL_FRACTION of the range of its maximum
+#: while the command is above it, on more than CEILING_SHARE of the samples, is
+#: a regulator saturating below the limit (its supply)
+CEILING_TOL_FRACTION = 0.01
+CEILING_SHARE = 0.02
 #: stamps within this of a measurement count as at that measurement (s)
 STAMP_TOL_S = 1.0e-6
 
@@ -199,6 +204,19 @@ def _check_excitation(rec: Record, p_min: float, p_max: float,
                 "excite below the limit")
 
 
+def _check_ceiling(rec: Record, span: float, pressure_noise_pa: float) -> None:
+    tol = max(5.0 * pressure_noise_pa, CEILING_TOL_FRACTION * span)
+    for i, name in enumerate(rec.names):
+        p_next, u = rec.p[1:, i], rec.u[:-1, i]
+        top = float(np.max(rec.p[:, i]))
+        capped = (p_next >= top - tol) & (u > top + tol)
+        if capped.mean() > CEILING_SHARE:
+            raise IdentificationError(
+                f"{rec.source}: saturated pressure on {name}: it stays at its maximum "
+                f"{top:.6g} Pa on {100 * capped.mean():.1f} % of the samples while the command "
+                "is higher (regulator supply too low?): excite below it")
+
+
 def check_record(rec: Record, p_min: float, p_max: float, pressure_noise_pa: float = 0.0
                  ) -> None:
     """Refuse a record that cannot support a fit.
@@ -215,11 +233,13 @@ def check_record(rec: Record, p_min: float, p_max: float, pressure_noise_pa: flo
     ------
     IdentificationError
         Too short, gaps in time, NaN gaps, no excitation on a line, constant
-        or saturated measured pressures; one line naming the record and line.
+        or saturated measured pressures (at the top limit, or capped below
+        the command); one line naming the record and line.
     """
     _check_grid(rec)
     _check_finite(rec)
     _check_excitation(rec, p_min, p_max, pressure_noise_pa)
+    _check_ceiling(rec, p_max - p_min, pressure_noise_pa)
 
 
 def records_from_bags(bags, bench) -> list[Record]:

@@ -1,0 +1,124 @@
+"""Excitation records from bags (identification.data): the command/measure
+alignment and every refusal, each with its one clear line, through
+fit_bags and the identify_fit command (exit 2, no file written)."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from microflu_experiments.identification import IdentificationError, fit_bags
+from microflu_experiments.identification.cli import main
+from microflu_experiments.identification.data import MIN_SAMPLES, held_commands
+from microflu_experiments.identification.simulate import random_step_commands, \
+    simulate_excitation
+from microflu_experiments.inprocess_bag import LoopBag
+from microflu_common.units import s_to_ns
+from microflu_plant.bench import load_bench
+
+CONFIG = Path(__file__).resolve().parents[4] / "config"
+BENCH = CONFIG / "bench.yaml"
+DT = 0.1
+N = 400
+
+
+@pytest.fixture(scope="module")
+def clean():
+    """A short, good excitation on the nominal bench: t, u, q, p."""
+    bench = load_bench(BENCH)
+    u = random_step_commands(bench, N, DT, seed=5)
+    t, q, p, _ = simulate_excitation(bench, u, DT, seed=6)
+    return t, u, q, p
+
+
+def write(path, t, u, q, p, *, effort=True, commands=True):
+    names = ["line_1", "line_2", "line_3"]
+    topics = ["/flow_rates"] + (["/pressure_commands"] if commands else [])
+    bag = LoopBag(path, topics)
+    for k, tk in enumerate(t):
+        bag.joint_state("/flow_rates", s_to_ns(tk), names, velocity=q[k],
+                        effort=p[k] if effort else ())
+        if commands:
+            bag.joint_state("/pressure_commands", s_to_ns(tk), names, effort=u[k])
+    bag.close()
+    return path
+
+
+def test_held_commands_are_the_last_stamped_at_or_before_each_sample():
+    t = np.array([0.0, 0.1, 0.2, 0.3])
+    t_cmd = np.array([0.1, 0.0, 0.25])
+    u_cmd = np.array([[2.0], [1.0], [3.0]])
+    out = held_commands(t, t_cmd, u_cmd)
+    assert out[:, 0].tolist() == [1.0, 2.0, 2.0, 3.0]
+    assert np.isnan(held_commands(t, np.array([0.15]), u_cmd[:1])[:2]).all()
+
+
+def test_a_good_short_bag_fits(tmp_path, clean):
+    res = fit_bags([write(tmp_path / "ok", *clean)], BENCH)
+    assert [r.order for r in res.regulators] == [3, 2, 3]
+    assert min(res.validation_fit_pct.values()) > 90
+
+
+def _cases(clean):
+    t, u, q, p = clean
+    nan_q = q.copy()
+    nan_q[150:160, 1] = np.nan
+    const_u = u.copy()
+    const_u[:, 2] = 2.0e4
+    const_p = p.copy()
+    const_p[:, 0] = 3.0e4
+    sat_p = p.copy()
+    sat_p[100:200, 1] = 1.5e5
+    low_p = p.copy()
+    low_p[:, 2] = np.minimum(p[:, 2], 2.0e4)
+    gap_t = t.copy()
+    gap_t[200:] += 1.0
+    short = MIN_SAMPLES - 1
+    return {
+        "no regulator pressure (effort) for line_1": ((t, u, q, p), {"effort": False}),
+        "no 'pressure_commands' messages": ((t, u, q, p), {"commands": False}),
+        "NaN gap in flow_rates.velocity (flow) of line_2 at t = 15 s (10 samples)":
+            ((t, u, nan_q, p), {}),
+        "no excitation on line_3: its command stays at 20000 Pa": ((t, const_u, q, p), {}),
+        "constant pressure on line_1": ((t, u, q, const_p), {}),
+        "saturated pressure on line_2: 25.0 % of the samples at the 150000 Pa limit":
+            ((t, u, q, sat_p), {}),
+        "saturated pressure on line_3: it stays at its maximum 20000 Pa": ((t, u, q, low_p), {}),
+        "gap in flow_rates: 1.1 s between t = 19.9 s": ((gap_t, u, q, p), {}),
+        f"too short: {short} samples": ((t[:short], u[:short], q[:short], p[:short]), {}),
+    }
+
+
+CASES = ["effort", "commands", "nan", "excitation", "constant", "saturated", "supply", "gap", "short"]
+
+
+@pytest.mark.parametrize("case", range(len(CASES)), ids=CASES)
+def test_refusals_name_what_is_missing(tmp_path, clean, case):
+    reason, (arrays, kw) = list(_cases(clean).items())[case]
+    bag = write(tmp_path / "bad", *arrays, **kw)
+    with pytest.raises(IdentificationError, match=reason.replace("(", r"\(")
+                       .replace(")", r"\)").replace(".", r"\.")):
+        fit_bags([bag], BENCH)
+
+
+@pytest.mark.parametrize("case", [0, 3], ids=["effort", "excitation"])
+def test_cli_refuses_with_one_line_exit_2_and_writes_nothing(tmp_path, clean, capsys, case):
+    reason, (arrays, kw) = list(_cases(clean).items())[case]
+    bag = write(tmp_path / "bad", *arrays, **kw)
+    out = tmp_path / "results" / "ident"
+    assert main([str(bag), "--bench", str(BENCH), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("identify_fit: ") and reason in err[0]
+    assert not out.exists()
+    assert not (tmp_path / "results").exists() or not any((tmp_path / "results").iterdir())
+
+
+def test_cli_refuses_a_missing_bag_and_a_bad_fraction(tmp_path, clean, capsys):
+    out = tmp_path / "o"
+    assert main([str(tmp_path / "nothing"), "--bench", str(BENCH), "--out", str(out)]) == 2
+    assert "cannot read the bag" in capsys.readouterr().err
+    bag = write(tmp_path / "ok", *clean)
+    assert main([str(bag), "--bench", str(BENCH), "--out", str(out),
+                 "--validation-fraction", "1.5"]) == 2
+    assert "validation_fraction must be in (0, 1), got 1.5" in capsys.readouterr().err
+    assert not out.exists()
