@@ -1,5 +1,7 @@
-"""The pure logic of ``plant_node`` in sim mode: the simulated-time schedule
-(sample period, pacing, end of the run) and the texts the node reports.
+"""The pure logic of ``plant_node``: in sim mode the simulated-time schedule
+(sample period, pacing, end of the run) and the texts the node reports; in
+wall mode (and for the Fluigent driver's polling) the sampling on absolute
+wall-clock deadlines (:class:`DeadlineClock`, :class:`DeadlineLoop`).
 
 The lockstep answers and the start-up gate are
 :class:`microflu_common.lockstep.PlantLockstep` and
@@ -8,6 +10,11 @@ The lockstep answers and the start-up gate are
 """
 
 from __future__ import annotations
+
+import math
+import threading
+import time
+from typing import Callable
 
 from microflu_common.units import NS_PER_S, ns_to_s
 
@@ -111,3 +118,135 @@ def plant_status(clock_mode: str, t_s: float | None, command: list[float], rejec
         "rejected_commands": rejected,
         "lockstep_timeouts": timeouts,
     }
+
+
+class DeadlineClock:
+    """Sample deadlines on a fixed grid ``t_0 + k T`` of a monotonic clock.
+
+    A loop that sleeps a period after each sample drifts by the time the
+    sample took, and a plain timer re-armed late adds its lateness to the next
+    interval; against absolute deadlines the lateness of one sample does not
+    move the next one, so the rate stays ``1/T`` on average and each interval
+    is ``T`` within the wake-up jitter.  A loop more than a whole period late
+    skips the deadlines it missed (counted in :attr:`missed`) rather than
+    firing a burst, and stays on the grid.
+
+    Parameters
+    ----------
+    period_s : float
+        ``T`` (s), finite and > 0.
+    start_s : float
+        ``t_0``: the first deadline (s, on the loop's monotonic clock).
+
+    Attributes
+    ----------
+    next_s : float
+        The next deadline.
+    missed : int
+        Deadlines skipped because the loop was over a period late.
+
+    Examples
+    --------
+    >>> c = DeadlineClock(0.1, start_s=10.0)
+    >>> c.seconds_until(9.95)
+    0.05
+    >>> c.fired(10.003)            # fired 3 ms late: the next deadline is still 10.1
+    0
+    >>> round(c.next_s, 9), c.fired(10.35), round(c.next_s, 9)    # 2 deadlines missed
+    (10.1, 2, 10.4)
+    """
+
+    def __init__(self, period_s: float, start_s: float):
+        if not (isinstance(period_s, (int, float)) and math.isfinite(period_s)
+                and period_s > 0):
+            raise ValueError(f"period_s must be a finite number > 0 (s), got {period_s!r}")
+        self.period_s = float(period_s)
+        self.start_s = float(start_s)
+        self._k = 0
+        self.missed = 0
+
+    @property
+    def next_s(self) -> float:
+        return self.start_s + self._k * self.period_s
+
+    def seconds_until(self, now_s: float) -> float:
+        """Seconds from ``now_s`` to the next deadline (0 if it has passed)."""
+        return max(0.0, round(self.next_s - now_s, 12))
+
+    def fired(self, now_s: float) -> int:
+        """The sample due at :attr:`next_s` was taken at ``now_s``: move to the
+        next deadline after ``now_s`` on the grid; returns how many were skipped."""
+        k_now = math.floor((now_s - self.start_s) / self.period_s)
+        skipped = max(0, k_now - self._k)
+        self._k = max(self._k, k_now) + 1
+        self.missed += skipped
+        return skipped
+
+
+class DeadlineLoop:
+    """Calls ``step()`` at each deadline of a :class:`DeadlineClock`, from a
+    daemon thread of its own (so an executor busy with callbacks cannot delay a
+    sample), sleeping in between.
+
+    Parameters
+    ----------
+    period_s : float
+        Sample period (s).
+    step : callable
+        Called once per deadline; an exception stops the loop and is kept in
+        :attr:`error` (and passed to ``on_error`` if given).
+    name : str
+        Thread name.
+    clock, sleep : callables
+        ``time.monotonic`` and ``time.sleep`` unless given (tests).
+    on_error : callable, optional
+        Called with the exception that stopped the loop.
+
+    Attributes
+    ----------
+    samples : int
+        Steps done.
+    error : BaseException or None
+    """
+
+    def __init__(self, period_s: float, step: Callable[[], None], name: str = "deadline-loop",
+                 clock: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], None] = time.sleep,
+                 on_error: Callable[[BaseException], None] | None = None):
+        self.deadlines = DeadlineClock(period_s, clock() + period_s)
+        self._step, self._clock, self._sleep, self._on_error = step, clock, sleep, on_error
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self.run, name=name, daemon=True)
+        self.samples = 0
+        self.error: BaseException | None = None
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self, timeout_s: float = 2.0) -> None:
+        """Stop after the current step (waits up to ``timeout_s`` for the thread)."""
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout_s)
+
+    @property
+    def running(self) -> bool:
+        return not self._stop.is_set()
+
+    def run(self) -> None:
+        """The loop (the thread's target; tests call it with a fake clock)."""
+        while not self._stop.is_set():
+            wait = self.deadlines.seconds_until(self._clock())
+            if wait > 0:
+                self._sleep(wait)
+                continue
+            try:
+                self._step()
+            except BaseException as exc:      # noqa: BLE001 -- kept and reported
+                self.error = exc
+                self._stop.set()
+                if self._on_error is not None:
+                    self._on_error(exc)
+                return
+            self.samples += 1
+            self.deadlines.fired(self._clock())

@@ -6,7 +6,10 @@ publishes noisy ``flow_rates`` at the sensor rate, plus the true state on
 
 Two clock modes (``clock_mode``, read-only):
 
-* ``wall``: a wall timer at the sensor period; stamps are ROS time.
+* ``wall``: samples at the sensor period on absolute deadlines of the
+  monotonic clock, from a thread of their own
+  (:class:`~microflu_plant.plant_core.DeadlineLoop`: no drift, and a busy
+  executor cannot delay a sample); stamps are ROS time.
 * ``sim``: the plant owns time and publishes ``/clock``; every other node runs
   with ``use_sim_time:=true``.  With ``lockstep`` (default) the plant steps
   only when the loop has answered each sample, as the protocol in
@@ -35,7 +38,8 @@ from microflu_common import ros_edge as rc
 from microflu_common.lockstep import PlantLockstep, StartGate
 from .bench import load_bench
 from .full_model import FullModel
-from .plant_core import SimSchedule, plant_status, timeout_message, timeout_to_log
+from .plant_core import (DeadlineLoop, SimSchedule, plant_status, timeout_message,
+                         timeout_to_log)
 from .plant_params import TABLE
 from .simulator import SimulatedBench
 
@@ -83,7 +87,9 @@ class PlantNode(Node):
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0, self.diagnostics.update, clock=self._wall)
         if self.clock_mode == "wall":
-            self.create_timer(1.0 / self.sensor_rate_hz, self._wall_step)
+            self._wall_loop = DeadlineLoop(1.0 / self.sensor_rate_hz, self._wall_step,
+                                           "plant-sampling", on_error=self._wall_failed)
+            self._wall_loop.start()
             return
         self.clock_pub = self.create_publisher(ClockMsg, rc.CLOCK, rc.CLOCK_QOS)
         self.clock_pub.publish(ClockMsg(clock=rc.ns_to_stamp(0)))
@@ -167,6 +173,16 @@ class PlantNode(Node):
     def _wall_step(self) -> None:
         self.sim.advance(self.command, 1.0 / self.sensor_rate_hz)
         self._publish_sample()
+
+    def _wall_failed(self, exc: BaseException) -> None:
+        if self.context.ok():
+            self.get_logger().error(f"wall-clock sampling stopped: {exc!r}")
+
+    def destroy_node(self):
+        loop = getattr(self, "_wall_loop", None)
+        if loop is not None:
+            loop.stop()
+        return super().destroy_node()
 
     def _sim_step(self) -> None:
         if self.schedule.finished():
