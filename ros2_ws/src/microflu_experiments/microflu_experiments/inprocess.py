@@ -34,6 +34,7 @@ sweeps and Monte Carlo studies (``run_experiments --in-process``).  No rclpy.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,7 +44,7 @@ import numpy as np
 
 from microflu_common.checks import read_yaml
 from microflu_common.graph import Composition, NodeEntry
-from microflu_common.units import s_to_ns
+from microflu_common.units import M3_S_PER_UL_S, s_to_ns
 from microflu_common.topics import (FLOW_ESTIMATE, FLOW_RATES, FLOW_SETPOINTS, JOINT_TOPICS,
                                     PLANT_STATE, PRESSURE_COMMANDS, STATE_ESTIMATE)
 from microflu_estimator import timeline as tl
@@ -140,9 +141,17 @@ class _Controller:
         ValueError
             Refused (the reason), nothing changed.
         """
-        values = {**self.values, **self.table.check(changes, self.n_lines)}
-        config = config_from_values(values, self.n_lines)
-        self.check(config, values)
+        checked = self.table.check(changes, self.n_lines)
+        values = {**self.values, **checked}
+        if set(checked) == {FLOW_SETPOINTS_PARAM}:
+            # a new setpoint is valid on its own (checked above; a setpoint outside the
+            # flow bounds is reported, not refused): the config of config_from_values
+            # with only the setpoints recomputed, as it computes them
+            config = dataclasses.replace(self.config, setpoints_m3_s=np.asarray(
+                checked[FLOW_SETPOINTS_PARAM], dtype=float) * M3_S_PER_UL_S)
+        else:
+            config = config_from_values(values, self.n_lines)
+            self.check(config, values)
         self.values, self.config = values, config
         self.supervisor.config = config
         self.apply(set(changes))
@@ -309,12 +318,14 @@ class _Reference:
 
 @dataclass
 class LoopRun:
-    """What :func:`run_loop` did: samples, wall seconds of the loop (set-up
-    and bag closing included), and the controller's counters."""
+    """What :meth:`Loop.execute` did: samples, wall and CPU seconds of the
+    loop (bag creation and closing included), simulated seconds, and the
+    controller's counters."""
 
     samples: int = 0
     wall_s: float = 0.0
     sim_s: float = 0.0
+    cpu_s: float = 0.0
     counters: dict = field(default_factory=dict)
 
 
@@ -382,7 +393,7 @@ class Loop:
         BagError
             The bag cannot be written.
         """
-        t0 = time.monotonic()
+        t0, cpu0 = time.monotonic(), time.process_time()
         pv = self.plant_values
         schedule = SimSchedule(pv["sensor_rate_hz"], 0.0, pv["sim_duration_s"])
         command = np.asarray(pv["initial_command_pa"], dtype=float)
@@ -407,7 +418,7 @@ class Loop:
             self.bag.abort()
             raise
         sup = self.controller.supervisor
-        return LoopRun(samples, time.monotonic() - t0, schedule.t_s,
+        return LoopRun(samples, time.monotonic() - t0, schedule.t_s, time.process_time() - cpu0,
                        {"steps": sup.steps, "compute_errors": sup.compute_errors,
                         "bound_jumps": sup.bound_jumps})
 
