@@ -1,0 +1,137 @@
+"""fit_bags end to end on simulated "rigs" (the full plant of a perturbed
+bench, its sensor noise, an excitation bag), against the rig's true values:
+the issue's acceptance (regulators within 5 % or the right order with a
+validation fit >= 95 %, lumped resistances within 2 %, validation fit >= 95 %
+on every channel), the written bench file, report and figure, and the
+identify_fit command."""
+
+import copy
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from microflu_common.checks import read_yaml
+from microflu_experiments.identification import fit_bags
+from microflu_experiments.identification.cli import main
+from microflu_experiments.identification.regulator import nrmse_fit
+from microflu_experiments.identification.simulate import random_step_commands, \
+    simulate_excitation
+from microflu_plant.bench import bench_from_dict, load_bench
+from microflu_plant.hydraulics import lumped_elements
+from microflu_plant.simplified_model import SimplifiedModel
+
+CONFIG = Path(__file__).resolve().parents[4] / "config"
+NOMINAL = CONFIG / "bench.yaml"
+DT = 0.1
+
+
+def from_poles(poles):
+    """``[c1..cn]`` of ``prod (1 - s / p)`` (unit DC gain)."""
+    den = np.real(np.polynomial.polynomial.polyfromroots(poles))
+    return [float(c) for c in (den / den[0])[1:]]
+
+
+def pair(wn, zeta):
+    return [complex(-zeta * wn, s * wn * np.sqrt(1 - zeta**2)) for s in (1, -1)]
+
+
+def rig(regs=None, length=None, viscosity=1.0):
+    doc = copy.deepcopy(read_yaml(NOMINAL, "bench"))
+    for i, c in (regs or {}).items():
+        doc["regulators"][i] = c
+    for i, f in (length or {}).items():
+        doc["lines"][i]["length"] *= f
+    doc["fluid"]["viscosity"] *= viscosity
+    return bench_from_dict(doc, "rig")
+
+
+RIGS = {
+    "faster_underdamped_longer_tube": lambda: rig({0: from_poles([-15] + pair(30, 0.25))},
+                                                  {0: 1.2}),
+    "slower_overdamped_shorter_tube": lambda: rig(
+        {1: from_poles([-1.5, -4.0]), 2: from_poles([-2, -3, -8])}, {2: 0.85}),
+    "other_orders": lambda: rig({0: from_poles([-6.0]), 1: from_poles([-6, -12, -25])},
+                                {1: 1.1}),
+    "viscosity_plus_10": lambda: rig(viscosity=1.1),
+    "viscosity_minus_10": lambda: rig({2: from_poles([-8] + pair(15.2, 0.39))}, {1: 1.1},
+                                      viscosity=0.9),
+}
+
+
+def excite(bench, path, n=3000, seed=11):
+    u = random_step_commands(bench, n, DT, seed)
+    simulate_excitation(bench, u, DT, seed + 1, path)
+    return path
+
+
+def check_acceptance(res, truth):
+    for i, reg in enumerate(res.regulators):
+        true = truth.regulators[i]
+        assert reg.order == len(true), (i, reg.order, true)
+        close = np.allclose(reg.coefficients, true, rtol=0.05)
+        assert close or reg.validation_fit_pct[reg.order] >= 95.0
+    lb = lumped_elements(truth)
+    np.testing.assert_allclose(res.hydraulics.r_line, lb.r_total, rtol=0.02)
+    assert res.hydraulics.r_out == pytest.approx(lb.r_out, rel=0.02)
+    assert min(res.validation_fit_pct.values()) >= 95.0, res.validation_fit_pct
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(RIGS))
+def test_acceptance_on_perturbed_rigs(tmp_path, name):
+    truth = RIGS[name]()
+    assert truth.pressure_noise_std_pa > 0 and truth.flowmeter_noise_std_m3_s > 0
+    check_acceptance(fit_bags([excite(truth, tmp_path / "bag")], NOMINAL), truth)
+
+
+def test_rig_fit_writes_a_bench_that_reproduces_its_validation(tmp_path):
+    truth = RIGS["faster_underdamped_longer_tube"]()
+    res = fit_bags([excite(truth, tmp_path / "bag", n=2000)], NOMINAL)
+    check_acceptance(res, truth)
+    paths = res.write(tmp_path / "out", NOMINAL)
+    bench = load_bench(paths["bench"])
+    lb = lumped_elements(bench)
+    np.testing.assert_allclose(lb.r_total, res.hydraulics.r_line, rtol=1e-12)
+    assert [list(c) for c in bench.regulators] == [list(r.coefficients)
+                                                   for r in res.regulators]
+    # the validation is that of the written file: simulate it independently
+    model = SimplifiedModel(bench)
+    disc = model.discretize(DT)
+    s = res.series[0]
+    from microflu_experiments.identification.data import load_record
+    rec = load_record(tmp_path / "bag", bench.line_names)
+    x = model.steady_state(rec.p[0])
+    flows = []
+    for k in range(len(rec)):
+        flows.append(model.h_ctrl @ x)
+        x = disc.f @ x + disc.g @ rec.u[k]
+    split = len(rec) - len(s.t)
+    q_sim = np.array(flows)[split:]
+    for i, name in enumerate(bench.line_names):
+        assert nrmse_fit(rec.q[split:, i], q_sim[:, i]) == pytest.approx(
+            res.validation_fit_pct[f"{name}.flow"], abs=1e-9)
+    text = paths["report"].read_text()
+    assert "| line_1 | 3: [0.35, 0.035, 0.001] | 3: [" in text
+    assert "| outlet |" in text and "not identifiable" in text
+    assert paths["figure"].stat().st_size > 10_000
+    head = paths["bench"].read_text().splitlines()[0]
+    assert head.startswith("# Identified bench: written by identify_fit on ")
+
+
+def test_identify_fit_command(tmp_path, capsys):
+    truth = RIGS["other_orders"]()
+    bag = excite(truth, tmp_path / "bag", n=1500)
+    out = tmp_path / "ident"
+    assert main([str(bag), "--bench", str(NOMINAL), "--out", str(out),
+                 "--validation-fraction", "0.25"]) == 0
+    printed = capsys.readouterr().out
+    assert "line_1: regulator order 1" in printed and "validation fit:" in printed
+    assert sorted(p.name for p in out.iterdir()) == [
+        "bench_identified.yaml", "identification_report.md", "validation.png"]
+    doc = yaml.safe_load((out / "bench_identified.yaml").read_text())
+    assert [len(c) for c in doc["regulators"]] == [1, 3, 3]
+    bench = load_bench(out / "bench_identified.yaml")
+    assert SimplifiedModel(bench).n_states == 3 + 2 + 1 + 3 + 3
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".ident.")]
