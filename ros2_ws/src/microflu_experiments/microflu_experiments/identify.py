@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -67,7 +68,11 @@ def _parse_args(argv):
     ap.add_argument("--profiles", default="", help="profiles of the experiments (default all)")
     ap.add_argument("--duration", type=float, default=None,
                     help="cut every profile of the experiments to this many simulated seconds")
-    ap.add_argument("--seed", type=int, default=0, help="plant noise seed")
+    ap.add_argument("--seed", type=int, default=0,
+                    help="plant noise seed (excitation and experiments)")
+    ap.add_argument("--domain-id", type=int, default=None,
+                    help="ROS_DOMAIN_ID of every graph (default: inherited); use a free one to "
+                         "keep other graphs on the network out of the experiment")
     ap.add_argument("--no-experiments", action="store_true",
                     help="stop after the fit (no closed-loop experiments)")
     return ap.parse_args(argv)
@@ -242,6 +247,8 @@ def experiment_argv(args, results: Path, controllers: str, overrides: list[str])
         argv += ["--profiles", args.profiles]
     if args.duration is not None:
         argv += ["--duration", str(args.duration)]
+    if args.domain_id is not None:
+        argv += ["--domain-id", str(args.domain_id)]
     for text in overrides:
         argv += ["--set", text]
     return argv
@@ -336,6 +343,10 @@ def _prepare(args, graph: Graph):
         raise IdentifyError(f"--plant-bench lines {rig.line_names} differ from the nominal "
                             f"bench's {bench.line_names}")
     overrides = split_overrides(args.overrides)
+    if args.domain_id is not None:
+        if not 0 <= args.domain_id <= 232:
+            raise IdentifyError(f"--domain-id must be 0..232, got {args.domain_id}")
+        os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
     comp = graph.identification("sim")
     files = {e.name: config_file(args.config_dir, e.package, e.params_file)
              for e in comp.nodes if e.params_file}
