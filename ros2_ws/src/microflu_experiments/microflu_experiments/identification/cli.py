@@ -23,7 +23,10 @@ PROG = "identify_fit"
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(
+        prog=PROG, description="Fit a bench to excitation bags: writes bench_identified.yaml, "
+        "identification_report.md and validation.png into --out; exit 2 with one line and "
+        "no file on data that cannot support a fit.")
     p.add_argument("bags", nargs="+", help="bags recorded during excitation")
     p.add_argument("--bench", required=True,
                    help="the previous bench file (start values, what the data cannot see)")
