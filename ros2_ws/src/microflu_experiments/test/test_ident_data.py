@@ -73,6 +73,8 @@ def _cases(clean):
     low_p[:, 2] = np.minimum(p[:, 2], 2.0e4)
     gap_t = t.copy()
     gap_t[200:] += 1.0
+    late_u = u.copy()
+    late_u[250:, 0] = late_u[250, 0]
     short = MIN_SAMPLES - 1
     return {
         "no regulator pressure (effort) for line_1": ((t, u, q, p), {"effort": False}),
@@ -85,11 +87,13 @@ def _cases(clean):
             ((t, u, q, sat_p), {}),
         "saturated pressure on line_3: it stays at its maximum 20000 Pa": ((t, u, q, low_p), {}),
         "gap in flow_rates: 1.1 s between t = 19.9 s": ((gap_t, u, q, p), {}),
+        "no excitation on line_1 in the validation part (the last 30 %)":
+            ((t, late_u, q, p), {}),
         f"too short: {short} samples": ((t[:short], u[:short], q[:short], p[:short]), {}),
     }
 
 
-CASES = ["effort", "commands", "nan", "excitation", "constant", "saturated", "supply", "gap", "short"]
+CASES = ["effort", "commands", "nan", "excitation", "constant", "saturated", "supply", "gap", "late", "short"]
 
 
 @pytest.mark.parametrize("case", range(len(CASES)), ids=CASES)

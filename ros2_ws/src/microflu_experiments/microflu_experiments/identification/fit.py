@@ -18,7 +18,8 @@ from microflu_plant.bench import Bench, BenchError, bench_from_dict
 from microflu_plant.hydraulics import lumped_elements
 
 from .bench_writer import identified_dict
-from .data import IdentificationError, check_same_period, records_from_bags
+from .data import (MIN_EXCITATION_FRACTION, IdentificationError, check_same_period,
+                   records_from_bags)
 from .hydraulics import HydraulicFit, dynamics_identifiability, fit_resistances
 from .regulator import RegulatorFit, fit_regulator
 from .validation import ValidationSeries, validate
@@ -103,7 +104,7 @@ def _previous_dict(bench) -> tuple[dict, str]:
                               f"{type(bench).__name__}")
 
 
-def _splits(records, fraction: float) -> list[int]:
+def _splits(records, fraction: float, span_pa: float) -> list[int]:
     if not 0.0 < fraction < 1.0:
         raise IdentificationError(f"validation_fraction must be in (0, 1), got {fraction}")
     splits = [int(round(len(r) * (1.0 - fraction))) for r in records]
@@ -112,7 +113,21 @@ def _splits(records, fraction: float) -> list[int]:
             raise IdentificationError(
                 f"{rec.source}: too short: {len(rec) - split} validation samples at fraction "
                 f"{fraction}, at least {MIN_VALIDATION_SAMPLES} are needed")
+        _check_segments(rec, split, fraction, span_pa)
     return splits
+
+
+def _check_segments(rec, split: int, fraction: float, span_pa: float) -> None:
+    """Every line's command varies in both the estimation and the validation
+    part (a line excited only before the split cannot be validated)."""
+    for part, sl in (("estimation", slice(0, split)), ("validation", slice(split, None))):
+        for i, name in enumerate(rec.names):
+            if np.std(rec.u[sl, i]) < MIN_EXCITATION_FRACTION * span_pa:
+                raise IdentificationError(
+                    f"{rec.source}: no excitation on {name} in the {part} part (the "
+                    f"{'first' if part == 'estimation' else 'last'} "
+                    f"{100 * (1 - fraction if part == 'estimation' else fraction):g} %): "
+                    "excite every line in both, or change the validation fraction")
 
 
 def _fit_hydraulics(records, splits, previous: Bench, dt: float) -> HydraulicFit:
@@ -138,7 +153,8 @@ def fit_records(records, bench, *, validation_fraction: float = 0.3, max_order: 
     if not 1 <= int(max_order) <= 3:
         raise IdentificationError(f"max_order must be 1, 2 or 3, got {max_order}")
     dt = check_same_period(records)
-    splits = _splits(records, validation_fraction)
+    lim = previous.limits
+    splits = _splits(records, validation_fraction, lim.pressure_max_pa - lim.pressure_min_pa)
     regs = []
     for i, name in enumerate(previous.line_names):
         reg = fit_regulator(records, i, splits, dt, max_order=int(max_order),
