@@ -135,3 +135,24 @@ def test_identify_fit_command(tmp_path, capsys):
     bench = load_bench(out / "bench_identified.yaml")
     assert SimplifiedModel(bench).n_states == 3 + 2 + 1 + 3 + 3
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".ident.")]
+
+
+def test_commands_out_of_phase_with_the_measurements(tmp_path):
+    """On a rig the excitation's timer is not in phase with the driver's:
+    commands take over 40 ms after a measurement.  The sub-sample input grid
+    places them right; the whole-sample alignment of lockstep would not."""
+    from microflu_experiments.identification.data import load_record
+    from microflu_experiments.identification.fit import fit_records
+    truth = RIGS["faster_underdamped_longer_tube"]()
+    u = random_step_commands(truth, 2000, DT, 21)
+    simulate_excitation(truth, u, DT, 22, tmp_path / "bag", command_phase_s=0.04)
+    rec = load_record(tmp_path / "bag", truth.line_names)
+    assert rec.substeps == 10
+    res = fit_records([rec], NOMINAL)
+    check_acceptance(res, truth)
+    for reg, true in zip(res.regulators, truth.regulators):
+        np.testing.assert_allclose(reg.coefficients, true, rtol=0.02)
+    rec.u_sub, rec.substeps = rec.u, 1
+    naive = fit_records([rec], NOMINAL)
+    c1_err = abs(naive.regulators[0].coefficients[0] / truth.regulators[0][0] - 1)
+    assert c1_err > 0.2

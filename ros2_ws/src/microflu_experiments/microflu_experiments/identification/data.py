@@ -2,10 +2,17 @@
 of one bag on the measurement grid, checked before anything is fitted.
 
 Alignment (see :mod:`microflu_common.lockstep`): sample ``k`` is the
-measurement stamped ``t_k``; the command in force over ``(t_k, t_{k+1}]`` is
-the last one stamped at or before ``t_k``.  So ``u[k]`` acts on ``p[k + 1]``
-and ``q[k + 1]`` (zero-order hold), which is how the plant integrates in
-lockstep and, up to the command's transport delay, how the rig behaves.
+measurement stamped ``t_k``; a command acts from its stamp on until the next
+(zero-order hold).  In sim lockstep every command is stamped at a
+measurement, so the command in force over ``(t_k, t_{k+1}]`` is the last one
+stamped at or before ``t_k``: ``u[k]`` acts on ``p[k + 1]`` and ``q[k + 1]``,
+exactly as the plant integrates.  On the rig the excitation's timer and the
+driver's are not in phase: a command may start anywhere inside a sample
+interval, so the record also holds the commands on a grid ``SUBSTEPS``
+times finer (``u_sub``), and the models are simulated on that grid and read
+at the measurements: the switch times are then right to a tenth of a sample
+instead of a whole one.  (Only the transport delay of the command is not
+modelled.)
 
 ``plant_state`` (simulation only) is never read here: the fit uses what a
 rig would give.
@@ -37,6 +44,9 @@ CEILING_TOL_FRACTION = 0.01
 CEILING_SHARE = 0.02
 #: stamps within this of a measurement count as at that measurement (s)
 STAMP_TOL_S = 1.0e-6
+#: sub-intervals per sample of the input grid when commands fall between
+#: measurements (wall-clock rigs); 1 when every command is at a measurement
+SUBSTEPS = 10
 
 
 class IdentificationError(ValueError):
@@ -61,6 +71,10 @@ class Record:
         Measured regulator pressures at ``t[k]`` (Pa gauge).
     q : (K, N) ndarray
         Measured line flows at ``t[k]`` (m^3/s).
+    u_sub : (K * substeps, N) ndarray, optional
+        Command in force over sub-interval ``j`` of sample ``k`` (row
+        ``k * substeps + j``); default ``u`` (``substeps`` = 1).
+    substeps : int
     """
 
     source: str
@@ -69,6 +83,12 @@ class Record:
     u: np.ndarray
     p: np.ndarray
     q: np.ndarray
+    u_sub: np.ndarray | None = None
+    substeps: int = 1
+
+    def __post_init__(self):
+        if self.u_sub is None:
+            self.u_sub, self.substeps = self.u, 1
 
     @property
     def sample_time_s(self) -> float:
@@ -133,7 +153,28 @@ def record_from_bagdata(bag, names, source: str) -> Record:
         raise IdentificationError(f"{source}: no pressure command is stamped at or before "
                                   "any measurement")
     k0 = first[0]
-    return Record(source, list(names), t[k0:], u[k0:], p[k0:], q[k0:])
+    t_cmd = np.asarray(cmds.t, float)
+    t = t[k0:]
+    if _commands_at_measurements(t, t_cmd):
+        return Record(source, list(names), t, u[k0:], p[k0:], q[k0:])
+    u_sub = held_commands(sub_times(t, SUBSTEPS), t_cmd, _columns(cmds, "effort", names, source))
+    u_sub[np.isnan(u_sub)] = np.take(u[k0], np.nonzero(np.isnan(u_sub))[1])
+    return Record(source, list(names), t, u[k0:], p[k0:], q[k0:], u_sub, SUBSTEPS)
+
+
+def _commands_at_measurements(t: np.ndarray, t_cmd: np.ndarray) -> bool:
+    t_cmd = t_cmd[(t_cmd >= t[0] - STAMP_TOL_S) & (t_cmd <= t[-1] + STAMP_TOL_S)]
+    idx = np.clip(np.searchsorted(t, t_cmd), 1, len(t) - 1)
+    near = np.minimum(np.abs(t[idx] - t_cmd), np.abs(t[idx - 1] - t_cmd))
+    return bool(np.all(near <= STAMP_TOL_S))
+
+
+def sub_times(t: np.ndarray, m: int) -> np.ndarray:
+    """Start times of ``m`` equal sub-intervals of every sample interval
+    (the last sample's interval takes the previous one's length)."""
+    dt = np.diff(t)
+    dt = np.r_[dt, dt[-1] if len(dt) else 0.0]
+    return (t[:, None] + dt[:, None] * (np.arange(m) / m)[None, :]).reshape(-1)
 
 
 def load_record(path, names) -> Record:

@@ -69,18 +69,19 @@ def discrete_tf(coeffs, dt: float) -> tuple[np.ndarray, np.ndarray]:
     return b / a[0], a / a[0]
 
 
-def simulate(coeffs, u: np.ndarray, p0: float, dt: float) -> np.ndarray:
+def simulate(coeffs, u: np.ndarray, p0: float, dt: float, substeps: int = 1) -> np.ndarray:
     """Pressures at the samples under held commands ``u`` from rest at ``p0``.
 
-    ``out[k]`` is the pressure at sample ``k``; ``u[k]`` acts from ``k`` to
-    ``k + 1``.
+    ``u`` holds ``substeps`` commands per sample (sub-intervals of
+    ``dt / substeps``); ``out[k]`` is the pressure at sample ``k``, and
+    ``u[k * substeps + j]`` acts over sub-interval ``j`` after it.
     """
-    b, a = discrete_tf(coeffs, dt)
+    b, a = discrete_tf(coeffs, dt / substeps)
     if np.any(np.abs(np.roots(a)) >= 1.0):
-        return np.full(len(u), np.inf)
+        return np.full(len(u) // substeps, np.inf)
     zi = lfilter_zi(b, a) * p0
     out, _ = lfilter(b, a, u, zi=zi)
-    return out
+    return out[::substeps]
 
 
 def nrmse_fit(y: np.ndarray, yhat: np.ndarray) -> float:
@@ -107,13 +108,13 @@ class _Problem:
     """Estimation residuals of one line over several records."""
 
     def __init__(self, segments, dt: float):
-        self.segments, self.dt = segments, dt      # [(u, p, mask), ...]
+        self.segments, self.dt = segments, dt      # [(u_sub, substeps, p, mask), ...]
 
     def residuals(self, log_c: np.ndarray) -> np.ndarray:
         c = np.exp(log_c)
         out = []
-        for u, p, mask in self.segments:
-            r = simulate(c, u, p[0], self.dt)[mask] - p[mask]
+        for u, m, p, mask in self.segments:
+            r = simulate(c, u, p[0], self.dt, m)[mask] - p[mask]
             out.append(np.where(np.isfinite(r), r, 1e12))
         return np.concatenate(out)
 
@@ -148,10 +149,11 @@ def fit_order(problem: _Problem, order: int, previous=None, lower=None
 def _estimation_segments(records, line: int, splits) -> list:
     segs = []
     for rec, split in zip(records, splits):
-        u, p = rec.u[:split, line], rec.p[:split, line]
+        m = rec.substeps
+        u, p = rec.u_sub[:split * m, line], rec.p[:split, line]
         mask = np.zeros(split, bool)
         mask[BURN_IN_SAMPLES:] = True
-        segs.append((u, p, mask))
+        segs.append((u, m, p, mask))
     return segs
 
 
@@ -161,7 +163,7 @@ def validation_error(coeffs, records, line: int, splits, dt: float
     (each record simulated whole from rest at its first measurement)."""
     ys, yh = [], []
     for rec, split in zip(records, splits):
-        sim = simulate(coeffs, rec.u[:, line], rec.p[0, line], dt)
+        sim = simulate(coeffs, rec.u_sub[:, line], rec.p[0, line], dt, rec.substeps)
         ys.append(rec.p[split:, line])
         yh.append(sim[split:])
     return np.concatenate(ys), np.concatenate(yh)

@@ -44,7 +44,7 @@ def random_step_commands(bench, n_samples: int, dt: float, seed: int, *,
 
 
 def simulate_excitation(bench, commands: np.ndarray, dt: float, seed: int, path=None, *,
-                        pressure_noise_pa: float | None = None):
+                        pressure_noise_pa: float | None = None, command_phase_s: float = 0.0):
     """Run ``commands`` ``(K, N)`` on the full plant of ``bench``.
 
     Parameters
@@ -62,6 +62,10 @@ def simulate_excitation(bench, commands: np.ndarray, dt: float, seed: int, path=
         ``/plant_state``).
     pressure_noise_pa : float, optional
         Pressure sensor noise (Pa); default the bench's.
+    command_phase_s : float
+        0 (lockstep) or, as on a rig whose excitation timer is not in phase
+        with the driver's, the delay in ``[0, dt)`` after each measurement at
+        which command ``k`` is stamped and takes over.
 
     Returns
     -------
@@ -76,17 +80,25 @@ def simulate_excitation(bench, commands: np.ndarray, dt: float, seed: int, path=
     t = np.arange(k_n) * dt
     q, p = np.empty((k_n, bench.n_lines)), np.empty((k_n, bench.n_lines))
     x = np.empty((k_n, sim.model.n_states))
+    if not 0.0 <= command_phase_s < dt:
+        raise ValueError(f"command_phase_s must be in [0, dt), got {command_phase_s}")
+    held = np.zeros(bench.n_lines)
     for k in range(k_n):
         q[k], p[k] = sim.measure()
         x[k] = sim.state
-        sim.advance(commands[k], dt)
+        if command_phase_s > 0:
+            sim.advance(held, command_phase_s)
+        sim.advance(commands[k], dt - command_phase_s)
+        held = commands[k]
     if path is not None:
-        write_bag(path, bench, t, commands, q, p, x, sim.model.state_names)
+        write_bag(path, bench, t, commands, q, p, x, sim.model.state_names,
+                  command_phase_s)
     return t, q, p, x
 
 
-def write_bag(path, bench, t, commands, q, p, x, state_names) -> None:
-    """The bag of :func:`simulate_excitation` (stamps = log times = ``t``)."""
+def write_bag(path, bench, t, commands, q, p, x, state_names, command_phase_s=0.0) -> None:
+    """The bag of :func:`simulate_excitation` (stamps = log times = ``t``,
+    commands ``t + command_phase_s``)."""
     from ..inprocess_bag import LoopBag
     topics = ["/" + FLOW_RATES, "/" + PRESSURE_COMMANDS, "/" + PLANT_STATE]
     bag = LoopBag(path, topics, best_effort=["/" + FLOW_RATES])
@@ -95,5 +107,6 @@ def write_bag(path, bench, t, commands, q, p, x, state_names) -> None:
         t_ns = s_to_ns(float(tk))
         bag.joint_state(topics[0], t_ns, names, velocity=q[k], effort=p[k])
         bag.joint_state(topics[2], t_ns, state_names, position=x[k])
-        bag.joint_state(topics[1], t_ns, names, effort=commands[k])
+        bag.joint_state(topics[1], s_to_ns(float(tk) + command_phase_s), names,
+                        effort=commands[k])
     bag.close()

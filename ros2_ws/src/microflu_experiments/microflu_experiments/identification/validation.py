@@ -30,15 +30,17 @@ class ValidationSeries:
 
 def simulate_record(model: SimplifiedModel, rec, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Regulator pressures and line flows ``(K, N)`` of ``model`` under the
-    record's held commands, from rest at the record's first measured
-    pressures."""
-    disc = model.discretize(dt)
+    record's held commands (its sub-sample grid), from rest at the record's
+    first measured pressures."""
+    m = rec.substeps
+    disc = model.discretize(dt / m)
     x = model.steady_state(rec.p[0])
     states = np.empty((len(rec), model.n_states))
     f, g = disc.f, disc.g
-    for k in range(len(rec)):
-        states[k] = x
-        x = f @ x + g @ rec.u[k]
+    for j, u in enumerate(rec.u_sub):
+        if j % m == 0:
+            states[j // m] = x
+        x = f @ x + g @ u
     return states[:, model.regulator_pressure_indices], states @ model.h_ctrl.T
 
 
