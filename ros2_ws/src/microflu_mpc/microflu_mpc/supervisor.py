@@ -9,10 +9,12 @@ nanoseconds, and publishes what it is told to:
 * **event-driven step**: each valid input is stepped on as soon as it arrives
   (:meth:`Supervisor.input_arrived` returns True), whatever the phase of the
   control timer, so a command never waits for a tick.  The one exception
-  keeps the controller at its sample rate: an input that arrives less than
-  half a period (:data:`MIN_STEP_SPACING`) after the last step on the node
-  clock is *early* (counted, ``early_inputs``); it is kept and stepped at the
-  next tick, unless a newer input replaces it first.  In the plant's lockstep
+  keeps the controller near its sample rate: an input that arrives less than
+  half a period (:data:`MIN_STEP_SPACING`) after the input of the last step
+  (node clock) is *early* (counted, ``early_inputs``), as are the second and
+  later of a burst delivered after a stall; it is kept and stepped at the next
+  tick, unless a newer input replaces it first.  Spacing is measured between
+  input arrivals, not from the tick, so the loop cannot lock onto the timer.  In the plant's lockstep
   sim mode every input is a new sample a period after the last, so the loop
   stays deterministic.
 * **stale input**: the timer only watches the input's age.  At a tick, an
@@ -140,7 +142,7 @@ class Supervisor:
         self.last_compute_error = ""
         self.input_time_ns: int | None = None
         self._fresh = False
-        self._last_step_ns: int | None = None    # node-clock time of the last step
+        self._last_step_ns: int | None = None    # arrival of the last stepped input
         self._stale = False
         self._last_reject_log_s = 0.0
 
@@ -148,8 +150,8 @@ class Supervisor:
     def input_arrived(self, now_ns: int) -> bool:
         """A valid input arrived at ``now_ns``; True if the step is due now:
         always, unless the input is early (sooner than :data:`MIN_STEP_SPACING`
-        periods after the last step; a clock that jumped back is not early),
-        then the next tick steps it."""
+        periods after the arrival of the last stepped input; a clock that jumped
+        back is not early), then the next tick steps it."""
         self.input_time_ns = now_ns
         self._fresh = True
         last = self._last_step_ns
@@ -173,7 +175,7 @@ class Supervisor:
         """The control timer fired at ``now_ns``: step (an early input is
         waiting), hold, ramp or wait."""
         if self._fresh:
-            self._last_step_ns = now_ns
+            self._last_step_ns = self.input_time_ns
             return Action("step")
         cfg = self.config
         period_ns = s_to_ns(cfg.sample_time_s)

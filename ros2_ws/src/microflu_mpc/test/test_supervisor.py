@@ -57,7 +57,8 @@ def test_every_input_steps_at_once_and_an_early_one_waits_for_the_tick():
     assert sup.early_inputs == 1
     assert sup.tick(3 * T_NS).kind == "step"          # ... stepped by the tick
     step(sup, [400.0] * 3)
-    assert sup.input_arrived(3 * T_NS + T_NS // 2) is True        # T/2 after the tick
+    # spacing counts from that input's arrival, not from the tick
+    assert sup.input_arrived(3 * T_NS - 2) is True
     step(sup, [500.0] * 3)
     assert sup.input_arrived(0) is True               # the clock jumped back: not early
     step(sup, [600.0] * 3)
@@ -66,27 +67,43 @@ def test_every_input_steps_at_once_and_an_early_one_waits_for_the_tick():
 
 @pytest.mark.parametrize("timer_phase", [0.0, 0.001, 0.3, 0.5, 0.7, 0.97, 0.999])
 @pytest.mark.parametrize("input_phase", [0.0, 0.002, 0.4, 0.95, 0.9999])
-def test_no_lock_onto_the_timer_at_any_phase(timer_phase, input_phase):
+@pytest.mark.parametrize("stall", [False, True])
+def test_no_lock_onto_the_timer_at_any_phase(timer_phase, input_phase, stall):
     """The bug of issue 14: inputs every period with jitter, ticks at another
     phase.  Events in time order; an input is answered when it arrives, never
     at a later tick, whatever the two phases (the old rule locked at the
-    tick, up to a period late, once one input came while not waiting)."""
+    tick, up to a period late, once one input came while not waiting).  With
+    ``stall`` the node is blocked for 2.5 periods once: the inputs of the stall
+    come as a burst at its end (all but the first early, the next tick steps
+    the last of them); after that every input is answered at once again."""
     rng = np.random.default_rng(int(1000 * timer_phase + 10 * input_phase))
     sup = supervisor()
     inputs = [round((k + input_phase) * T_NS + rng.normal(0, 0.01 * T_NS))
               for k in range(300)]
     ticks = [round((k + timer_phase) * T_NS) for k in range(301)]
+    if stall:   # blocked over (100 T, 102.5 T]: everything due then is handled at its end
+        end = round((102.5 + timer_phase / 10) * T_NS)
+        inputs = [max(t, end) if 100 * T_NS < t <= end else t for t in inputs]
+        ticks = [max(t, end) if 100 * T_NS < t <= end else t for t in ticks]
     events = sorted([(t, 1, "input") for t in inputs] + [(t, 0, "tick") for t in ticks])
-    late = []
+    waits = []                            # (arrival, step time) of each stepped input
     for t, _, kind in events:
         if kind == "input" and sup.input_arrived(t):
             sup.begin_step()
             sup.step_done(np.zeros(3))
-            continue
-        if kind == "tick" and sup.tick(t).kind == "step":
-            late.append(t)
-    assert late == [] and sup.early_inputs == 0
-    assert sup.steps == len(inputs) and sup.holds == sup.ramps == 0
+            waits.append((t, t))
+        elif kind == "tick" and sup.tick(t).kind == "step":
+            sup.begin_step()
+            sup.step_done(np.zeros(3))
+            waits.append((sup.input_time_ns, t))
+    if not stall:
+        assert all(a == s for a, s in waits) and sup.early_inputs == 0
+        assert sup.steps == len(inputs) and sup.holds == sup.ramps == 0
+        return
+    # after the stall: the burst's last input waits for one tick, then all at once again
+    assert 1 <= sup.early_inputs <= 3
+    assert all(s - a < T_NS for a, s in waits)
+    assert all(a == s for a, s in waits if a > 104 * T_NS)
 
 
 def _oracle_kind(fresh: bool, input_ns, now_ns: int, warn: float, error: float) -> str:
@@ -140,7 +157,7 @@ def test_tick_kinds_commands_and_resets_follow_the_oracle(seed):
         action = sup.tick(now)
         assert action.kind == kind, (k, now, input_ns)
         if kind == "step":
-            step_ns = now
+            step_ns = input_ns
             do_step()
             continue
         counts[kind] += 1
