@@ -31,7 +31,7 @@ def clean():
     return t, u, q, p
 
 
-def write(path, t, u, q, p, *, effort=True, commands=True):
+def write(path, t, u, q, p, *, effort=True, commands=True, second=None):
     names = ["line_1", "line_2", "line_3"]
     topics = ["/flow_rates"] + (["/pressure_commands"] if commands else [])
     bag = LoopBag(path, topics)
@@ -40,6 +40,8 @@ def write(path, t, u, q, p, *, effort=True, commands=True):
                         effort=p[k] if effort else ())
         if commands:
             bag.joint_state("/pressure_commands", s_to_ns(tk), names, effort=u[k])
+        if second is not None and k % 7 == 3:
+            bag.joint_state("/pressure_commands", s_to_ns(tk), names, effort=second[k])
     bag.close()
     return path
 
@@ -75,6 +77,7 @@ def _cases(clean):
     gap_t[200:] += 1.0
     late_u = u.copy()
     late_u[250:, 0] = late_u[250, 0]
+    other_u = np.roll(u, 97, axis=0)
     short = MIN_SAMPLES - 1
     return {
         "no regulator pressure (effort) for line_1": ((t, u, q, p), {"effort": False}),
@@ -89,11 +92,16 @@ def _cases(clean):
         "gap in flow_rates: 1.1 s between t = 19.9 s": ((gap_t, u, q, p), {}),
         "no excitation on line_1 in the validation part (the last 30 %)":
             ((t, late_u, q, p), {}),
+        "pressure_commands has 57 stamps with different commands (first at t = 0.3 s":
+            ((t, u, q, p), {"second": u + 1.0e4}),
+        "the fitted model does not explain the data: validation fit line_1.pressure":
+            ((t, other_u, q, p), {}),
         f"too short: {short} samples": ((t[:short], u[:short], q[:short], p[:short]), {}),
     }
 
 
-CASES = ["effort", "commands", "nan", "excitation", "constant", "saturated", "supply", "gap", "late", "short"]
+CASES = ["effort", "commands", "nan", "excitation", "constant", "saturated", "supply", "gap", "late", "two_publishers", "wrong_commands",
+         "short"]
 
 
 @pytest.mark.parametrize("case", range(len(CASES)), ids=CASES)

@@ -17,7 +17,7 @@ import tempfile
 from pathlib import Path
 
 from .data import IdentificationError
-from .fit import fit_bags
+from .fit import TARGET_VALIDATION_FIT_PCT, fit_bags
 
 PROG = "identify_fit"
 
@@ -49,6 +49,10 @@ def summary(result) -> list[str]:
     lines.append(f"  outlet: R = {hyd.r_out:.5g} +- {hyd.r_out_se:.2g} Pa s/m^3")
     fits = ", ".join(f"{k} {v:.2f} %" for k, v in result.validation_fit_pct.items())
     lines.append(f"validation fit: {fits}")
+    low = [k for k, v in result.validation_fit_pct.items() if v < TARGET_VALIDATION_FIT_PCT]
+    if low:
+        lines.append(f"WARNING: validation fit below {TARGET_VALIDATION_FIT_PCT:g} % on "
+                     f"{', '.join(low)}: excite longer or richer, or check the rig")
     lines.append(f"fit took {result.fit_seconds:.2f} s")
     return lines
 

@@ -113,6 +113,27 @@ def _columns(series, field: str, names, source: str) -> np.ndarray:
         raise IdentificationError(f"{source}: {exc.args[0]}") from None
 
 
+def check_one_command_per_stamp(t_cmd: np.ndarray, u_cmd: np.ndarray, source: str) -> None:
+    """Refuse commands that disagree at one stamp: two publishers drove the
+    plant (e.g. two graphs on one ROS domain), so its response is not the
+    response to these commands.
+
+    Raises
+    ------
+    IdentificationError
+    """
+    order = np.lexsort((np.arange(len(t_cmd)), t_cmd))
+    t, u = t_cmd[order], u_cmd[order]
+    same = np.abs(np.diff(t)) <= STAMP_TOL_S
+    differ = same & np.any(np.abs(np.diff(u, axis=0)) > 0.0, axis=1)
+    if differ.any():
+        k = np.flatnonzero(differ)[0]
+        raise IdentificationError(
+            f"{source}: pressure_commands has {int(differ.sum())} stamps with different "
+            f"commands (first at t = {t[k]:.6g} s: {u[k].tolist()} and {u[k + 1].tolist()} Pa): "
+            "two publishers drove the plant (another graph on this ROS domain?)")
+
+
 def held_commands(t_meas: np.ndarray, t_cmd: np.ndarray, u_cmd: np.ndarray) -> np.ndarray:
     """For each measurement time, the last command stamped at or before it
     (rows of ``u_cmd``; ``t_cmd`` need not be sorted).  NaN before the first."""
@@ -146,8 +167,9 @@ def record_from_bagdata(bag, names, source: str) -> Record:
             raise IdentificationError(
                 f"{source}: flow_rates carries no regulator pressure (effort) for {name}: "
                 "the regulator fit needs the measured pressures")
-    u = held_commands(t, np.asarray(cmds.t, float),
-                      _columns(cmds, "effort", names, source))
+    u_cmd = _columns(cmds, "effort", names, source)
+    check_one_command_per_stamp(np.asarray(cmds.t, float), u_cmd, source)
+    u = held_commands(t, np.asarray(cmds.t, float), u_cmd)
     first = np.flatnonzero(np.all(np.isfinite(u), axis=1))
     if len(first) == 0:
         raise IdentificationError(f"{source}: no pressure command is stamped at or before "
@@ -157,7 +179,7 @@ def record_from_bagdata(bag, names, source: str) -> Record:
     t = t[k0:]
     if _commands_at_measurements(t, t_cmd):
         return Record(source, list(names), t, u[k0:], p[k0:], q[k0:])
-    u_sub = held_commands(sub_times(t, SUBSTEPS), t_cmd, _columns(cmds, "effort", names, source))
+    u_sub = held_commands(sub_times(t, SUBSTEPS), t_cmd, u_cmd)
     u_sub[np.isnan(u_sub)] = np.take(u[k0], np.nonzero(np.isnan(u_sub))[1])
     return Record(source, list(names), t, u[k0:], p[k0:], q[k0:], u_sub, SUBSTEPS)
 

@@ -26,6 +26,11 @@ from .validation import ValidationSeries, validate
 
 #: the validation segment must hold at least this many samples per record
 MIN_VALIDATION_SAMPLES = 50
+#: a channel whose validation fit is below this (%) is not explained by the
+#: model class at all (wrong data, not a poor rig): the fit is refused
+MIN_VALIDATION_FIT_PCT = 50.0
+#: the issue's acceptance level (%); below it the summary and report warn
+TARGET_VALIDATION_FIT_PCT = 95.0
 
 BENCH_FILE = "bench_identified.yaml"
 REPORT_FILE = "identification_report.md"
@@ -173,8 +178,26 @@ def fit_records(records, bench, *, validation_fraction: float = 0.3, max_order: 
         n_samples=int(sum(len(r) for r in records)),
         created_utc=_dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC"))
     result.validation_fit_pct, result.series = validate(result.bench(), records, splits, dt)
+    check_validation(result.validation_fit_pct)
     result.fit_seconds = time.perf_counter() - t0
     return result
+
+
+def check_validation(fits: Mapping[str, float]) -> None:
+    """Refuse a fit whose model explains a channel worse than
+    ``MIN_VALIDATION_FIT_PCT`` on the validation samples.
+
+    Raises
+    ------
+    IdentificationError
+    """
+    bad = {k: v for k, v in fits.items() if not v >= MIN_VALIDATION_FIT_PCT}
+    if bad:
+        text = ", ".join(f"{k} {v:.1f} %" for k, v in bad.items())
+        raise IdentificationError(
+            f"the fitted model does not explain the data: validation fit {text} (below "
+            f"{MIN_VALIDATION_FIT_PCT:g} %): are the commands and the measurements from one "
+            "open-loop excitation of this rig?")
 
 
 def fit_bags(bags, bench, *, validation_fraction: float = 0.3, max_order: int = 3,
