@@ -6,6 +6,7 @@ on every channel), the written bench file, report and figure, and the
 identify_fit command."""
 
 import copy
+import re
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +14,7 @@ import pytest
 import yaml
 
 from microflu_common.checks import read_yaml
-from microflu_experiments.identification import fit_bags
+from microflu_experiments.identification import IdentificationError, fit_bags
 from microflu_experiments.identification.cli import main
 from microflu_experiments.identification.regulator import nrmse_fit
 from microflu_experiments.identification.simulate import random_step_commands, \
@@ -115,6 +116,11 @@ def test_rig_fit_writes_a_bench_that_reproduces_its_validation(tmp_path):
     text = paths["report"].read_text()
     assert "| line_1 | 3: [0.35, 0.035, 0.001] | 3: [" in text
     assert "| outlet |" in text and "not identifiable" in text
+    # the residuals show the rig's sensor noise (0.1 uL/s, 50 Pa)
+    flow_noise, p_noise = re.search(r"flow ([\d.]+) uL/s \(file 0.1\), regulator pressures "
+                                    r"([\d.]+), ", text).groups()
+    assert float(flow_noise) == pytest.approx(0.1, rel=0.1)
+    assert float(p_noise) == pytest.approx(50.0, rel=0.1)
     assert paths["figure"].stat().st_size > 10_000
     head = paths["bench"].read_text().splitlines()[0]
     assert head.startswith("# Identified bench: written by identify_fit on ")
@@ -156,3 +162,16 @@ def test_commands_out_of_phase_with_the_measurements(tmp_path):
     naive = fit_records([rec], NOMINAL)
     c1_err = abs(naive.regulators[0].coefficients[0] / truth.regulators[0][0] - 1)
     assert c1_err > 0.2
+
+
+def test_several_bags_fit_together_and_must_share_a_rate(tmp_path):
+    truth = RIGS["viscosity_plus_10"]()
+    bags = [excite(truth, tmp_path / f"bag{k}", n=900, seed=30 + 2 * k) for k in range(2)]
+    res = fit_bags(bags, NOMINAL)
+    assert res.n_samples == 1800 and res.sources == [str(b) for b in bags]
+    check_acceptance(res, truth)
+    assert len(res.series) == 2
+    u = random_step_commands(truth, 900, 0.05, 40)
+    simulate_excitation(truth, u, 0.05, 41, tmp_path / "fast")
+    with pytest.raises(IdentificationError, match=r"different sample periods \[0.1, 0.05"):
+        fit_bags([bags[0], tmp_path / "fast"], NOMINAL)

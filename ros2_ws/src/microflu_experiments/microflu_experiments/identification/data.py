@@ -92,7 +92,8 @@ class Record:
 
     @property
     def sample_time_s(self) -> float:
-        return float(np.median(np.diff(self.t)))
+        """Median sample interval (s), to the nanosecond of the stamps."""
+        return round(float(np.median(np.diff(self.t))), 9)
 
     def __len__(self) -> int:
         return len(self.t)
@@ -338,5 +339,6 @@ def check_same_period(recs: list[Record], rtol: float = 1e-6) -> float:
     periods = [r.sample_time_s for r in recs]
     if max(periods) - min(periods) > rtol * max(periods):
         raise IdentificationError(
-            f"the bags have different sample periods {periods} s: fit bags of one rate")
+            "the bags have different sample periods "
+            f"[{', '.join(f'{p:.6g}' for p in periods)}] s: fit bags of one rate")
     return periods[0]

@@ -73,6 +73,18 @@ def _hydraulic_rows(result, previous) -> list[str]:
     return rows
 
 
+def _noise_lines(result, previous) -> list[str]:
+    """The sensor noise the residuals show next to the file's (kept)."""
+    p_rms = ", ".join(f"{np.sqrt(r.validation_mse[r.order]):.3g}" for r in result.regulators)
+    file_p = getattr(previous, "pressure_noise_std_pa", 0.0)
+    return [
+        "Sensor noise seen in the residuals (an upper bound: model error adds to it; the "
+        "file's values are kept): flow "
+        f"{result.hydraulics.residual_std_m3_s / M3_S_PER_UL_S:.3g} uL/s (file "
+        f"{previous.flowmeter_noise_std_m3_s / M3_S_PER_UL_S:.3g}), regulator pressures "
+        f"{p_rms} Pa validation RMS per line (file {file_p:.3g})."]
+
+
 def report_text(result) -> str:
     """The markdown report of ``result``."""
     previous = bench_from_dict(result.previous, result.previous_source)
@@ -93,6 +105,7 @@ def report_text(result) -> str:
         f"Flow residual std {result.hydraulics.residual_std_m3_s / M3_S_PER_UL_S:.3g} uL/s "
         f"over {result.hydraulics.n_samples} samples.  "
         + result.hydraulics.dynamics_note + ".", "",
+        *_noise_lines(result, previous), "",
         "## Validation: the identified bench's simplified model vs the measurements", "",
         "NRMSE fit as Matlab `compare`: 100 (1 - |y - yhat| / |y - mean y|), on the "
         "held-out samples, simulated from the recorded commands.", "",
