@@ -241,6 +241,11 @@ class FluigentDriver:
         1 WARN, 2 ERROR (see :mod:`.status`)."""
         return self._status.report(self, self.clock())
 
+    @property
+    def closed(self) -> bool:
+        """True once :meth:`shutdown` ran (nothing is sent to the SDK any more)."""
+        return self._closed
+
     def shutdown(self, reason: str) -> None:
         """Safe pressure on every channel, then ``fgt_close``; report it.
         Idempotent; needs no ROS."""

@@ -3,7 +3,10 @@ of ``plant_node``, behind a safety envelope.
 
 Same topic contract as the simulated bench (see ``microflu_common.topics``):
 
-* publishes ``flow_rates`` (sensor-data QoS) at ``sensor_rate_hz``:
+* publishes ``flow_rates`` (sensor-data QoS) at ``sensor_rate_hz``, polled
+  on absolute deadlines of the monotonic clock from a thread of its own
+  (:class:`microflu_plant.plant_core.DeadlineLoop`: no drift, and a busy
+  executor cannot delay a poll; the driver core is guarded by one lock):
   ``velocity`` = flow of each bench line (m^3/s) from its flow unit,
   ``effort`` = measured regulator pressure (Pa gauge; left empty when a
   pressure reading is missing), host time stamps (the node clock at the read);
@@ -31,6 +34,7 @@ The logic is in :class:`.driver.FluigentDriver`; this module translates.
 from __future__ import annotations
 
 import signal
+import threading
 import weakref
 
 import rclpy
@@ -40,6 +44,7 @@ from sensor_msgs.msg import JointState
 
 from microflu_common import ros_edge as rc
 from microflu_plant.bench import load_bench
+from microflu_plant.plant_core import DeadlineLoop
 
 from .config import DriverConfig
 from .driver import FluigentDriver
@@ -64,6 +69,8 @@ class FluigentNode(Node):
     def __init__(self, *, sdk=None, **kwargs):
         super().__init__("fluigent", **kwargs)
         self.driver: FluigentDriver | None = None  # nothing to close until it exists
+        self._poll: DeadlineLoop | None = None
+        self._lock = threading.RLock()               # the driver core, one caller at a time
         bench = load_bench(rc.declare_bench_file(self))
         self.line_names = bench.line_names
         self.config = DriverConfig.from_values(rc.declare_table(self, TABLE, bench=bench),
@@ -88,7 +95,9 @@ class FluigentNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.diagnostics = rc.Diagnostics(self, self._diagnostic_status, "Fluigent SDK")
         self.create_timer(1.0, self.diagnostics.update, clock=steady)
-        self.create_timer(1.0 / self.config.sensor_rate_hz, self._tick, clock=steady)
+        self._poll = DeadlineLoop(1.0 / self.config.sensor_rate_hz, self._tick, "fluigent-poll",
+                                  on_error=self._poll_failed)
+        self._poll.start()
         lim = self.driver.envelope.limits
         self.get_logger().info(
             f"Fluigent bench: {len(self.line_names)} lines {self.line_names}; "
@@ -109,33 +118,54 @@ class FluigentNode(Node):
 
     # ------------------------------------------------------------ parameters
     def _apply_parameters(self, params) -> None:
-        self.driver.apply_tuning({p.name: p.value for p in params})
+        with self._lock:
+            self.driver.apply_tuning({p.name: p.value for p in params})
 
     # ------------------------------------------------------------ messages
     def _on_command(self, msg: JointState) -> None:
         try:
             values = rc.joint_state_field(msg, "effort", self.line_names)
         except ValueError as exc:
-            self.driver.reject(str(exc))
+            with self._lock:
+                self.driver.reject(str(exc))
             return
-        self.driver.command(values)
+        with self._lock:
+            self.driver.command(values)
 
     def _tick(self) -> None:
-        sample = self.driver.tick(lambda: self.get_clock().now().to_msg())
+        with self._lock:
+            if self.driver.closed:
+                return
+            sample = self.driver.tick(lambda: self.get_clock().now().to_msg())
         if sample is not None:
             self.flow_pub.publish(rc.joint_state(sample.stamp, self.line_names,
                                                  velocity=sample.flows_m3_s,
                                                  effort=sample.pressures_pa))
 
+    def _poll_failed(self, exc: BaseException) -> None:
+        """The polling thread died: re-raise its exception on the executor, so
+        the node stops as it would on a callback's (``run_node``: safe
+        pressure, close, the traceback, a non-zero exit)."""
+        self._poll_error = exc
+        self.create_timer(0.0, self._raise_poll_error)
+
+    def _raise_poll_error(self) -> None:
+        raise self._poll_error
+
     def _diagnostic_status(self):
-        level, message, values = self.driver.status()
+        with self._lock:
+            level, message, values = self.driver.status()
         return _LEVELS[level], message, values
 
     # ------------------------------------------------------------ shutdown
     def _shutdown_hardware(self, reason: str) -> None:
-        """Safe pressure on every channel, then fgt_close.  Idempotent; needs no ROS."""
+        """Stop polling, safe pressure on every channel, then fgt_close.
+        Idempotent; needs no ROS."""
+        if self._poll is not None:
+            self._poll.stop()
         if self.driver is not None:
-            self.driver.shutdown(reason)
+            with self._lock:
+                self.driver.shutdown(reason)
 
     def on_shutdown(self) -> None:
         """Called by ``ros_edge.run_node`` on SIGINT, SIGTERM or an exception."""
