@@ -20,47 +20,19 @@ from functools import partial
 
 import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from microflu_common import ros_edge as rc
 
 from .discovery import Discovery, Resubscribe, Unrecordable, offer, taps_node_name
 from .recorder_params import TABLE
+from .recorder_taps_node import LostPoll, events as _events, qos_for, take_all as _take_all
 from .recording import RecorderConfig, Recording, Schedule, recorder_status
 
 LEVELS = {0: rc.OK, 1: rc.WARN, 2: rc.ERROR}
-
-
-def qos_for(request, depth: int) -> QoSProfile:
-    """The keep-last QoS of a :class:`~.discovery.Request` (recorder and replay)."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=(ReliabilityPolicy.RELIABLE if request.reliable
-                                   else ReliabilityPolicy.BEST_EFFORT),
-                      durability=(DurabilityPolicy.TRANSIENT_LOCAL if request.latched
-                                  else DurabilityPolicy.VOLATILE))
-
-
-def _take_all(sub, raw: bool) -> list:
-    """Every message queued on ``sub``, as (message, info) pairs."""
-    out = []
-    try:
-        while True:
-            with sub.handle:
-                taken = sub.handle.take_message(sub.msg_type, raw)
-            if taken is None:
-                return out
-            out.append(taken)
-    except InvalidHandle:          # destroyed meanwhile (shutdown)
-        return out
-
-
-def _events() -> SubscriptionEventCallbacks:
-    # no QoS-event handlers: the recorder adapts to the offers itself
-    return SubscriptionEventCallbacks(use_default_callbacks=False)
+__all__ = ["RecorderNode", "qos_for", "main"]
 
 
 class RecorderNode(Node):
@@ -84,6 +56,8 @@ class RecorderNode(Node):
         # /clock; the recorder takes /clock with each batch and feeds it instead.
         self._time_source.detach_node()
         self._clock_sub = None
+        self._clock_reliable = True
+        self._lost: dict = {}                 # topic -> LostPoll
         self._set_sim_time(bool(self.get_parameter("use_sim_time").value))
         self.add_post_set_parameters_callback(self._forward_sim_time)
         self.schedule = Schedule(cfg.idle_drain_period_s, cfg.discovery_period_s,
@@ -107,22 +81,31 @@ class RecorderNode(Node):
             if param.name == "use_sim_time":
                 self._set_sim_time(bool(param.value))
 
-    def _set_sim_time(self, on: bool) -> None:
-        if on and self._clock_sub is None:
-            self._clock_sub = self._taps.create_subscription(
-                ClockMsg, rc.CLOCK, lambda msg: None,
-                QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT),
-                event_callbacks=_events())
-        elif not on and self._clock_sub is not None:
+    def _set_sim_time(self, on: bool, reliable: bool = True) -> None:
+        """/clock reliable (a best-effort one lost samples under load and
+        misplaced the messages received meanwhile), best effort only if a
+        publisher offers no more; as deep as the recording queues."""
+        if self._clock_sub is not None and (not on or reliable != self._clock_reliable):
+            self._take_clock()
             self._taps.destroy_subscription(self._clock_sub)
             self._clock_sub = None
+        if on and self._clock_sub is None:
+            self._clock_reliable = reliable
+            self._clock_sub = self._taps.create_subscription(
+                ClockMsg, rc.CLOCK, lambda msg: None,
+                QoSProfile(depth=self.config.qos_depth, reliability=(
+                    ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT)),
+                event_callbacks=_events())
+            self._lost[rc.CLOCK] = LostPoll(self._clock_sub)
         self.recording.sim_time = self._clock_sub is not None
 
     def _take_clock(self) -> None:
         """Take the queued /clock messages into the recording (and the node clock)."""
         if self._clock_sub is None:
             return
-        for msg, info in _take_all(self._clock_sub, raw=False):
+        taken = _take_all(self._clock_sub, raw=False)
+        self.recording.loss.taken(rc.CLOCK, len(taken))
+        for msg, info in taken:
             self.recording.clock_received(info["received_timestamp"],
                                           rc.stamp_to_ns(msg.clock))
             self._time_source.clock_callback(msg)
@@ -133,6 +116,11 @@ class RecorderNode(Node):
         weaker request when a new publisher needs one."""
         if self.recording.writer is None:
             return
+        if self._clock_sub is not None and self._clock_reliable:
+            clocks = self.get_publishers_info_by_topic(rc.CLOCK)
+            if clocks and not all(offer(i).reliable for i in clocks):
+                self._batch()
+                self._set_sim_time(True, reliable=False)
         for topic in self.discovery.candidates():
             infos = self.get_publishers_info_by_topic(topic)
             plan = self.discovery.plan(topic, [offer(i) for i in infos]) if infos else None
@@ -164,6 +152,7 @@ class RecorderNode(Node):
             sub = self._taps.create_subscription(subscribed.msg_cls, topic, lambda data: None,
                                                  qos, raw=True, event_callbacks=_events())
         self.subs[topic] = sub
+        self._lost[topic] = LostPoll(sub)
         self.discovery.done(topic, subscribed)
 
     def _destroy_subscription(self, topic: str) -> None:
@@ -181,7 +170,9 @@ class RecorderNode(Node):
         simulated reception time is known), then write them."""
         taken = list(first)
         for topic, sub in list(self.subs.items()):
-            taken.extend((topic, data, info) for data, info in _take_all(sub, raw=True))
+            queued = _take_all(sub, raw=True)
+            self.recording.loss.taken(topic, len(queued) + sum(t == topic for t, _, _ in first))
+            taken.extend((topic, data, info) for data, info in queued)
         self._take_clock()
         self.recording.batch(taken)
         self.schedule.batched()
@@ -200,10 +191,17 @@ class RecorderNode(Node):
         if discover:
             self.discover()
         if diagnose:
+            self._poll_lost()
             self.diagnostics.update()
             line = self.recording.error_log_due()
             if line:
                 self.get_logger().error(line)
+
+    def _poll_lost(self) -> None:
+        for topic, poll in self._lost.items():
+            total = poll.total()
+            if total is not None:
+                self.recording.loss.sample_lost(topic, total)
 
     def _diagnostic_status(self):
         level, message, values = recorder_status(self.recording, self.discovery)
@@ -216,9 +214,12 @@ class RecorderNode(Node):
         open_ = rec.writer is not None and not rec.closed
         if open_:
             self._batch()                      # what is still queued
+            self._poll_lost()
         meta, line = rec.close(write_held=open_)
         if line:
             print(f"[recorder] {line}", flush=True)
+        if open_ and rec.loss.line():
+            print(f"[recorder] {rec.loss.line()}", flush=True)
         return meta
 
     def on_shutdown(self) -> None:

@@ -31,6 +31,7 @@ from typing import Callable, Iterable, Mapping
 
 from .bag import BagError, BagWriter, TopicInfo
 from .discovery import Discovery
+from .loss import LossCounters
 from .msgdefs import cdr_stamp_ns
 from .receipt_clock import ReceiptClock
 
@@ -38,6 +39,8 @@ ERROR_LOG_PERIOD_S = 10.0
 DIAGNOSTICS_PERIOD_S = 1.0
 #: messages held while use_sim_time waits for the first /clock
 HELD_BEFORE_CLOCK_MAX = 10000
+#: the simulated clock's topic (its stamp gaps are counted too)
+CLOCK_TOPIC = "/clock"
 #: diagnostic_msgs/DiagnosticStatus levels
 OK, WARN, ERROR = 0, 1, 2
 
@@ -143,6 +146,7 @@ class Recording:
         self.sim_time = False                 # log times from the /clock receptions
         self.receipts = ReceiptClock()
         self.held: list = []                  # taken before the first /clock
+        self.loss = LossCounters(config.qos_depth)
         self._now_ns = now_ns
         self._on_fail = on_fail
         self._clock = clock
@@ -181,6 +185,7 @@ class Recording:
     def clock_received(self, received_ns: int, sim_ns: int) -> None:
         """A ``/clock`` message carrying ``sim_ns`` was received at ``received_ns``."""
         self.receipts.add(received_ns, sim_ns)
+        self.loss.stamp(CLOCK_TOPIC, sim_ns)
 
     def batch(self, taken: list) -> None:
         """Write ``taken`` ((topic, cdr bytes, message info) in reception
@@ -212,9 +217,10 @@ class Recording:
             if not self.closed:
                 self.dropped += 1
             return
+        stamp = cdr_stamp_ns(data) if topic in self._stamped else None
+        self.loss.stamp(topic, stamp)
         try:
-            self.writer.write(topic, data, self.log_time_ns(info),
-                              cdr_stamp_ns(data) if topic in self._stamped else None)
+            self.writer.write(topic, data, self.log_time_ns(info), stamp)
         except BagError as exc:
             self.dropped += 1
             self.fail(str(exc))
@@ -249,6 +255,7 @@ class Recording:
         if self.writer is None:
             return None, ""
         w, self.writer = self.writer, None
+        w.custom_data.update(self.loss.summary(), recorder_dropped=str(self.dropped))
         try:
             meta = w.close()
         except BagError as exc:
@@ -308,6 +315,7 @@ def recorder_status(rec: Recording, disc: Discovery) -> tuple[int, str, dict]:
                    "flushes": w.flushes, "unflushed": w.unflushed,
                    "batches": rec.batches, "wake_topics": sorted(disc.wake_topics)})
     values.update({f"count {t}": n for t, n in w.counts.items()})
+    values.update(rec.loss.summary())
     if rec.held:
         values["held_before_clock"] = len(rec.held)
         return (WARN, f"use_sim_time: waiting for /clock, {len(rec.held)} messages held",
@@ -316,4 +324,6 @@ def recorder_status(rec: Recording, disc: Discovery) -> tuple[int, str, dict]:
         values["unrecordable"] = "; ".join(f"{t}: {r}" for t, r in disc.unrecordable.items())
         return (WARN, f"recording {len(subscribed)} topics; cannot record "
                 f"{sorted(disc.unrecordable)}", values)
+    if rec.loss.any or rec.dropped:
+        return (WARN, rec.loss.line() or f"{rec.dropped} messages dropped", values)
     return OK, f"recording {len(subscribed)} topics to {rec.bag_path}", values
