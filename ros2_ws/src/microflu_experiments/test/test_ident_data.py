@@ -100,8 +100,8 @@ def _cases(clean):
     }
 
 
-CASES = ["effort", "commands", "nan", "excitation", "constant", "saturated", "supply", "gap", "late", "two_publishers", "wrong_commands",
-         "short"]
+CASES = ["effort", "commands", "nan", "excitation", "constant", "saturated", "supply", "gap",
+         "late", "two_publishers", "wrong_commands", "short"]
 
 
 @pytest.mark.parametrize("case", range(len(CASES)), ids=CASES)

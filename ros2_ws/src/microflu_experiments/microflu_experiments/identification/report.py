@@ -15,6 +15,9 @@ from microflu_plant.hydraulics import lumped_elements
 from .bench_writer import bench_yaml
 from .regulator import ORDER_MARGIN
 
+#: the measurement is drawn wide and grey under the thin model line
+MEASURED_STYLE = {"color": "0.55", "lw": 2.6, "alpha": 0.7}
+
 
 def _fmt(values) -> str:
     return "[" + ", ".join(f"{v:.4g}" for v in values) + "]"
@@ -125,9 +128,9 @@ def write_figure(result, path: Path) -> None:
     for s in result.series:
         for i, name in enumerate(result.line_names):
             top, bottom = axes[0, i], axes[1, i]
-            top.plot(s.t, s.p[:, i] / PA_PER_KPA, color="0.6", lw=0.8, label="measured")
+            top.plot(s.t, s.p[:, i] / PA_PER_KPA, label="measured", **MEASURED_STYLE)
             top.plot(s.t, s.p_model[:, i] / PA_PER_KPA, color="C0", lw=1.0, label="model")
-            bottom.plot(s.t, s.q[:, i] / M3_S_PER_UL_S, color="0.6", lw=0.8, label="measured")
+            bottom.plot(s.t, s.q[:, i] / M3_S_PER_UL_S, label="measured", **MEASURED_STYLE)
             bottom.plot(s.t, s.q_model[:, i] / M3_S_PER_UL_S, color="C1", lw=1.0,
                         label="model")
     for i, name in enumerate(result.line_names):
