@@ -175,3 +175,16 @@ def test_several_bags_fit_together_and_must_share_a_rate(tmp_path):
     simulate_excitation(truth, u, 0.05, 41, tmp_path / "fast")
     with pytest.raises(IdentificationError, match=r"different sample periods \[0.1, 0.05"):
         fit_bags([bags[0], tmp_path / "fast"], NOMINAL)
+
+
+def test_write_refuses_a_previous_bench_of_other_lines(tmp_path):
+    truth = RIGS["viscosity_plus_10"]()
+    res = fit_bags([excite(truth, tmp_path / "bag", n=600)], NOMINAL)
+    doc = read_yaml(NOMINAL, "bench")
+    doc["lines"][2]["name"] = "oil"
+    other = tmp_path / "other.yaml"
+    other.write_text(yaml.safe_dump(doc))
+    with pytest.raises(IdentificationError, match=r"lines \['line_1', 'line_2', 'oil'\], but "
+                       r"the fit is of lines \['line_1', 'line_2', 'line_3'\]"):
+        res.write(tmp_path / "out", other)
+    assert not (tmp_path / "out").exists()

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from microflu_common.units import M3_S_PER_UL_S
-from microflu_plant.bench import bench_from_dict
+from microflu_plant.bench import BenchError, bench_from_dict
 from microflu_plant.hydraulics import lumped_elements
 
 from .bench_writer import bench_yaml
@@ -160,6 +160,14 @@ def write_outputs(result, out_dir: Path, previous_bench_path=None) -> dict:
     prev = None
     if previous_bench_path is not None:
         prev = read_yaml(previous_bench_path, "bench", IdentificationError)
+        try:
+            names = bench_from_dict(prev, str(previous_bench_path)).line_names
+        except BenchError as exc:
+            raise IdentificationError(str(exc)) from None
+        if names != result.line_names:
+            raise IdentificationError(
+                f"{previous_bench_path}: lines {names}, but the fit is of lines "
+                f"{result.line_names}: write onto the bench the fit started from")
     doc = result.bench_dict(prev)
     bench_from_dict(doc, "<identified bench>")
     header, comments = _bench_comments(result)
