@@ -208,7 +208,8 @@ class CondensedQP:
         hi[nv:2 * nv] = np.tile(b["du_max"], big_n) / self.u_scale
         self._tiled = {
             "b": b, "q": q, "lo": lo, "hi": hi, "ny": ny,
-            "u_min": np.tile(b["u_min"], big_n), "u_max": np.tile(b["u_max"], big_n),
+            "u_min": np.tile(b["u_min"], big_n).reshape(big_n, -1),
+            "u_max": np.tile(b["u_max"], big_n).reshape(big_n, -1),
             "du_lo": np.tile(-b["du_max"], big_n)[:self.pred.n_inputs],
             "du_hi": np.tile(b["du_max"], big_n)[:self.pred.n_inputs],
             "y_min": np.tile(b["y_min"] * UL_S_PER_M3_S, big_n)[self._rows],
@@ -222,9 +223,8 @@ class CondensedQP:
         t, nv, m, us = self._tiled, self.n_moves, self.pred.n_inputs, self.u_scale
         b, q, lo, hi, ny = t["b"], t["q"], t["lo"], t["hi"], t["ny"]
         q[:nv] = self._grad @ (free - yd)
-        u_prev_n = np.tile(u_prev, self.pred.horizon)
-        lo[:nv] = (t["u_min"] - u_prev_n) / us
-        hi[:nv] = (t["u_max"] - u_prev_n) / us
+        lo[:nv].reshape(t["u_min"].shape)[:] = (t["u_min"] - u_prev) / us    # row per step
+        hi[:nv].reshape(t["u_max"].shape)[:] = (t["u_max"] - u_prev) / us
         lo[nv:nv + m] = np.minimum(t["du_lo"], b["u_max"] - u_prev) / us
         hi[nv:nv + m] = np.maximum(t["du_hi"], b["u_min"] - u_prev) / us
         lo[2 * nv:2 * nv + ny] = t["y_min"] - free[self._rows]

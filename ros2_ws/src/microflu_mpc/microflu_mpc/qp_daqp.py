@@ -103,6 +103,13 @@ class DAQPBackend(QPBackend):
         self._a = np.ascontiguousarray(sparse.csr_matrix(a)[self._general].toarray(),
                                        dtype=float)
         self._shape_p, self._shape_a = p.shape, a.shape
+        # DAQP's bound vector = [simple bound of each variable; general rows]:
+        # where each of the interface's rows goes, computed once
+        has = rows >= 0
+        self._src = np.concatenate([rows[has], self._general])
+        self._dst = np.concatenate([np.flatnonzero(has), n + np.arange(len(self._general))])
+        self._lo_buf = np.full(n + len(self._general), -DAQP_INF)
+        self._hi_buf = np.full(n + len(self._general), DAQP_INF)
         self._q = np.asarray(q, dtype=float).copy()
         self._l, self._u = np.asarray(l, dtype=float).copy(), np.asarray(u, dtype=float).copy()
         self._n = n
@@ -121,13 +128,14 @@ class DAQPBackend(QPBackend):
         return model
 
     def _stacked(self) -> tuple[np.ndarray, np.ndarray]:
-        """DAQP's (lower, upper): one simple bound per variable, then the general rows."""
-        has = self._simple >= 0
-        lo_s, hi_s = np.full(self._n, -DAQP_INF), np.full(self._n, DAQP_INF)
-        lo_s[has], hi_s[has] = self._l[self._simple[has]], self._u[self._simple[has]]
-        lo = np.concatenate([lo_s, self._l[self._general]])
-        hi = np.concatenate([hi_s, self._u[self._general]])
-        return _bounded(lo), _bounded(hi)
+        """DAQP's (lower, upper): one simple bound per variable (+-1e30 for a
+        variable without), then the general rows; filled in place."""
+        lo, hi = self._lo_buf, self._hi_buf
+        lo[self._dst] = self._l[self._src]
+        hi[self._dst] = self._u[self._src]
+        np.clip(lo, -DAQP_INF, DAQP_INF, out=lo)
+        np.clip(hi, -DAQP_INF, DAQP_INF, out=hi)
+        return lo, hi
 
     def update(self, *, q=None, l=None, u=None) -> None:
         kw = {}
@@ -135,9 +143,9 @@ class DAQPBackend(QPBackend):
             self._q = np.asarray(q, dtype=float).copy()
             kw["f"] = self._q
         if l is not None:
-            self._l = np.asarray(l, dtype=float).copy()
+            self._l = np.asarray(l, dtype=float)
         if u is not None:
-            self._u = np.asarray(u, dtype=float).copy()
+            self._u = np.asarray(u, dtype=float)
         if l is not None or u is not None:
             lo, hi = self._stacked()
             kw["blower"], kw["bupper"] = lo, hi
