@@ -16,3 +16,8 @@
     measurement_timeout_error_s: 2.0     # s wall without flow_rates -> ERROR
     command_wait_s: 0.05                 # s wall; the experiment runner passes 1.0
     initial_command_pa: [0.0, 0.0, 0.0]  # Pa gauge, assumed until the first command
+    flow_range_ul_s: 16.666666666666668  # uL/s, meter range (Flow Unit L: 1 mL/min)
+    flow_tolerance_ul_s: 1.0             # uL/s, most negative plausible reading
+    nis_gate_quantile: 0.999999          # chi-square quantile of the NIS gate (1 = off)
+    stamp_tolerance_s: 1.0               # s, |stamp - clock| accepted
+    rejection_error_count: 10            # consecutive rejections -> ERROR, no estimate

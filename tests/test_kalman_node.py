@@ -88,6 +88,14 @@ def _check_against_truth(truth: dict, states: dict, flows: dict, after_s: float 
     assert np.all(np.abs(p_err) < 3 * np.array(p_std))   # inside the filter's own 3 sigma
 
 
+#: the hand-fed tests stamp samples at 0..11 s: a simulated clock that never
+#: starts (no /clock) reads 0, for which the gate does not check stamps; their
+#: flows do not follow their commands (a plant would), so the innovation gate
+#: is off.  The gate's own tests: microflu_estimator/test/test_gate.py (core)
+#: and tests/test_faults.py (graph).
+SYNTHETIC = {"use_sim_time": True, "nis_gate_quantile": 1.0}
+
+
 # ----------------------------------------------------------------- graph
 def test_tracks_the_simulated_plant_in_lockstep_sim_time(harness):
     harness.add(PlantNode, parameters={
@@ -231,7 +239,7 @@ def test_node_is_the_core_on_the_same_data_and_survives_bad_samples(harness):
     u(k-1) = latest command stamped before the measurement; NaN / wrong length /
     wrong names -> predict only; duplicate stamp -> ignored; missing samples ->
     predictions; stamp going back -> reset, then update only."""
-    kalman = harness.add(KalmanNode, parameters={"bench_file": BENCH_FILE})
+    kalman = harness.add(KalmanNode, parameters={"bench_file": BENCH_FILE, **SYNTHETIC})
     feed = Feeder(harness, kalman)
     core = _core()
     rng = np.random.default_rng(0)
@@ -267,8 +275,9 @@ def test_node_is_the_core_on_the_same_data_and_survives_bad_samples(harness):
         check(t)
     assert kalman.timeline.skipped_measurements == 3
     assert "names" in kalman.timeline.last_skip_reason
-    status = kalman.diagnostics.update()
-    assert status.level == rc.WARN and "3 measurements skipped" in status.message
+    status = kalman.diagnostics.update()      # the first was reported at once, alone
+    assert status.level == rc.WARN and "2 measurements skipped" in status.message
+    assert kalman.gate.rejected["unreadable"] == 3 and not kalman.gate.in_error
     feed.measure(10.6, _flows(rng, 7))            # duplicate stamp: ignored
     assert kalman.timeline.duplicate_measurements == 1
     u3 = np.array([3e3, 3e3, 3e3])
@@ -296,7 +305,7 @@ def test_node_is_the_core_on_the_same_data_and_survives_bad_samples(harness):
 def _answered_three_samples(harness, *, command_wait_s: float, seed: int):
     """A node and a core oracle after y(0), y(0.1), y(0.2), each answered by a
     command, so the node expects an answer to y(0.2) too."""
-    kalman = harness.add(KalmanNode, parameters={"bench_file": BENCH_FILE,
+    kalman = harness.add(KalmanNode, parameters={"bench_file": BENCH_FILE, **SYNTHETIC,
                                                  "command_wait_s": command_wait_s})
     feed = Feeder(harness, kalman)
     core = _core()
@@ -359,7 +368,7 @@ def test_several_overtaking_measurements_wait_in_order(harness):
 
 
 def test_malformed_commands_are_dropped_and_counted(harness):
-    kalman = harness.add(KalmanNode, parameters={"bench_file": BENCH_FILE})
+    kalman = harness.add(KalmanNode, parameters={"bench_file": BENCH_FILE, **SYNTHETIC})
     feed = Feeder(harness, kalman)
     feed.command(0.0, [1.0, 2.0])
     feed.command(0.0, [1.0, float("inf"), 2.0])
@@ -368,7 +377,7 @@ def test_malformed_commands_are_dropped_and_counted(harness):
 
 def test_measurement_gap_goes_warn_then_error_then_recovers(harness):
     kalman = harness.add(KalmanNode, parameters={
-        "bench_file": BENCH_FILE, "measurement_timeout_warn_s": 0.3,
+        "bench_file": BENCH_FILE, **SYNTHETIC, "measurement_timeout_warn_s": 0.3,
         "measurement_timeout_error_s": 0.8})
     feed = Feeder(harness, kalman)
     reports = []
@@ -426,7 +435,7 @@ def test_invalid_tuning_is_rejected_and_nothing_changes(harness, name, value, ma
 
 
 def test_live_retuning_takes_effect_at_the_next_step(harness):
-    kalman = harness.add(KalmanNode, parameters={"bench_file": BENCH_FILE})
+    kalman = harness.add(KalmanNode, parameters={"bench_file": BENCH_FILE, **SYNTHETIC})
     feed = Feeder(harness, kalman)
     core = _core()
     rng = np.random.default_rng(2)

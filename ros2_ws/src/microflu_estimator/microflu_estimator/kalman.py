@@ -365,6 +365,24 @@ class KalmanFilter:
             return self.x.copy()
         return self.update(y)
 
+    def innovation_nis(self, y: np.ndarray) -> float:
+        """The NIS ``nu^T S^-1 nu`` that :meth:`update` with ``y`` would give
+        (``nu = y - H x``, ``S = H P H^T + R`` of the current, predicted
+        state), without changing anything."""
+        y = self._check_y(y)
+        s = self._h @ self.p @ self._ht + self._r
+        nu = y - self._h @ self.x
+        return float(nu @ np.linalg.solve(0.5 * (s + s.T), nu))
+
+    def widen(self, p_add: np.ndarray) -> None:
+        """Add ``p_add`` (n, n, symmetric >= 0) to the covariance: the state
+        is kept, its uncertainty grows (re-acquisition after a long
+        prediction)."""
+        p_add = np.asarray(p_add, dtype=float)
+        if p_add.shape != self.p.shape:
+            raise ValueError(f"p_add must be {self.p.shape}, got {p_add.shape}")
+        self.p = self.p + 0.5 * (p_add + p_add.T)
+
     # ------------------------------------------------------------ read-outs
     def std(self) -> np.ndarray:
         """Standard deviation of each state estimate, ``sqrt(diag P)``."""

@@ -1,33 +1,26 @@
 """``kalman_node`` (node name ``kalman``): the paper's Kalman filter on the
 bench's flow meters.
 
-Subscribes
-    ``flow_rates`` (sensor_msgs/JointState, sensor-data QoS): ``velocity`` =
-    measured line flows (m^3/s), names = the bench's line names.
-    ``pressure_commands`` (sensor_msgs/JointState, reliable): ``effort`` =
-    pressure references (Pa gauge).
+Subscribes ``flow_rates`` (sensor-data QoS; ``velocity`` = measured line
+flows, m^3/s) and ``pressure_commands`` (reliable; ``effort`` = pressure
+references, Pa gauge).  Publishes, reliable, stamped with the measurement's
+stamp: ``state_estimate`` (``name`` = the simplified model's state names,
+``position`` = estimate in SI, ``velocity`` = ``sqrt(diag P)``) and
+``flow_estimate`` (``name`` = line names, ``velocity`` = estimated flows,
+``effort`` = estimated regulator pressures); ``header.frame_id`` is
+:data:`~microflu_estimator.gate.REJECTED_FRAME_ID` when the sample was
+rejected.  ``/diagnostics`` (~1 Hz on the wall clock, at once on a new
+rejection or ERROR): NIS (last, mean; expected = number of meters), trace(P),
+measurement and command ages, skipped / duplicate / missing / rejected
+counts, resets.
 
-Publishes (both reliable, stamped with the measurement's stamp)
-    ``state_estimate``: ``name`` = the simplified model's state names
-    (``<line>.q``, ``q_out``, ``p_junction``, ``<line>.p_reg``,
-    ``<line>.dp_reg``, ...), ``position`` = estimate (SI: m^3/s, Pa, Pa/s^k),
-    ``velocity`` = its standard deviation ``sqrt(diag P)``.
-    ``flow_estimate``: like ``flow_rates``: ``name`` = line names, ``velocity``
-    = estimated line flows (m^3/s), ``effort`` = estimated regulator
-    pressures (Pa gauge).
-    ``/diagnostics`` (~1 Hz, wall clock so that a stalled graph is reported):
-    NIS (last and mean since the previous report; expected value = number of
-    flow meters), trace(P), measurement age, the largest age of the command
-    used (one period with a controller in lockstep), skipped / duplicate /
-    missing measurement counts, resets.
-
-One filter step per measurement, predicted with the command applied over the
-last interval (``u(k-1)``).  Which command applies to which measurement --
-skipped, duplicate and missing samples, stamps going backwards, measurements
-waiting for an overtaken command in lockstep (:mod:`microflu_common.lockstep`)
--- is decided by :mod:`microflu_estimator.timeline`; the parameters are
-:data:`microflu_estimator.kalman_params.TABLE`.  This node converts messages
-and parameters, runs the filter and the command-wait timer, and publishes.
+One filter step per measurement, predicted with ``u(k-1)``.  Which command
+applies to which measurement is decided by :mod:`microflu_estimator.timeline`;
+which measurements are used by :mod:`microflu_estimator.gate` (bounds, stamp,
+NIS; a rejected sample is predicted over; after ``rejection_error_count`` in a
+row the node is in ERROR and publishes no estimate, so the MPC's staleness
+supervisor holds, then ramps down).  Parameters:
+:data:`microflu_estimator.kalman_params.TABLE`.
 """
 
 from __future__ import annotations
@@ -45,6 +38,7 @@ from microflu_common.units import ns_to_s, s_to_ns
 from microflu_plant.bench import load_bench
 from microflu_plant.simplified_model import SimplifiedModel
 
+from . import gate as gt
 from . import timeline as tl
 from .kalman import KalmanFilter
 from .kalman_params import TABLE, TUNING_PARAMETERS, KalmanTuning, tuning
@@ -54,27 +48,21 @@ class KalmanNode(Node):
     def __init__(self, **kwargs):
         super().__init__("kalman", **kwargs)
         bench = load_bench(rc.declare_bench_file(self))
-        self.line_names = bench.line_names
-        self.n_lines = bench.n_lines
+        self.line_names, self.n_lines = bench.line_names, bench.n_lines
         self.model = m = SimplifiedModel(bench)
         values = rc.declare_table(self, TABLE, bench=bench)   # ValueError on a bad file
-        self.sample_time_s = values["sample_time_s"]
-        self.command_wait_s = values["command_wait_s"]
+        self.sample_time_s, self.command_wait_s = values["sample_time_s"], values["command_wait_s"]
         cfg = tuning(m, values)
         self.kf = KalmanFilter(m.discretize(self.sample_time_s), cfg.q, cfg.r, p0=cfg.p0)
         self.timeline = tl.FilterTimeline(s_to_ns(self.sample_time_s), cfg.initial_command,
                                           self.command_wait_s)
+        self.gate = gt.MeasurementGate(cfg.gate)
         self._apply_tuning(cfg)
-        self._flow_idx = m.flow_indices[:self.n_lines]
-        self._reg_idx = m.regulator_pressure_indices
-
-        self.rejected_commands = 0
-        self._skips_at_report = 0
+        self._flow_idx, self._reg_idx = m.flow_indices[:self.n_lines], m.regulator_pressure_indices
+        self.rejected_commands = self._skips_at_report = 0
         self._nis_window: list[float] = []
-        self._start_wall = time.monotonic()
-        self._last_receipt_wall: float | None = None
+        self._start_wall, self._last_receipt_wall = time.monotonic(), None
         self._last_log = 0.0
-
         self.add_on_set_parameters_callback(rc.parameter_validator(
             self, TABLE, self.n_lines, lambda values, changes: tuning(self.model, values)))
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -89,13 +77,11 @@ class KalmanNode(Node):
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0, self.diagnostics.update, clock=wall)
         self._wait_timer = self.create_timer(max(self.command_wait_s, 1.0e-3),
-                                             self._on_wait_timeout, clock=wall)
-        self._wait_timer.cancel()
+                                             self._on_wait_timeout, clock=wall, autostart=False)
         self.get_logger().info(
             f"Kalman filter on {self.n_lines} lines {self.line_names}: {m.n_states} states, "
             f"T = {self.sample_time_s:g} s, beta = {values['beta']:g}")
 
-    # ------------------------------------------------------------ parameters
     def _tuning(self, changes=()) -> KalmanTuning:
         """The tuning of the current parameters with ``changes`` applied;
         ValueError naming the key and the expected value if invalid."""
@@ -103,6 +89,7 @@ class KalmanNode(Node):
 
     def _apply_tuning(self, cfg: KalmanTuning) -> None:
         self.p0 = cfg.p0
+        self.gate.settings = cfg.gate
         self.timeout_warn_s, self.timeout_error_s = cfg.timeout_warn_s, cfg.timeout_error_s
         self.timeline.initial_command = cfg.initial_command    # from the next reset on
 
@@ -115,7 +102,6 @@ class KalmanNode(Node):
         self.get_logger().info("tuning updated: " + ", ".join(
             f"{prm.name}={prm.value}" for prm in params))
 
-    # ------------------------------------------------------------ inputs
     def _on_command(self, msg: JointState) -> None:
         try:
             u = rc.joint_state_field(msg, "effort", self.line_names)
@@ -127,13 +113,19 @@ class KalmanNode(Node):
         self._run(self.timeline.command(rc.stamp_to_ns(msg.header.stamp), u))
 
     def _on_measurement(self, msg: JointState) -> None:
+        """Read and screen a sample (:meth:`MeasurementGate.screen`); a
+        rejected one goes on with ``y = None`` (predicted over)."""
         self._last_receipt_wall = time.monotonic()
         try:
             y, reason = rc.joint_state_field(msg, "velocity", self.line_names), ""
         except ValueError as exc:
             y, reason = None, str(exc)
-        self._run(self.timeline.measurement(
-            tl.Measurement(rc.stamp_to_ns(msg.header.stamp), y, reason, msg.header.stamp)))
+        t = self.timeline
+        y, stamp_ns, kind, why = self.gate.screen(
+            y, rc.stamp_to_ns(msg.header.stamp), self.get_clock().now().nanoseconds,
+            t.last_stamp_ns, t.period_ns)
+        stamp, why = rc.ns_to_stamp(stamp_ns) if kind == gt.STAMP else msg.header.stamp, reason or why
+        self._run(t.measurement(tl.Measurement(stamp_ns, y, why, (stamp, kind, why))))
 
     def _on_wait_timeout(self) -> None:
         self._run(self.timeline.wait_timeout())
@@ -143,15 +135,13 @@ class KalmanNode(Node):
         kf = self.kf
         for ev in events:
             if ev.kind == tl.STEP:
-                kf.step(ev.u, ev.y)
+                self.gate.step(kf, ev.u, ev.y, self.p0)
             elif ev.kind == tl.PREDICT:
                 kf.predict(ev.u)
             elif ev.kind == tl.UPDATE:
                 kf.update(ev.y)
             elif ev.kind == tl.ESTIMATE:
-                if ev.y is not None:
-                    self._nis_window.append(kf.last_nis)
-                self._publish(ev.tag)
+                self._estimate(ev)
             elif ev.kind == tl.RESET:
                 self.get_logger().warning(ev.text)
                 kf.reset(p0=self.p0)
@@ -164,13 +154,30 @@ class KalmanNode(Node):
             else:
                 raise ValueError(f"unknown timeline event '{ev.kind}'")
 
-    def _publish(self, stamp) -> None:
+    def _estimate(self, ev: tl.Event) -> None:
+        """Count the sample as used or rejected; publish unless in ERROR."""
+        stamp, kind, reason = ev.tag
+        kind = self.gate.settle(kind, reason)
+        if not kind and ev.y is not None:
+            self._nis_window.append(self.kf.last_nis)
+        elif kind == gt.NIS:
+            self._log_throttled(f"measurement rejected (predicted over): "
+                                f"{self.gate.last_reason}")
+        level = 2 if self.gate.in_error else (1 if kind else 0)
+        if level > (self.diagnostics.last_level or 0):   # a new fault is reported at once
+            self.diagnostics.update()
+        if not self.gate.in_error:
+            self._publish(stamp, gt.REJECTED_FRAME_ID if kind else "")
+
+    def _publish(self, stamp, frame_id: str) -> None:
         x = self.kf.x
-        self.state_pub.publish(rc.joint_state(stamp, self.model.state_names, position=x,
-                                              velocity=self.kf.std()))
-        self.flow_pub.publish(rc.joint_state(stamp, self.line_names,
-                                             velocity=x[self._flow_idx],
-                                             effort=x[self._reg_idx]))
+        state = rc.joint_state(stamp, self.model.state_names, position=x,
+                               velocity=self.kf.std())
+        flow = rc.joint_state(stamp, self.line_names, velocity=x[self._flow_idx],
+                              effort=x[self._reg_idx])
+        state.header.frame_id = flow.header.frame_id = frame_id
+        self.state_pub.publish(state)
+        self.flow_pub.publish(flow)
 
     def _log_throttled(self, text: str) -> None:
         now = time.monotonic()
@@ -195,6 +202,9 @@ class KalmanNode(Node):
         if new_skips:
             level = rc.WARN
             message = f"{new_skips} measurements skipped (predict only): {t.last_skip_reason}"
+        gated = self.gate.health()
+        if gated is not None and (gated[0] == 2 or level == rc.OK):   # skips say why
+            level, message = (rc.WARN, rc.ERROR)[gated[0] - 1], gated[1]
         if gap > self.timeout_error_s:
             level, message = rc.ERROR, f"no measurement for {gap:.1f} s"
         elif gap > self.timeout_warn_s:
@@ -227,6 +237,7 @@ class KalmanNode(Node):
             "rejected_commands": self.rejected_commands,
             "command_waits": t.command_waits,
             "late_commands": t.late_commands,
+            **self.gate.values(),
         }
 
 

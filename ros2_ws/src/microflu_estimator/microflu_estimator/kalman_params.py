@@ -15,10 +15,16 @@ from typing import Mapping
 import numpy as np
 
 from microflu_common.params import Param, ParamTable, PerLine
+from microflu_common.units import s_to_ns, ul_s_to_m3_s
 
 from .kalman import (DEFAULT_INITIAL_FLOW_VARIANCE_M6_S2, DEFAULT_INITIAL_PRESSURE_VARIANCE,
                      PAPER_BETA, PAPER_R_M6_S2, initial_covariance, paper_measurement_noise,
                      paper_process_noise)
+from .gate import GateSettings, nis_threshold
+
+#: Fluigent Flow Unit L (the meter that covers the paper's 1-3 uL/s with
+#: margin): +-1000 uL/min = +-16.7 uL/s
+FLOW_RANGE_UL_S = 16.7
 
 #: the paper's real-rig Q_KF (three lines), as the params file's header shows it
 REAL_RIG_TUNING = (
@@ -74,6 +80,27 @@ TABLE = ParamTable("kalman", (
           "Pressure references (Pa gauge) assumed applied before the first pressure_commands "
           "message (and after a reset)", per_line=True,
           yaml_comment="Pa gauge, assumed until the first command"),
+    Param("flow_range_ul_s", "float", FLOW_RANGE_UL_S, "uL/s",
+          "Measurement gate: the flow meter's range; a line reading more than it (either sign) is "
+          "rejected (predicted over). Default: Fluigent Flow Unit L, +-1000 uL/min",
+          range=(1.0e-3, 1.0e6), yaml_comment="uL/s, meter range (Flow Unit L: 1 mL/min)"),
+    Param("flow_tolerance_ul_s", "float", 2.0, "uL/s",
+          "Measurement gate: a line reading below -flow_tolerance_ul_s is rejected (the "
+          "bench's flows go forward but for transient backflow: -1.3 uL/s after random "
+          "0-12 kPa steps on the reference bench; +20 sigma of meter noise)",
+          range=(0.0, 1.0e6), yaml_comment="uL/s, most negative plausible reading"),
+    Param("nis_gate_quantile", "float", 0.999999, "-",
+          "Measurement gate: chi-square quantile (degrees of freedom = flow meters) of the "
+          "NIS above which a sample is rejected; 1 = no innovation test",
+          range=(0.5, 1.0), yaml_comment="chi-square quantile of the NIS gate (1 = off)"),
+    Param("stamp_tolerance_s", "float", 1.0, "s",
+          "Measurement gate: a sample stamped further than this in the future or the past "
+          "of the node's clock is rejected (not checked while the clock reads 0)",
+          range=(1.0e-3, 1.0e6), yaml_comment="s, |stamp - clock| accepted"),
+    Param("rejection_error_count", "int", 10, "samples",
+          "Measurement gate: this many consecutive rejected samples make the ERROR state, "
+          "in which the filter publishes no estimate (the MPC's staleness supervisor holds)",
+          range=(1, 100000), yaml_comment="consecutive rejections -> ERROR, no estimate"),
 ])
 
 #: the parameters that retune the running filter (the rest are structural)
@@ -90,6 +117,8 @@ class KalmanTuning:
         ``Q_KF`` (n, n), ``R_KF`` (p, p), ``P0`` (n, n).
     timeout_warn_s, timeout_error_s : float
         Wall seconds without a measurement before WARN / ERROR.
+    gate : GateSettings
+        The measurement gate's limits (SI).
     initial_command : (m,) ndarray
         Pressure references (Pa gauge) assumed before the first command.
     """
@@ -99,6 +128,7 @@ class KalmanTuning:
     timeout_warn_s: float
     timeout_error_s: float
     initial_command: np.ndarray
+    gate: GateSettings
 
 
 def tuning(model, values: Mapping) -> KalmanTuning:
@@ -134,4 +164,14 @@ def tuning(model, values: Mapping) -> KalmanTuning:
     if u0.shape != (model.n_inputs,) or not np.all(np.isfinite(u0)):
         raise ValueError(f"initial_command_pa must be {model.n_inputs} finite pressures "
                          f"(Pa gauge), one per line, got {u0.tolist()}")
-    return KalmanTuning(q, r, p0, warn, error, u0)
+    return KalmanTuning(q, r, p0, warn, error, u0, gate_settings(model, values))
+
+
+def gate_settings(model, values: Mapping) -> GateSettings:
+    """The measurement gate's limits (SI) from the checked ``values``."""
+    return GateSettings(
+        flow_range_m3_s=ul_s_to_m3_s(float(values["flow_range_ul_s"])),
+        flow_tolerance_m3_s=ul_s_to_m3_s(float(values["flow_tolerance_ul_s"])),
+        nis_max=nis_threshold(float(values["nis_gate_quantile"]), model.n_outputs),
+        stamp_tolerance_ns=s_to_ns(float(values["stamp_tolerance_s"])),
+        error_run=int(values["rejection_error_count"]))

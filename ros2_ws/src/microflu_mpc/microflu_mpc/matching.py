@@ -14,7 +14,13 @@ executor delivers them in:
   (it goes on first, without its measurement), so estimates always go on in
   the order they came;
 * the measurement of the waiting estimate's stamp releases it;
-* after ``wait_s`` (wall) the waiting estimate goes on without it.
+* after ``wait_s`` (wall) the waiting estimate goes on without it;
+* an estimate whose measurement the filter *rejected* (its
+  ``header.frame_id`` is :data:`REJECTED_FRAME_ID`: the filter's gate,
+  :mod:`microflu_estimator.gate`, predicted over the sample) never waits and
+  is never matched: the measurement of its stamp is forgotten, and one that
+  arrives later is not kept, so the offset filter never sees a rejected
+  reading (counted in :attr:`EstimateMatcher.rejected`).
 
 Items are opaque (the node passes its messages); stamps are integer
 nanoseconds.  This module is rclpy-free.
@@ -40,6 +46,16 @@ CACHE_SIZE = 50
 #: wall seconds an estimate waits for the measurement of its stamp (the
 #: executor may hand us the estimate first); then the step goes on without it
 WAIT_S = 0.5
+#: ``header.frame_id`` of an estimate made without its measurement (rejected
+#: by the filter's gate); the same string as
+#: ``microflu_estimator.gate.REJECTED_FRAME_ID`` (a test checks it)
+REJECTED_FRAME_ID = "measurement_rejected"
+
+
+def measurement_rejected(item) -> bool:
+    """Whether the estimate ``item`` (a JointState) says its measurement was
+    rejected (``header.frame_id``); items without a header never are."""
+    return getattr(getattr(item, "header", None), "frame_id", "") == REJECTED_FRAME_ID
 
 
 class EstimateMatcher:
@@ -56,6 +72,8 @@ class EstimateMatcher:
     ----------
     unmatched : int
         Steps that found measurements but none of their estimate's stamp.
+    rejected : int
+        Estimates whose measurement the filter rejected (never matched).
     """
 
     def __init__(self, cache_size: int = CACHE_SIZE, wait_s: float = WAIT_S):
@@ -64,6 +82,8 @@ class EstimateMatcher:
         self._measurements: OrderedDict[int, Any] = OrderedDict()
         self._deferred: tuple[int, Any, float] | None = None   # (stamp, item, wall s)
         self.unmatched = 0
+        self.rejected = 0
+        self._rejected_stamps: OrderedDict[int, None] = OrderedDict()
 
     @property
     def waiting(self) -> bool:
@@ -75,6 +95,13 @@ class EstimateMatcher:
         in order.  ``hold``: the filter is on and a measurement publisher
         exists (otherwise nothing is ever held)."""
         out = [] if self._deferred is None else self._release()
+        if measurement_rejected(item):
+            self.rejected += 1
+            self._measurements.pop(stamp_ns, None)
+            self._rejected_stamps[stamp_ns] = None
+            while len(self._rejected_stamps) > self.cache_size:
+                self._rejected_stamps.popitem(last=False)
+            return out + [item]
         if hold and stamp_ns not in self._measurements:
             self._deferred = (stamp_ns, item, wall_s)
             return out
@@ -82,7 +109,10 @@ class EstimateMatcher:
 
     def on_measurement(self, stamp_ns: int, y, wall_s: float) -> list:
         """A valid measurement ``y`` stamped ``stamp_ns`` arrived; the items
-        to process now (the estimate it was waiting for, if any)."""
+        to process now (the estimate it was waiting for, if any).  A
+        measurement whose estimate said it was rejected is not kept."""
+        if stamp_ns in self._rejected_stamps:
+            return []
         self._measurements[stamp_ns] = y
         while len(self._measurements) > self.cache_size:
             self._measurements.popitem(last=False)
@@ -104,10 +134,11 @@ class EstimateMatcher:
         """The measurement stamped ``stamp_ns`` (None if not in); a miss while
         measurements are kept counts as :attr:`unmatched`."""
         y = self._measurements.get(stamp_ns)
-        if y is None and self._measurements:
+        if y is None and self._measurements and stamp_ns not in self._rejected_stamps:
             self.unmatched += 1
         return y
 
     def clear(self) -> None:
         """Forget the measurements (inputs resumed after a stale period)."""
         self._measurements.clear()
+        self._rejected_stamps.clear()
