@@ -202,21 +202,23 @@ def test_settling_times_helper_on_a_known_signal():
 
 
 def test_pi_through_the_graph_is_at_least_3x_slower_than_mpc():
-    """plant (lockstep sim time) + pi_node + reference_node playing
-    different_steps; the PI's settling is measured on what the graph
+    """plant (lockstep sim time) + pi_node + reference_node (lockstep, acked as
+    in the runner: an event-driven controller otherwise steps before a
+    setpoint request of the same sample is served) playing different_steps; the PI's settling is measured on what the graph
     published: the flows on flow_rates and the setpoints pi_node tracked."""
     profile = load_profile(PROFILE_FILE, "different_steps", BENCH.n_lines)
     steps = int(round(profile.duration_s / T))
     with RosHarness() as h:
         plant = h.add(PlantNode, parameters={
             "bench_file": str(BENCH_FILE), "clock_mode": "sim", "noise_std_m3_s": 0.0,
-            "sim_duration_s": profile.duration_s, "start_wait_s": 0.3})
+            "sim_duration_s": profile.duration_s, "start_wait_s": 0.3,
+            "lockstep_ack_topics": [rc.REFERENCE_ACK]})
         h.add(PINode, parameters={"bench_file": str(BENCH_FILE), "use_sim_time": True,
                                   **PAPER_GAINS})
         reference = h.add(ReferenceNode, parameters={
             "bench_file": str(BENCH_FILE), "use_sim_time": True,
             "profile_file": str(PROFILE_FILE), "profile_name": "different_steps",
-            "controller_node": "/pi"})
+            "controller_node": "/pi", "lockstep": True})
         probe = h.node("probe")
         flows, setpoints = {}, {}
         probe.create_subscription(JointState, rc.FLOW_RATES, lambda m: flows.setdefault(
