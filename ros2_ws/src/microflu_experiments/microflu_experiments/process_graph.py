@@ -12,12 +12,15 @@ is process plumbing.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
+import queue
 import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -199,18 +202,29 @@ def stop_process(proc: subprocess.Popen, sig=signal.SIGINT, timeout_s: float = 1
 
 
 class ProcessGraph:
-    """The processes of one run; stops them all whatever happens."""
+    """The processes of one run; stops them all whatever happens.
 
-    def __init__(self, log_dir: Path, env: dict | None = None):
+    With ``hosts`` (a :class:`HostPool`), a node whose ``main()`` is known
+    runs in the pool's long-lived process for it instead of a new process
+    (same command line, same log, stopped by SIGINT the same way)."""
+
+    def __init__(self, log_dir: Path, env: dict | None = None,
+                 hosts: "HostPool | None" = None):
         self.log_dir = Path(log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.env = dict(os.environ if env is None else env)
-        self.procs: dict[str, subprocess.Popen] = {}
+        self.hosts = hosts
+        self.procs: dict = {}
 
-    def start(self, spec: NodeSpec) -> subprocess.Popen:
+    def start(self, spec: NodeSpec):
         """Start ``spec``; its output goes to ``<log_dir>/<name>.log``, after
-        the command line."""
-        proc = spawn(spec.command(), self.log_dir / f"{spec.name}.log", self.env, header=True)
+        the command line.  Returns the process (or the hosted run, which
+        answers ``poll``, ``wait``, ``pid`` and ``returncode`` alike)."""
+        log = self.log_dir / f"{spec.name}.log"
+        if self.hosts is not None and self.hosts.can_host(spec):
+            proc = self.hosts.run(spec, log)
+        else:
+            proc = spawn(spec.command(), log, self.env, header=True)
         self.procs[spec.name] = proc
         return proc
 
@@ -237,6 +251,155 @@ class ProcessGraph:
             return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])
         except OSError:
             return ""
+
+
+def main_target(spec: NodeSpec) -> str | None:
+    """``'module:function'`` of the ``main()`` that ``spec``'s command runs
+    (its console-script entry point, or ``<module>:main``), None if unknown."""
+    if spec.module is not None:
+        return f"{spec.module}:main"
+    from importlib.metadata import entry_points
+    dist = (spec.package or "").replace("_", "-")
+    for ep in entry_points(group="console_scripts", name=spec.executable):
+        if ep.dist is None or ep.dist.metadata["Name"].replace("_", "-") == dist:
+            return ep.value.replace(" ", "")
+    return None
+
+
+class HostedRun:
+    """One node's run inside a :class:`NodeHost`: ``poll``, ``wait``,
+    ``returncode`` and ``pid`` (the host's, for signals) like a Popen."""
+
+    def __init__(self, host: "NodeHost"):
+        self.host = host
+        self.pid = host.proc.pid
+        self.returncode: int | None = None
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            self.returncode = self.host.exit_code(block_s=0.0)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        if self.returncode is None:
+            self.returncode = self.host.exit_code(block_s=timeout)
+        if self.returncode is None:
+            raise subprocess.TimeoutExpired("host_node", timeout)
+        return self.returncode
+
+
+class NodeHost:
+    """A ``host_node`` process (:mod:`microflu_experiments.host_node`) and
+    its pipes: started with the node's module preloaded, then hands it one
+    run after the other."""
+
+    def __init__(self, preload: str, log: Path, env: dict):
+        read_fd, write_fd = os.pipe()
+        with open(log, "w") as out:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "microflu_experiments.host_node", "--reply-fd",
+                 str(write_fd), "--preload", preload],
+                stdin=subprocess.PIPE, stdout=out, stderr=subprocess.STDOUT, env=env,
+                pass_fds=(write_fd,), start_new_session=True, text=True)
+        os.close(write_fd)
+        self._replies: queue.Queue = queue.Queue()
+        self._reader = threading.Thread(target=self._read, args=(read_fd,), daemon=True)
+        self._reader.start()
+        self.ready = False
+
+    def _read(self, fd: int) -> None:
+        with os.fdopen(fd) as replies:
+            for line in replies:
+                self._replies.put(line.strip())
+        self._replies.put("closed")
+
+    def _next(self, block_s: float | None) -> str | None:
+        try:
+            return self._replies.get(timeout=block_s) if block_s != 0.0 else \
+                self._replies.get_nowait()
+        except queue.Empty:
+            return None
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def run(self, spec: NodeSpec, log: Path, target: str) -> HostedRun:
+        """Hand the host the run of ``spec`` (its ``main`` is ``target``)."""
+        cmd, base = spec.command(), spec.base_command()
+        # sys.argv as the program would see it: its path (python -m: the module) first
+        request = {"main": target, "argv": [base[-1]] + cmd[len(base):], "log": str(log),
+                   "header": "$ " + " ".join(cmd) + "   # in host_node " + str(self.proc.pid)}
+        self.proc.stdin.write(json.dumps(request) + "\n")
+        self.proc.stdin.flush()
+        return HostedRun(self)
+
+    def exit_code(self, block_s: float | None) -> int | None:
+        """The code of the run in progress once it has exited, else None
+        (waiting up to ``block_s``; None = for ever)."""
+        deadline = None if block_s is None else time.monotonic() + block_s
+        while True:
+            left = None if deadline is None else max(0.0, deadline - time.monotonic())
+            line = self._next(left)
+            if line is None:
+                return None
+            if line == "ready":
+                self.ready = True
+            elif line.startswith("exited "):
+                return int(line.split()[1])
+            elif line == "closed":
+                return self.proc.wait()
+
+    def close(self, timeout_s: float = 10.0) -> None:
+        """End the host (end of stdin); SIGKILL if it does not go."""
+        try:
+            self.proc.stdin.close()
+            self.proc.wait(timeout_s)
+        except (OSError, subprocess.TimeoutExpired):
+            stop_process(self.proc, signal.SIGKILL, timeout_s)
+
+
+class HostPool:
+    """One :class:`NodeHost` per node name, started on first use (or ahead,
+    :meth:`prestart`) and reused by every later run of that node; a host that
+    died (killed after a stop timeout) is replaced.
+
+    Parameters
+    ----------
+    log_dir : Path
+        The hosts' own output (``<name>.host.log``; a run's goes to its log).
+    env : dict, optional
+    """
+
+    def __init__(self, log_dir: Path, env: dict | None = None):
+        self.log_dir = Path(log_dir)
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.env = dict(os.environ if env is None else env)
+        self.hosts: dict[str, NodeHost] = {}
+
+    def can_host(self, spec: NodeSpec) -> bool:
+        return main_target(spec) is not None
+
+    def host(self, spec: NodeSpec) -> NodeHost:
+        host = self.hosts.get(spec.name)
+        if host is None or not host.alive():
+            module = main_target(spec).split(":")[0]
+            host = NodeHost(module, self.log_dir / f"{spec.name}.host.log", self.env)
+            self.hosts[spec.name] = host
+        return host
+
+    def prestart(self, specs) -> None:
+        """Start the hosts of ``specs`` now (they import while other work goes on)."""
+        for spec in specs:
+            if self.can_host(spec):
+                self.host(spec)
+
+    def run(self, spec: NodeSpec, log: Path) -> HostedRun:
+        return self.host(spec).run(spec, log, main_target(spec))
+
+    def close(self) -> None:
+        for host in self.hosts.values():
+            host.close()
+        self.hosts.clear()
 
 
 def wait_until(predicate, timeout_s: float, poll_s: float = 0.05) -> bool:

@@ -30,7 +30,7 @@ from pathlib import Path
 from microflu_common.graph import GRAPH, Composition, Graph
 from microflu_common.topics import FLOW_RATES
 
-from .process_graph import ProcessGraph, parse_override
+from .process_graph import HostPool, NodeSpec, ProcessGraph, parse_override
 from .sim_graph import SimRun, loop_listeners, node_specs, recorded_first
 
 CONTROLLERS = GRAPH.controllers()
@@ -103,6 +103,10 @@ def _parse_args(argv, controllers=CONTROLLERS):
     ap.add_argument("--flow-source", choices=("true", "measured"), default="true",
                     help="flows for the RMSE: the plant's true flows or the noisy "
                          "measurements (default: true)")
+    ap.add_argument("--fresh-processes", action="store_true",
+                    help="start every node as a new process for every run (default: each "
+                         "node's process is started once and runs that node afresh in "
+                         "every run, which saves the start-ups)")
     ap.add_argument("--in-process", action="store_true",
                     help="step the plant, filter, controller and reference cores in this "
                          "process (no DDS; same bags, same flows per seed, ~10-50x faster): "
@@ -140,9 +144,12 @@ def _sim_run(args, profile, duration: float, bag: Path) -> SimRun:
 
 
 def _run_one(args, watcher, profile, controller: str, run_dir: Path, overrides: dict,
-             index: int, total: int, graph: Graph = GRAPH) -> RunResult:
+             index: int, total: int, graph: Graph = GRAPH,
+             hosts: HostPool | None = None) -> RunResult:
     """Start the graph of ``controller``, play ``profile``, stop it; the bag
-    goes to ``run_dir/bag`` and the logs to ``run_dir/logs``."""
+    goes to ``run_dir/bag`` and the logs to ``run_dir/logs``.  With ``hosts``
+    the nodes run in the pool's long-lived processes (fresh nodes, the same
+    command lines)."""
     duration = profile.duration_s if args.duration is None else min(args.duration,
                                                                      profile.duration_s)
     result = RunResult(profile=profile.name, controller=controller, bag=run_dir / "bag",
@@ -150,7 +157,7 @@ def _run_one(args, watcher, profile, controller: str, run_dir: Path, overrides: 
     comp = graph.sim(controller)
     specs = node_specs(comp, _sim_run(args, profile, duration, result.bag),
                        _params_file(args.config_dir), overrides)
-    procs = ProcessGraph(run_dir / "logs")
+    procs = ProcessGraph(run_dir / "logs", hosts=hosts)
     watcher.sim_time_s = -1.0
     t_start = time.monotonic()
     label = f"[{index}/{total}] {profile.name} / {controller}"
@@ -356,14 +363,29 @@ def _run_all(args, plan, overrides: dict, graph: Graph) -> list[RunResult]:
                                            len(results) + 1, len(plan), graph))
         return results
     from .graph_watch_node import GraphWatch
+    hosts = None
+    if not args.fresh_processes and plan:
+        hosts = HostPool(plan[0][2].parent / "hosts")
+        hosts.prestart(NodeSpec.of(entry) for entry in _plan_entries(plan, graph))
     watcher = GraphWatch()
     try:
         for profile, controller, run_dir in plan:
             results.append(_run_one(args, watcher, profile, controller, run_dir, overrides,
-                                    len(results) + 1, len(plan), graph))
+                                    len(results) + 1, len(plan), graph, hosts))
     finally:
         watcher.close()
+        if hosts is not None:
+            hosts.close()
     return results
+
+
+def _plan_entries(plan, graph: Graph) -> list:
+    """Every node of the plan's graphs, once, in start order."""
+    entries = {}
+    for _, controller, _ in plan:
+        for entry in graph.sim(controller).nodes:
+            entries.setdefault(entry.name, entry)
+    return list(entries.values())
 
 
 def _run_in_process(args, profile, controller: str, run_dir: Path, overrides: dict,

@@ -2,6 +2,7 @@
 start/stop of process groups and the command that scripts/run_node.sh execs.
 Small Python child processes stand in for nodes (no ROS, no DDS)."""
 
+import os
 import signal
 import sys
 import time
@@ -9,7 +10,8 @@ import time
 import pytest
 
 from microflu_common.graph import GRAPH, NodeEntry
-from microflu_experiments.process_graph import (NodeSpec, ProcessGraph, format_parameter,
+from microflu_experiments.process_graph import (HostPool, NodeSpec, ProcessGraph, main_target,
+                                                format_parameter,
                                                 main, parse_override, resolve_command,
                                                 spawn, stop_process)
 
@@ -124,3 +126,111 @@ def test_every_graph_node_is_installed_and_has_its_table(name):
     assert resolve_command([name])[1]                   # installed (RuntimeError if not)
     table = entry.load_table()
     assert isinstance(table, ParamTable) and table.node == name
+
+
+# ------------------------------------------------------------------ node hosts
+HOSTED = '''
+import os, signal, sys, time
+def main():
+    print("argv", sys.argv[1:], "pid", os.getpid(), flush=True)
+    if "--crash" in sys.argv:
+        raise RuntimeError("boom")
+    if "--refuse" in sys.argv:
+        raise SystemExit(2)
+    try:
+        while True:
+            time.sleep(0.01)
+    except KeyboardInterrupt:
+        print("stopped", flush=True)
+    return 0
+'''
+
+
+def _hosted(tmp_path, name="n"):
+    (tmp_path / "hosted_mod.py").write_text(HOSTED)
+    env = dict(os.environ, PYTHONPATH=f"{tmp_path}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    return HostPool(tmp_path / "hosts", env), NodeSpec(None, None, name, module="hosted_mod")
+
+
+def _wait_for_text(path, text, timeout_s=30.0):
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if path.exists() and text in path.read_text():
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"'{text}' not in {path}: {path.read_text() if path.exists() else ''}")
+
+
+def test_a_host_runs_one_node_after_the_other_in_the_same_process(tmp_path):
+    pool, spec = _hosted(tmp_path)
+    try:
+        pids = []
+        for run in (1, 2):
+            spec.parameters = {"run": run}
+            graph = ProcessGraph(tmp_path / f"logs{run}", hosts=pool)
+            proc = graph.start(spec)
+            log = tmp_path / f"logs{run}" / "n.log"
+            _wait_for_text(log, "argv")
+            assert proc.poll() is None
+            assert graph.stop() == {"n": 0}
+            text = log.read_text()
+            assert text.startswith(f"$ {sys.executable} -m hosted_mod --ros-args -p run:={run}")
+            assert f"argv ['--ros-args', '-p', 'run:={run}']" in text and "stopped" in text
+            assert "argv" in text.splitlines()[1]             # the program's output follows
+            pids.append(proc.pid)
+        assert pids[0] == pids[1] == pool.hosts["n"].proc.pid    # one process, two runs
+    finally:
+        pool.close()
+    assert not pool.hosts
+
+
+def test_a_hosted_node_that_fails_gives_its_code_and_the_host_goes_on(tmp_path):
+    pool, spec = _hosted(tmp_path)
+    try:
+        for flag, code, text in (("--refuse", 2, "argv"), ("--crash", 1, "RuntimeError: boom")):
+            spec.parameters = {}
+            spec.base_command = lambda flag=flag: [sys.executable, "-m", "hosted_mod", flag]
+            graph = ProcessGraph(tmp_path / flag, hosts=pool)
+            proc = graph.start(spec)
+            assert proc.wait(30) == code
+            assert graph.failed() == {"n": code}
+            assert text in graph.log_tail("n", lines=30)
+        spec.base_command = lambda: [sys.executable, "-m", "hosted_mod"]
+        graph = ProcessGraph(tmp_path / "after", hosts=pool)
+        graph.start(spec)
+        _wait_for_text(tmp_path / "after" / "n.log", "argv")
+        assert graph.stop() == {"n": 0}
+    finally:
+        pool.close()
+
+
+def test_a_hosted_node_that_ignores_sigint_loses_its_host_which_is_replaced(tmp_path):
+    pool, spec = _hosted(tmp_path)
+    try:
+        graph = ProcessGraph(tmp_path / "logs", hosts=pool)
+        spec.base_command = lambda: [sys.executable, "-m", "hosted_mod"]
+        proc = graph.start(spec)
+        _wait_for_text(tmp_path / "logs" / "n.log", "argv")
+        first = pool.hosts["n"].proc.pid
+        signal.signal(signal.SIGINT, signal.SIG_IGN)          # our own SIGINT is not the test
+        try:
+            os.kill(first, signal.SIGSTOP)                    # a host that cannot answer
+            assert stop_process(proc, signal.SIGINT, timeout_s=0.5) == -9
+        finally:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+        graph = ProcessGraph(tmp_path / "again", hosts=pool)
+        graph.start(spec)
+        assert pool.hosts["n"].proc.pid != first
+        _wait_for_text(tmp_path / "again" / "n.log", "argv")
+        assert graph.stop() == {"n": 0}
+    finally:
+        pool.close()
+
+
+def test_main_target_is_the_console_script_or_the_module():
+    assert main_target(NodeSpec.of(GRAPH.node("plant"))) == "microflu_plant.plant_node:main"
+    assert main_target(NodeSpec.of(GRAPH.node("recorder"))) == \
+        "microflu_experiments.recorder_node:main"
+    assert main_target(NodeSpec(None, None, "t", module="toy_controller_node")) == \
+        "toy_controller_node:main"
+    assert main_target(NodeSpec("microflu_mpc", "lqr_node", "lqr")) is None
