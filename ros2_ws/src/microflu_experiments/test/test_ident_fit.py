@@ -188,3 +188,20 @@ def test_write_refuses_a_previous_bench_of_other_lines(tmp_path):
                        r"the fit is of lines \['line_1', 'line_2', 'line_3'\]"):
         res.write(tmp_path / "out", other)
     assert not (tmp_path / "out").exists()
+
+
+def test_the_previous_bench_as_path_mapping_or_bench(tmp_path):
+    truth = RIGS["viscosity_minus_10"]()
+    bag = excite(truth, tmp_path / "bag", n=600)
+    by_path = fit_bags([bag], NOMINAL)
+    by_bench = fit_bags([bag], load_bench(NOMINAL))
+    by_dict = fit_bags([bag], read_yaml(NOMINAL, "bench"))
+    assert by_bench.hydraulics.r_line == by_path.hydraulics.r_line
+    assert by_dict.regulators[2].coefficients == by_path.regulators[2].coefficients
+    assert by_dict.previous_source == "<dict>"
+    with pytest.raises(IdentificationError, match="has no file to read: pass its path"):
+        fit_bags([bag], bench_from_dict(read_yaml(NOMINAL, "bench"), "made in memory"))
+    with pytest.raises(IdentificationError, match="missing key 'fluid.viscosity'"):
+        doc = read_yaml(NOMINAL, "bench")
+        del doc["fluid"]["viscosity"]
+        fit_bags([bag], doc)
