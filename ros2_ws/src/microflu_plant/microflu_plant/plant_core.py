@@ -100,14 +100,19 @@ def timeout_message(late: list[str], t_ns: int, timeout_s: float, count: int) ->
 
 
 def plant_status(clock_mode: str, t_s: float | None, command: list[float], rejected: int,
-                 timeouts: int) -> tuple[str, str, dict]:
+                 timeouts: int, clamped: int = 0, last_clamp: str = ""
+                 ) -> tuple[str, str, dict]:
     """The plant's diagnostic: level name (``OK`` / ``WARN``), message, values.
 
-    ``t_s`` is the simulated time (None in wall mode).
+    ``t_s`` is the simulated time (None in wall mode); ``clamped``: commands
+    clamped to the regulators' range so far, ``last_clamp`` the last one
+    (:class:`microflu_plant.envelope.CommandEnvelope`).
     """
-    level, message = "OK", "running"
-    if rejected:
-        level, message = "WARN", f"{rejected} malformed commands dropped"
+    problems = [f"{rejected} malformed commands dropped"] if rejected else []
+    if clamped:
+        problems.append(f"{clamped} commands clamped to the regulators' range "
+                        f"(last: {last_clamp})")
+    level, message = ("WARN", "; ".join(problems)) if problems else ("OK", "running")
     if timeouts:
         level = "WARN"
         message += f"; {timeouts} lockstep timeouts"
@@ -117,6 +122,7 @@ def plant_status(clock_mode: str, t_s: float | None, command: list[float], rejec
         "command_pa": command,
         "rejected_commands": rejected,
         "lockstep_timeouts": timeouts,
+        "clamped_commands": clamped,
     }
 
 

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -37,6 +36,7 @@ from std_msgs.msg import Header
 from microflu_common import ros_edge as rc
 from microflu_common.lockstep import PlantLockstep, StartGate
 from .bench import load_bench
+from .envelope import CommandEnvelope
 from .full_model import FullModel
 from .plant_core import (DeadlineLoop, SimSchedule, plant_status, timeout_message,
                          timeout_to_log)
@@ -55,16 +55,15 @@ class PlantNode(Node):
         v = self._declare(bench)
         self.clock_mode, self.lockstep = v["clock_mode"], v["lockstep"]
         self.sensor_rate_hz = v["sensor_rate_hz"]
-        self.command = np.asarray(v["initial_command_pa"], dtype=float)
+        self.envelope = CommandEnvelope(bench.limits.pressure_min_pa, bench.limits.pressure_max_pa)
+        self.command = self.envelope.apply(v["initial_command_pa"])
         self.sim = SimulatedBench(FullModel(bench), v["noise_std_m3_s"], v["seed"],
-                                  v["max_substep_s"],
-                                  pressure_noise_std_pa=bench.pressure_noise_std_pa)
+                                  v["max_substep_s"], pressure_noise_std_pa=bench.pressure_noise_std_pa)
         self.schedule = SimSchedule(self.sensor_rate_hz, v["real_time_factor"],
                                     v["sim_duration_s"])
         self.answers = PlantLockstep(v["lockstep_ack_topics"], v["lockstep_timeout_s"])
         self.gate = StartGate(v["min_listeners"], v["min_state_listeners"], v["start_wait_s"])
-        self.rejected_commands = 0
-        self._last_reject_log = 0.0
+        self.rejected_commands, self._last_reject_log = 0, 0.0
         self.add_on_set_parameters_callback(
             rc.parameter_validator(self, TABLE, len(self.line_names)))
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -120,18 +119,23 @@ class PlantNode(Node):
     # ------------------------------------------------------------ answers
     def _on_command(self, msg: JointState) -> None:
         try:
-            self.command = rc.joint_state_field(msg, "effort", self.line_names)
+            u = rc.joint_state_field(msg, "effort", self.line_names)
         except ValueError as exc:
             self.rejected_commands += 1
-            now = time.monotonic()
-            if now - self._last_reject_log > 1.0:
-                self._last_reject_log = now
-                self.get_logger().warning(
-                    f"dropped pressure command ({exc}); keeping the last one "
-                    f"{self.command.tolist()} ({self.rejected_commands} dropped so far)")
+            self._warn_throttled(f"dropped pressure command ({exc}); keeping the last one "
+                                 f"{self.command.tolist()} ({self.rejected_commands} so far)")
             return
+        self.command = (env := self.envelope).apply(u)   # the regulators' range, as on the bench
+        if env.clamped:
+            self._warn_throttled(f"{env.last_clamp} ({env.clamped_commands} so far)")
         if self.answers.command(rc.stamp_to_ns(msg.header.stamp)):
             self._step_if_answered()
+
+    def _warn_throttled(self, text: str) -> None:
+        now = time.monotonic()
+        if now - self._last_reject_log > 1.0:
+            self._last_reject_log = now
+            self.get_logger().warning(text)
 
     def _on_ack(self, topic: str, msg: Header) -> None:
         if self.answers.ack(topic, rc.stamp_to_ns(msg.stamp)):
@@ -233,13 +237,13 @@ class PlantNode(Node):
     def _diagnostic_status(self):
         level, message, values = plant_status(
             self.clock_mode, self.schedule.t_s if self.clock_mode == "sim" else None,
-            self.command.tolist(), self.rejected_commands, self.lockstep_timeouts)
+            self.command.tolist(), self.rejected_commands, self.lockstep_timeouts,
+            self.envelope.clamped_commands, self.envelope.last_clamp)
         return getattr(rc, level), message, values
 
 
 def main(args=None):
-    from microflu_common.ros_edge import run_node
-    raise SystemExit(run_node(PlantNode, args))
+    raise SystemExit(rc.run_node(PlantNode, args))
 
 
 if __name__ == "__main__":

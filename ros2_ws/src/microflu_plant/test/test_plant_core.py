@@ -81,7 +81,8 @@ def test_status_warns_on_dropped_commands_and_timeouts(rejected, timeouts, level
     got = plant_status("sim", 1.5, [1.0, 2.0, 3.0], rejected, timeouts)
     assert got[:2] == (level, message)
     assert got[2] == {"clock_mode": "sim", "sim_time_s": 1.5, "command_pa": [1.0, 2.0, 3.0],
-                      "rejected_commands": rejected, "lockstep_timeouts": timeouts}
+                      "rejected_commands": rejected, "lockstep_timeouts": timeouts,
+                      "clamped_commands": 0}
 
 
 def test_wall_mode_reports_no_sim_time():
