@@ -14,9 +14,9 @@ nanoseconds, and publishes what it is told to:
   (node clock) is *early* (counted, ``early_inputs``), as are the second and
   later of a burst delivered after a stall; it is kept and stepped at the next
   tick, unless a newer input replaces it first.  Spacing is measured between
-  input arrivals, not from the tick, so the loop cannot lock onto the timer.  In the plant's lockstep
-  sim mode every input is a new sample a period after the last, so the loop
-  stays deterministic.
+  input arrivals, not from the tick, so the loop cannot lock onto the timer.
+  In the plant's lockstep sim mode every input is a new sample a period after
+  the last, so the loop stays deterministic.
 * **stale input**: the timer only watches the input's age.  At a tick, an
   input older than ``stale_periods_warn``
   periods holds and re-publishes the last command (WARN); older than

@@ -144,5 +144,6 @@ def test_random_qp_equals_cvxpy_clarabel(seed):
 
 
 def test_unknown_backend_is_refused():
-    with pytest.raises(ValueError, match=r"solver must be one of \['daqp', 'osqp'\], got 'qpoases'"):
+    with pytest.raises(ValueError,
+                       match=r"solver must be one of \['daqp', 'osqp'\], got 'qpoases'"):
         make_backend("qpoases")
