@@ -9,11 +9,12 @@ composes
   exactly penalised flow bounds (:mod:`microflu_mpc.mpc_qp`: cost, units and
   constraints);
 * a QP back-end set up once per structure and updated per step
-  (:mod:`microflu_mpc.qp`; OSQP in :mod:`microflu_mpc.qp_osqp`), chosen by
-  ``MPCSettings.solver``;
+  (:mod:`microflu_mpc.qp`; OSQP in :mod:`microflu_mpc.qp_osqp`, DAQP in
+  :mod:`microflu_mpc.qp_daqp`), chosen by ``MPCSettings.solver``;
 * the output-disturbance filter that makes the loop offset-free
   (:mod:`microflu_mpc.disturbance`);
-* active-set diagnostics (:mod:`microflu_mpc.active_set`).
+* active-set diagnostics (:mod:`microflu_mpc.active_set`), computed from the
+  last solution only when they are read (``last_status.active``, ...).
 
 The controller keeps the previous estimate, so a call with the estimate
 ``x_hat(k)`` builds ``x(k) = [x_hat(k) - x_hat(k-1); H_m x_hat(k) + d(k)]``
@@ -23,9 +24,13 @@ The controller keeps the previous estimate, so a call with the estimate
 Solver
 ------
 The back-end is set up once per structure (``N``, ``alpha``, model, penalty,
-solver settings); each step only updates ``q``, ``l`` and ``u`` and
-warm-starts from the previous solution (see :mod:`microflu_mpc.qp_osqp` for
-OSQP's loose solve, polish and tight second pass).  A *solved* status is used;
+solver settings, and for a back-end that drops the slack of infinite flow
+bounds, which bounds are finite); each step only fills ``q``, ``l`` and ``u``
+(bounds tiled once per change, :meth:`CondensedQP.step_vectors
+<microflu_mpc.mpc_qp.CondensedQP.step_vectors>`) and warm-starts from the
+previous solution (see :mod:`microflu_mpc.qp_osqp` for OSQP's loose solve,
+polish and tight second pass, :mod:`microflu_mpc.qp_daqp` for DAQP's hot
+start).  A *solved* status is used;
 *solved inaccurate* is used (and counted) if finite; anything else holds the
 previous command and counts a fallback.  Whatever the solver returns, the
 command passes the final safety clamp
