@@ -31,13 +31,14 @@ def clean():
     return t, u, q, p
 
 
-def write(path, t, u, q, p, *, effort=True, commands=True, second=None):
+def write(path, t, u, q, p, *, effort=True, commands=True, second=None, drop=()):
     names = ["line_1", "line_2", "line_3"]
     topics = ["/flow_rates"] + (["/pressure_commands"] if commands else [])
     bag = LoopBag(path, topics)
     for k, tk in enumerate(t):
-        bag.joint_state("/flow_rates", s_to_ns(tk), names, velocity=q[k],
-                        effort=p[k] if effort else ())
+        if k not in drop:
+            bag.joint_state("/flow_rates", s_to_ns(tk), names, velocity=q[k],
+                            effort=p[k] if effort else ())
         if commands:
             bag.joint_state("/pressure_commands", s_to_ns(tk), names, effort=u[k])
         if second is not None and k % 7 == 3:
@@ -59,6 +60,23 @@ def test_a_good_short_bag_fits(tmp_path, clean):
     res = fit_bags([write(tmp_path / "ok", *clean)], BENCH)
     assert [r.order for r in res.regulators] == [3, 2, 3]
     assert min(res.validation_fit_pct.values()) > 90
+
+
+def test_a_few_dropped_flow_messages_are_bridged(tmp_path, clean):
+    """Best-effort flow_rates can lose a message under load: short runs are
+    re-inserted as missing samples, the models run through them."""
+    from microflu_experiments.identification.data import load_record
+    drop = {50, 51, 120, 300, 301, 302}
+    bag = write(tmp_path / "drops", *clean, drop=drop)
+    rec = load_record(bag, ["line_1", "line_2", "line_3"])
+    assert len(rec) == N and sorted(np.flatnonzero(~rec.present)) == sorted(drop)
+    np.testing.assert_allclose(rec.t, clean[0], atol=1e-9)
+    full = fit_bags([write(tmp_path / "full", *clean)], BENCH)
+    res = fit_bags([bag], BENCH)
+    for a, b in zip(res.regulators, full.regulators):
+        np.testing.assert_allclose(a.coefficients, b.coefficients, rtol=0.02)
+    np.testing.assert_allclose(res.hydraulics.r_line, full.hydraulics.r_line, rtol=1e-3)
+    assert res.validation_fit_pct == pytest.approx(full.validation_fit_pct, abs=0.5)
 
 
 def _cases(clean):
@@ -96,12 +114,15 @@ def _cases(clean):
             ((t, u, q, p), {"second": u + 1.0e4}),
         "the fitted model does not explain the data: validation fit line_1.pressure":
             ((t, other_u, q, p), {}),
+        "gap in flow_rates: 0.7 s between t = 9.9 s and the next sample (sample period 0.1 s;"
+        " up to 5 dropped samples in a row":
+            ((t, u, q, p), {"drop": set(range(100, 106))}),
         f"too short: {short} samples": ((t[:short], u[:short], q[:short], p[:short]), {}),
     }
 
 
 CASES = ["effort", "commands", "nan", "excitation", "constant", "saturated", "supply", "gap",
-         "late", "two_publishers", "wrong_commands", "short"]
+         "late", "two_publishers", "wrong_commands", "dropped_run", "short"]
 
 
 @pytest.mark.parametrize("case", range(len(CASES)), ids=CASES)

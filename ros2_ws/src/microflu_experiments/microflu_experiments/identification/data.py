@@ -30,6 +30,11 @@ from microflu_common.topics import FLOW_RATES, PRESSURE_COMMANDS
 MIN_SAMPLES = 200
 #: sample intervals this many times the median are a gap in the record
 GAP_FACTOR = 1.5
+#: dropped flow_rates messages (best-effort QoS under load) that are bridged:
+#: runs of at most MAX_DROPPED_RUN samples, MAX_DROPPED_SHARE of all at most;
+#: the models run through them on the commands, the residuals skip them
+MAX_DROPPED_RUN = 5
+MAX_DROPPED_SHARE = 0.02
 #: a command whose standard deviation is below this fraction of the pressure
 #: range (limits) does not excite its line
 MIN_EXCITATION_FRACTION = 1.0e-3
@@ -75,6 +80,9 @@ class Record:
         Command in force over sub-interval ``j`` of sample ``k`` (row
         ``k * substeps + j``); default ``u`` (``substeps`` = 1).
     substeps : int
+    present : (K,) bool ndarray, optional
+        False where a ``flow_rates`` message was dropped (``p``, ``q`` NaN
+        there); default all True.
     """
 
     source: str
@@ -85,10 +93,13 @@ class Record:
     q: np.ndarray
     u_sub: np.ndarray | None = None
     substeps: int = 1
+    present: np.ndarray | None = None
 
     def __post_init__(self):
         if self.u_sub is None:
             self.u_sub, self.substeps = self.u, 1
+        if self.present is None:
+            self.present = np.ones(len(self.t), bool)
 
     @property
     def sample_time_s(self) -> float:
@@ -147,6 +158,34 @@ def held_commands(t_meas: np.ndarray, t_cmd: np.ndarray, u_cmd: np.ndarray) -> n
     return out
 
 
+def bridge_dropped(t: np.ndarray, *arrays: np.ndarray):
+    """Re-insert dropped samples: where an interval is a whole number ``n``
+    of sample periods (2..``MAX_DROPPED_RUN`` + 1), add ``n - 1`` samples,
+    NaN in ``arrays``.  Returns ``t``, the arrays and the ``present`` mask;
+    unchanged when nothing is bridgeable (the gap check then refuses).
+    """
+    dt = np.diff(t)
+    present = np.ones(len(t), bool)
+    if len(dt) == 0:
+        return (t, *arrays, present)
+    period = float(np.median(dt))
+    n = np.rint(dt / period).astype(int)
+    whole = np.abs(dt - n * period) <= 0.25 * period
+    if (not np.any(n > 1) or not np.all(whole) or np.any(n < 1)
+            or n.max() - 1 > MAX_DROPPED_RUN or (n - 1).sum() > MAX_DROPPED_SHARE * len(t)):
+        return (t, *arrays, present)
+    idx = np.r_[0, np.cumsum(n)]
+    full_t = np.interp(np.arange(idx[-1] + 1), idx, t)
+    out = []
+    for a in arrays:
+        full = np.full((idx[-1] + 1,) + a.shape[1:], np.nan)
+        full[idx] = a
+        out.append(full)
+    mask = np.zeros(idx[-1] + 1, bool)
+    mask[idx] = True
+    return (full_t, *out, mask)
+
+
 def record_from_bagdata(bag, names, source: str) -> Record:
     """Build a :class:`Record` from a decoded bag (:func:`bagdata.load_bag`).
 
@@ -163,6 +202,7 @@ def record_from_bagdata(bag, names, source: str) -> Record:
     t = t[order]
     q = _columns(flows, "velocity", names, source)[order]
     p = _columns(flows, "effort", names, source)[order]
+    t, q, p, present = bridge_dropped(t, q, p)
     for i, name in enumerate(names):
         if not np.any(np.isfinite(p[:, i])):
             raise IdentificationError(
@@ -171,18 +211,19 @@ def record_from_bagdata(bag, names, source: str) -> Record:
     u_cmd = _columns(cmds, "effort", names, source)
     check_one_command_per_stamp(np.asarray(cmds.t, float), u_cmd, source)
     u = held_commands(t, np.asarray(cmds.t, float), u_cmd)
-    first = np.flatnonzero(np.all(np.isfinite(u), axis=1))
+    first = np.flatnonzero(np.all(np.isfinite(u), axis=1) & present)
     if len(first) == 0:
         raise IdentificationError(f"{source}: no pressure command is stamped at or before "
                                   "any measurement")
     k0 = first[0]
     t_cmd = np.asarray(cmds.t, float)
     t = t[k0:]
+    present = present[k0:]
     if _commands_at_measurements(t, t_cmd):
-        return Record(source, list(names), t, u[k0:], p[k0:], q[k0:])
+        return Record(source, list(names), t, u[k0:], p[k0:], q[k0:], present=present)
     u_sub = held_commands(sub_times(t, SUBSTEPS), t_cmd, u_cmd)
     u_sub[np.isnan(u_sub)] = np.take(u[k0], np.nonzero(np.isnan(u_sub))[1])
-    return Record(source, list(names), t, u[k0:], p[k0:], q[k0:], u_sub, SUBSTEPS)
+    return Record(source, list(names), t, u[k0:], p[k0:], q[k0:], u_sub, SUBSTEPS, present)
 
 
 def _commands_at_measurements(t: np.ndarray, t_cmd: np.ndarray) -> bool:
@@ -231,18 +272,21 @@ def _check_grid(rec: Record) -> None:
         k = gaps[0]
         raise IdentificationError(
             f"{rec.source}: gap in flow_rates: {dt[k]:.6g} s between t = {rec.t[k]:.6g} s and "
-            f"the next sample (sample period {period:.6g} s); record without gaps or split")
+            f"the next sample (sample period {period:.6g} s; up to {MAX_DROPPED_RUN} dropped "
+            f"samples in a row and {100 * MAX_DROPPED_SHARE:g} % in all are bridged): record "
+            "without gaps or split")
 
 
 def _check_finite(rec: Record) -> None:
-    for label, arr in (("flow_rates.velocity (flow)", rec.q),
-                       ("flow_rates.effort (pressure)", rec.p),
-                       ("pressure_commands.effort", rec.u)):
+    here = rec.present
+    for label, arr, t in (("flow_rates.velocity (flow)", rec.q[here], rec.t[here]),
+                          ("flow_rates.effort (pressure)", rec.p[here], rec.t[here]),
+                          ("pressure_commands.effort", rec.u, rec.t)):
         bad = ~np.isfinite(arr)
         if bad.any():
             k, i = np.argwhere(bad)[0]
             raise IdentificationError(
-                f"{rec.source}: NaN gap in {label} of {rec.names[i]} at t = {rec.t[k]:.6g} s "
+                f"{rec.source}: NaN gap in {label} of {rec.names[i]} at t = {t[k]:.6g} s "
                 f"({int(bad[:, i].sum())} samples): the fit needs every sample")
 
 
@@ -250,7 +294,7 @@ def _check_excitation(rec: Record, p_min: float, p_max: float,
                       pressure_noise_pa: float) -> None:
     span = p_max - p_min
     for i, name in enumerate(rec.names):
-        u, p = rec.u[:, i], rec.p[:, i]
+        u, p = rec.u[:, i], rec.p[rec.present, i]
         if np.std(u) < MIN_EXCITATION_FRACTION * span:
             raise IdentificationError(
                 f"{rec.source}: no excitation on {name}: its command stays at "
@@ -272,7 +316,7 @@ def _check_ceiling(rec: Record, span: float, pressure_noise_pa: float) -> None:
     tol = max(5.0 * pressure_noise_pa, CEILING_TOL_FRACTION * span)
     for i, name in enumerate(rec.names):
         p_next, u = rec.p[1:, i], rec.u[:-1, i]
-        top = float(np.max(rec.p[:, i]))
+        top = float(np.nanmax(rec.p[:, i]))
         capped = (p_next >= top - tol) & (u > top + tol)
         if capped.mean() > CEILING_SHARE:
             raise IdentificationError(

@@ -136,8 +136,8 @@ def _check_segments(rec, split: int, fraction: float, span_pa: float) -> None:
 
 
 def _fit_hydraulics(records, splits, previous: Bench, dt: float) -> HydraulicFit:
-    p = np.concatenate([r.p[:s] for r, s in zip(records, splits)])
-    q = np.concatenate([r.q[:s] for r, s in zip(records, splits)])
+    p = np.concatenate([r.p[:s][r.present[:s]] for r, s in zip(records, splits)])
+    q = np.concatenate([r.q[:s][r.present[:s]] for r, s in zip(records, splits)])
     lb = lumped_elements(previous)
     fit = fit_resistances(p, q, fallback=list(lb.r_total) + [lb.r_out])
     fit.dynamics_note = dynamics_identifiability(lb, dt)[1]

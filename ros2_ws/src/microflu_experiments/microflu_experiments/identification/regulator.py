@@ -151,8 +151,8 @@ def _estimation_segments(records, line: int, splits) -> list:
     for rec, split in zip(records, splits):
         m = rec.substeps
         u, p = rec.u_sub[:split * m, line], rec.p[:split, line]
-        mask = np.zeros(split, bool)
-        mask[BURN_IN_SAMPLES:] = True
+        mask = rec.present[:split].copy()
+        mask[:BURN_IN_SAMPLES] = False
         segs.append((u, m, p, mask))
     return segs
 
@@ -164,8 +164,9 @@ def validation_error(coeffs, records, line: int, splits, dt: float
     ys, yh = [], []
     for rec, split in zip(records, splits):
         sim = simulate(coeffs, rec.u_sub[:, line], rec.p[0, line], dt, rec.substeps)
-        ys.append(rec.p[split:, line])
-        yh.append(sim[split:])
+        here = rec.present[split:]
+        ys.append(rec.p[split:, line][here])
+        yh.append(sim[split:][here])
     return np.concatenate(ys), np.concatenate(yh)
 
 

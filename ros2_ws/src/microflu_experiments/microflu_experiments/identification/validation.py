@@ -18,7 +18,8 @@ from .regulator import nrmse_fit
 
 @dataclass
 class ValidationSeries:
-    """Measured and simulated series of one record's validation samples."""
+    """Measured and simulated series of one record's validation samples
+    (measured NaN where a sample was dropped)."""
 
     source: str
     t: np.ndarray
@@ -65,5 +66,6 @@ def validate(bench, records, splits, dt: float) -> tuple[dict, list[ValidationSe
         for label, meas, sim in (("pressure", "p", "p_model"), ("flow", "q", "q_model")):
             y = np.concatenate([getattr(s, meas)[:, i] for s in series])
             yhat = np.concatenate([getattr(s, sim)[:, i] for s in series])
-            fits[f"{name}.{label}"] = nrmse_fit(y, yhat)
+            here = np.isfinite(y)
+            fits[f"{name}.{label}"] = nrmse_fit(y[here], yhat[here])
     return fits, series
