@@ -163,9 +163,8 @@ class KalmanNode(Node):
         elif kind == gt.NIS:
             self._log_throttled(f"measurement rejected (predicted over): "
                                 f"{self.gate.last_reason}")
-        level = 2 if self.gate.in_error else (1 if kind else 0)
-        if level > (self.diagnostics.last_level or 0):   # a new fault is reported at once
-            self.diagnostics.update()
+        if kind and self.gate.run in (1, self.gate.settings.error_run):
+            self.diagnostics.update()      # a new run of rejections, and its ERROR, at once
         if not self.gate.in_error:
             self._publish(stamp, gt.REJECTED_FRAME_ID if kind else "")
 

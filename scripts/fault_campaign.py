@@ -1,0 +1,285 @@
+#!/usr/bin/env python3
+"""Fault campaign on the simulated MPC loop (issue 15): implausible flow
+readings injected into a running lockstep loop, measured.
+
+The graph, in one process and executor: ``plant_node`` (full nonlinear
+plant, noisy meters, ``clock_mode:=sim`` lockstep, its ``flow_rates``
+remapped to ``flow_rates_raw``) -> :class:`FaultRelay` (republishes on
+``flow_rates``, corrupting the samples stamped inside a fault window, as a
+faulty meter or driver would) -> ``kalman_node`` -> ``mpc_node`` (setpoints
+1, 2, 3 uL/s); a probe records the true flows (``plant_state``), every
+``pressure_commands`` and ``/diagnostics``.
+
+Faults (each ``--fault-s`` long, default 2 s, separated by ``--gap-s``):
+
+* ``absurd``: every line reads 1e3 m^3/s;
+* ``backward``: every line reads -5 uL/s;
+* ``future_stamp``: the samples are stamped 1e6 s in the future;
+* ``in_range_spike``: line 1 reads 5 uL/s more (inside the meter's range: only
+  the innovation gate sees it; after ``rejection_error_count`` samples the
+  filter re-acquires on it, see :mod:`microflu_estimator.gate`).
+
+Per fault the table gives the largest true tracking error during the fault
+and after it (until the next one), the recovery time (from the end of the
+fault until the 1 s trailing mean of the true flows stays within ``--band``
+uL/s of the setpoints), the worst level of the
+filter's and the MPC's diagnostics while the fault lasts and how long after
+the first corrupted sample the filter's first WARN/ERROR came (wall ms and
+simulated s), and whether every command stayed inside the bench's pressure
+bounds.
+
+Usage:  . scripts/env.sh && python scripts/fault_campaign.py
+        [--faults absurd backward future_stamp in_range_spike] [--seed 0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+BENCH_FILE = str(ROOT / "config" / "bench.yaml")
+RAW_TOPIC = "flow_rates_raw"
+SETPOINTS_UL_S = (1.0, 2.0, 3.0)
+FUTURE_S = 1.0e6
+LEVELS = ("OK", "WARN", "ERROR", "STALE")
+#: recovery is judged on the 1 s trailing mean of the true flows: the meter
+#: noise (0.1 uL/s) alone moves the true flows of the fault-free loop by up to
+#: 0.22 uL/s sample to sample; their 1 s mean stays within 0.09 uL/s
+MEAN_SAMPLES = 10
+
+
+def _corrupt(kind: str, msg, start_stamp_ns: int):
+    """``msg`` (a JointState) as the fault ``kind`` makes it."""
+    from microflu_common import ros_edge as rc
+    n = len(msg.velocity)
+    if kind == "absurd":
+        msg.velocity = [1.0e3] * n
+    elif kind == "backward":
+        msg.velocity = [-5.0e-9] * n
+    elif kind == "future_stamp":
+        msg.header.stamp = rc.ns_to_stamp(rc.stamp_to_ns(msg.header.stamp)
+                                          + int(FUTURE_S * 1e9))
+    elif kind == "in_range_spike":
+        msg.velocity = [msg.velocity[0] + 5.0e-9] + list(msg.velocity[1:])
+    else:
+        raise ValueError(f"unknown fault '{kind}', expected one of {FAULT_KINDS}")
+    return msg
+
+
+FAULT_KINDS = ("absurd", "backward", "future_stamp", "in_range_spike")
+
+
+@dataclass
+class Fault:
+    """One fault window: samples stamped in ``[start_s, end_s)`` (sim s)."""
+    kind: str
+    start_s: float
+    end_s: float
+    first_wall_s: float | None = None    # wall time the first corrupted sample went out
+
+
+def make_relay(node_cls, faults: list[Fault]):
+    """A node republishing ``flow_rates_raw`` on ``flow_rates``, corrupted
+    inside the fault windows (``node_cls`` = rclpy's Node)."""
+    from microflu_common import ros_edge as rc
+    from sensor_msgs.msg import JointState
+
+    class FaultRelay(node_cls):
+        def __init__(self, **kwargs):
+            super().__init__("fault_relay", **kwargs)
+            self.pub = self.create_publisher(JointState, rc.FLOW_RATES, rc.SENSOR_QOS)
+            self.create_subscription(JointState, RAW_TOPIC, self._on_sample, rc.SENSOR_QOS)
+
+        def _on_sample(self, msg) -> None:
+            t = rc.stamp_to_seconds(msg.header.stamp)
+            for fault in faults:
+                if fault.start_s <= t < fault.end_s:
+                    msg = _corrupt(fault.kind, msg, int(fault.start_s * 1e9))
+                    if fault.first_wall_s is None:
+                        fault.first_wall_s = time.monotonic()
+            self.pub.publish(msg)
+
+    return FaultRelay
+
+
+def _probe(harness):
+    """Records true flows, commands and diagnostics; returns its lists."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from microflu_common import ros_edge as rc
+    from microflu_plant.bench import load_bench
+    from microflu_plant.full_model import FullModel
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+
+    full = FullModel(load_bench(BENCH_FILE))
+    rec = {"truth": [], "commands": [], "diagnostics": []}
+    probe = harness.node("fault_probe")
+    probe.set_parameters([Parameter("use_sim_time", value=True)])
+    sub = probe.create_subscription
+    sub(JointState, rc.PLANT_STATE, lambda m: rec["truth"].append(
+        (rc.stamp_to_seconds(m.header.stamp), full.measured_flows(np.array(m.position)))),
+        rc.COMMAND_QOS)
+    sub(JointState, rc.PRESSURE_COMMANDS, lambda m: rec["commands"].append(
+        (rc.stamp_to_seconds(m.header.stamp), np.array(m.effort))), rc.COMMAND_QOS)
+    sub(DiagnosticArray, rc.DIAGNOSTICS, lambda m: rec["diagnostics"].extend(
+        (time.monotonic(), rc.stamp_to_seconds(m.header.stamp), s.name,
+         int.from_bytes(s.level, "little"), s.message) for s in m.status), 100)
+    return rec
+
+
+def run_loop(faults: list[Fault], duration_s: float, seed: int = 0,
+             lockstep_timeout_s: float = 0.2, real_time_factor: float = 0.0,
+             kalman: dict | None = None) -> dict:
+    """Run the loop with ``faults`` for ``duration_s`` simulated seconds
+    (paced at ``real_time_factor``, 0 = as fast as it goes; ``kalman``: extra
+    filter parameters); returns the probe's records (lists of tuples, SI)."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    from microflu_estimator.kalman_node import KalmanNode
+    from microflu_mpc.mpc_node import MPCNode
+    from microflu_plant.plant_node import PlantNode
+    from rclpy.node import Node
+    from ros_harness import RosHarness
+
+    with RosHarness() as h:
+        rec = _probe(h)
+        h.add(make_relay(Node, faults), parameters={"use_sim_time": True})
+        kf = h.add(KalmanNode, parameters={"bench_file": BENCH_FILE, "use_sim_time": True,
+                                      **(kalman or {})})
+        mpc = h.add(MPCNode, parameters={"bench_file": BENCH_FILE, "use_sim_time": True,
+                                   "flow_setpoints_ul_s": list(SETPOINTS_UL_S)})
+        h.spin_for(0.3)
+        plant = h.add(PlantNode, parameters={
+            "bench_file": BENCH_FILE, "clock_mode": "sim", "lockstep": True,
+            "seed": seed, "start_wait_s": 0.5, "sim_duration_s": float(duration_s),
+            "lockstep_timeout_s": lockstep_timeout_s, "real_time_factor": real_time_factor},
+            cli_args=["--ros-args", "-r", f"flow_rates:={RAW_TOPIC}"])
+        h.spin_until(lambda: plant.sim_time_ns >= duration_s * 1e9 - 1,
+                     timeout_s=60 + 10 * duration_s, what=f"{duration_s} s of loop")
+        h.spin_for(0.3)
+        rec["clamped_commands"] = plant.envelope.clamped_commands
+        rec["rejected"] = dict(kf.gate.rejected)
+        rec["matcher_rejected"] = mpc.matcher.rejected
+        rec["output_disturbance_m3_s"] = mpc.controller.output_disturbance
+        rec["measurements"] = kf.timeline.measurements
+    return rec
+
+
+def schedule(kinds, settle_s: float, fault_s: float, gap_s: float) -> list[Fault]:
+    """The faults one after another: the first at ``settle_s``."""
+    return [Fault(kind, settle_s + k * (fault_s + gap_s), settle_s + k * (fault_s + gap_s)
+                  + fault_s) for k, kind in enumerate(kinds)]
+
+
+@dataclass
+class Row:
+    """The measured figures of one fault (uL/s, s, diagnostic levels)."""
+    fault: str
+    max_err_during_ul_s: float
+    max_err_after_ul_s: float
+    recovery_s: float
+    kalman_level: int
+    mpc_level: int
+    detect_wall_ms: float
+    detect_sim_s: float
+    commands_in_bounds: bool
+
+
+def trailing_mean(q: np.ndarray, n: int) -> np.ndarray:
+    """Row ``k``: the mean of rows ``k - n + 1 .. k`` (fewer at the start)."""
+    c = np.cumsum(np.vstack([np.zeros((1, q.shape[1])), q]), axis=0)
+    k = np.arange(1, len(q) + 1)
+    lo = np.maximum(k - n, 0)
+    return (c[k] - c[lo]) / (k - lo)[:, None]
+
+
+def _recovery(t: np.ndarray, err: np.ndarray, t_end: float, t_next: float, band: float):
+    """Seconds from ``t_end`` until ``err`` stays within ``band`` up to ``t_next``."""
+    sel = (t >= t_end) & (t < t_next)
+    ts, es = t[sel], err[sel]
+    outside = np.flatnonzero(es > band)
+    if not len(outside):
+        return 0.0
+    if outside[-1] + 1 >= len(ts):
+        return float("inf")
+    return float(ts[outside[-1] + 1] - t_end)
+
+
+def evaluate(rec: dict, faults: list[Fault], duration_s: float, band_ul_s: float = 0.1,
+             p_bounds=(0.0, 150_000.0)) -> list[Row]:
+    """One :class:`Row` per fault from the records of :func:`run_loop`."""
+    t = np.array([r[0] for r in rec["truth"]])
+    q = np.array([r[1] for r in rec["truth"]]) * 1e9
+    err = np.max(np.abs(q - np.array(SETPOINTS_UL_S)), axis=1)
+    mean_err = np.max(np.abs(trailing_mean(q, MEAN_SAMPLES) - np.array(SETPOINTS_UL_S)), axis=1)
+    ct = np.array([c[0] for c in rec["commands"]])
+    cu = np.array([c[1] for c in rec["commands"]])
+    rows = []
+    for k, f in enumerate(faults):
+        t_next = faults[k + 1].start_s if k + 1 < len(faults) else duration_s + 1.0
+        during, after = (t >= f.start_s) & (t < f.end_s), (t >= f.end_s) & (t < t_next)
+        diag = [d for d in rec["diagnostics"] if f.start_s <= d[1] < t_next]
+        levels = {name: max([d[3] for d in diag if d[2] == name], default=0)
+                  for name in ("/kalman", "/mpc")}
+        first = next((d for d in rec["diagnostics"] if d[2] == "/kalman" and d[3] >= 1
+                      and d[1] >= f.start_s and f.first_wall_s is not None
+                      and d[0] >= f.first_wall_s), None)
+        window = (ct >= f.start_s) & (ct < t_next)
+        rows.append(Row(
+            f.kind, float(np.max(err[during])), float(np.max(err[after])),
+            _recovery(t, mean_err, f.end_s, t_next, band_ul_s), levels["/kalman"], levels["/mpc"],
+            float("inf") if first is None else (first[0] - f.first_wall_s) * 1e3,
+            float("inf") if first is None else first[1] - f.start_s,
+            bool(np.all((cu[window] >= p_bounds[0]) & (cu[window] <= p_bounds[1])))))
+    return rows
+
+
+def table(rows: list[Row]) -> str:
+    """The rows as a markdown table."""
+    out = ["| fault | max err during (uL/s) | max err after (uL/s) | recovery (s) | "
+           "kalman diag | mpc diag (until next) | first WARN/ERROR after (wall ms / sim s) | "
+           "commands in bounds |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        out.append(f"| {r.fault} | {r.max_err_during_ul_s:.3g} | {r.max_err_after_ul_s:.3g} | "
+                   f"{r.recovery_s:.1f} | {LEVELS[r.kalman_level]} | {LEVELS[r.mpc_level]} | "
+                   f"{r.detect_wall_ms:.0f} / {r.detect_sim_s:.1f} | "
+                   f"{'yes' if r.commands_in_bounds else 'NO'} |")
+    return "\n".join(out)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--faults", nargs="+", default=list(FAULT_KINDS), choices=FAULT_KINDS)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--settle-s", type=float, default=6.0)
+    ap.add_argument("--fault-s", type=float, default=2.0)
+    ap.add_argument("--gap-s", type=float, default=6.0)
+    ap.add_argument("--band", type=float, default=0.1, help="uL/s recovery band")
+    ap.add_argument("--real-time", action="store_true",
+                    help="pace the plant at real time (the 1 Hz diagnostics then see "
+                         "the MPC's hold / ramp)")
+    ap.add_argument("--rejection-error-count", type=int, default=None,
+                    help="the filter's rejection_error_count (default: its params)")
+    args = ap.parse_args(argv)
+    faults = schedule(args.faults, args.settle_s, args.fault_s, args.gap_s)
+    duration = faults[-1].end_s + args.gap_s
+    wall = time.monotonic()
+    kalman = ({} if args.rejection_error_count is None
+              else {"rejection_error_count": args.rejection_error_count})
+    rec = run_loop(faults, duration, args.seed, real_time_factor=1.0 if args.real_time else 0.0,
+                   kalman=kalman)
+    rows = evaluate(rec, faults, duration, args.band)
+    print(table(rows))
+    print(f"\n{duration:g} s simulated in {time.monotonic() - wall:.1f} s wall; seed "
+          f"{args.seed}; plant clamped {rec['clamped_commands']} commands; recovery band "
+          f"{args.band} uL/s of the setpoints {list(SETPOINTS_UL_S)} uL/s (true flows)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
