@@ -21,7 +21,7 @@ def _imports_rclpy(path: Path) -> bool:
 
 def test_no_module_outside_the_node_layer_imports_rclpy():
     offenders = []
-    for path in sorted(SRC.glob("microflu_*/microflu_*/*.py")):
+    for path in sorted(SRC.glob("microflu_*/microflu_*/**/*.py")):
         if not path.name.endswith(NODE_LAYER) and _imports_rclpy(path):
             offenders.append(str(path.relative_to(SRC)))
     assert offenders == [], f"rclpy imported outside the node layer: {offenders}"
@@ -33,7 +33,7 @@ FUNCTION_MAX_LINES = 60
 
 
 def _product_modules():
-    yield from sorted(SRC.glob("microflu_*/microflu_*/*.py"))
+    yield from sorted(SRC.glob("microflu_*/microflu_*/**/*.py"))
     yield from sorted((SRC.parents[1] / "scripts").glob("*.py"))
 
 
