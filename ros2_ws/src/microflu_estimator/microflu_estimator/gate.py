@@ -6,9 +6,18 @@ filter, never used downstream -- when
 * **bounds**: a line reads above the meter's range (``|q| > flow_range``) or
   below ``-flow_tolerance`` (the bench's flows only go forward; a few noise
   sigmas of zero-flow noise are tolerated);
-* **stamp**: its stamp lies more than ``stamp_tolerance`` in the future or the
-  past of the node's clock (a clock of 0, i.e. simulated time not started,
-  is not checked);
+* **stamp**: its stamp lies more than ``stamp_tolerance`` away from the
+  node's clock.  Two time bases, decided by the first sample checked (and
+  again after :meth:`MeasurementGate.forget_time_base`, which the node calls
+  when the filter resets on a stamp going back): if it is within the
+  tolerance of the clock, the stream runs on the node's clock (a live graph,
+  a lockstep simulation) and a stamp beyond the tolerance either way is
+  rejected; otherwise (a bag replayed into a filter on the wall clock, at any
+  rate) the stream has its own time base and only a *jump ahead* is
+  rejected: a stamp more than the tolerance ahead of the last plausible
+  stamp plus the node-clock time since it (a stamp going back is the
+  timeline's reset).  A clock of 0 (simulated time not started) is not
+  checked;
 * **innovation**: its normalised innovation squared
   ``NIS = nu^T S^-1 nu`` (``nu = y - H x_pred``, ``S = H P_pred H^T + R``) is
   above the chi-square quantile ``nis_quantile`` for the measurement
@@ -134,6 +143,8 @@ class MeasurementGate:
         self.last_reason = ""
         self.nis_rejected_max = float("nan")
         self._verdict = ("accept", float("nan"))    # of the last step, for settle
+        self.time_base: str | None = None            # "clock" | "stream", None: undecided
+        self._ref: tuple[int, int] | None = None    # (stamp, clock) of the last plausible
         self._reported = 0                           # total_rejected at the last health
 
     @property
@@ -145,15 +156,33 @@ class MeasurementGate:
     def total_rejected(self) -> int:
         return sum(self.rejected.values())
 
+    def forget_time_base(self) -> None:
+        """Decide the stamps' time base again at the next sample."""
+        self.time_base, self._ref = None, None
+
+    def expected_stamp(self, now_ns: int) -> int:
+        """The node clock ``now_ns`` on the stamps' time base."""
+        if self.time_base == "stream" and self._ref is not None:
+            return self._ref[0] + now_ns - self._ref[1]
+        return now_ns
+
     def stamp_plausible(self, stamp_ns: int, now_ns: int) -> str:
-        """'' if ``stamp_ns`` is within the tolerance of ``now_ns`` (or the
-        clock is 0), else the reason."""
+        """'' if ``stamp_ns`` is plausible at node-clock ``now_ns`` (see the
+        module: the time bases), else the reason."""
         tol = self.settings.stamp_tolerance_ns
-        if now_ns == 0 or abs(stamp_ns - now_ns) <= tol:
+        if now_ns == 0:
             return ""
-        side = "ahead of" if stamp_ns > now_ns else "behind"
-        return (f"stamp {ns_to_s(stamp_ns):.3f} s is {abs(ns_to_s(stamp_ns - now_ns)):.3g} s "
-                f"{side} the clock ({ns_to_s(now_ns):.3f} s; tolerance {ns_to_s(tol):g} s)")
+        if self.time_base is None:
+            self.time_base = "clock" if abs(stamp_ns - now_ns) <= tol else "stream"
+        expected = self.expected_stamp(now_ns)
+        off = stamp_ns - expected
+        if off <= tol and (self.time_base == "stream" or off >= -tol):
+            self._ref = (stamp_ns, now_ns)
+            return ""
+        side = "ahead of" if off > 0 else "behind"
+        what = "the clock" if self.time_base == "clock" else "the stream's time"
+        return (f"stamp {ns_to_s(stamp_ns):.3f} s is {abs(ns_to_s(off)):.3g} s {side} {what} "
+                f"({ns_to_s(expected):.3f} s; tolerance {ns_to_s(tol):g} s)")
 
     def bounds_plausible(self, y: np.ndarray) -> str:
         """'' if every flow of ``y`` (m^3/s) is within the meter's range and
@@ -209,8 +238,9 @@ class MeasurementGate:
         Returns ``(y, stamp_ns, kind, reason)``: ``y`` None and ``kind`` one
         of :data:`KINDS` if rejected (``kind`` '' if plausible).  A sample
         with an implausible stamp is placed on the sample grid: the multiple
-        of ``period_ns`` after ``last_stamp_ns`` nearest ``now_ns`` (at
-        least one period on; ``now_ns`` without a last sample).  ``y`` None
+        of ``period_ns`` after ``last_stamp_ns`` nearest the expected stamp
+        (:meth:`expected_stamp`; at least one period on; the expected stamp
+        itself without a last sample).  ``y`` None
         on input (unreadable) is handed back as :data:`UNREADABLE`.
         """
         if y is None:
@@ -219,8 +249,9 @@ class MeasurementGate:
         if not reason:
             reason, kind = self.stamp_plausible(stamp_ns, now_ns), STAMP
             if reason:
-                stamp_ns = now_ns if last_stamp_ns is None else last_stamp_ns + max(
-                    1, round((now_ns - last_stamp_ns) / period_ns)) * period_ns
+                now = self.expected_stamp(now_ns)
+                stamp_ns = now if last_stamp_ns is None else last_stamp_ns + max(
+                    1, round((now - last_stamp_ns) / period_ns)) * period_ns
         if not reason:
             return y, stamp_ns, "", ""
         return None, stamp_ns, kind, "implausible: " + reason

@@ -145,6 +145,7 @@ class KalmanNode(Node):
             elif ev.kind == tl.RESET:
                 self.get_logger().warning(ev.text)
                 kf.reset(p0=self.p0)
+                self.gate.forget_time_base()
             elif ev.kind == tl.WARN:
                 self._log_throttled(ev.text)
             elif ev.kind == tl.WAIT:

@@ -62,11 +62,36 @@ def test_readings_inside_the_range_and_the_tolerance_pass():
     (101 * S + 1, 100 * S, False), (99 * S - 1, 100 * S, False),
     (10**6 * S, 100 * S, False), (10**6 * S, 0, True),     # clock 0: not started
 ])
-def test_stamps_beyond_the_tolerance_are_implausible(stamp_ns, now_ns, ok):
-    reason = _gate().stamp_plausible(stamp_ns, now_ns)
+def test_on_the_clock_stamps_beyond_the_tolerance_are_implausible(stamp_ns, now_ns, ok):
+    g = _gate()
+    assert g.stamp_plausible(99_900_000_000, 99_900_000_000) == "" and g.time_base == "clock"
+    reason = g.stamp_plausible(stamp_ns, now_ns)
     assert (reason == "") == ok, reason
     if not ok:
-        assert ("ahead of" if stamp_ns > now_ns else "behind") in reason
+        assert ("ahead of" if stamp_ns > now_ns else "behind") + " the clock" in reason
+
+
+def test_a_stream_on_its_own_time_base_is_only_checked_for_jumps_ahead():
+    """A simulated bag (stamps from 5 s) replayed at 10x into a filter on the
+    wall clock: every sample plausible, pauses included; a stamp 1e6 s ahead
+    is not, and the stream after it is again; a restart (stamps back) is the
+    timeline's business."""
+    g, wall = _gate(), 1_797_000_000 * S
+    assert g.stamp_plausible(5 * S, wall) == "" and g.time_base == "stream"
+    stamp = 5 * S
+    for k in range(50):                        # 10x: 0.1 s of stamps per 10 ms of clock
+        stamp, wall = stamp + S // 10, wall + S // 100
+        assert g.stamp_plausible(stamp, wall) == ""
+    wall += 100 * S                            # the replay paused for 100 s
+    stamp += S // 10
+    assert g.stamp_plausible(stamp, wall) == ""
+    reason = g.stamp_plausible(stamp + 10**6 * S, wall + S // 100)
+    assert "is 1e+06 s ahead of the stream's time" in reason
+    assert g.stamp_plausible(stamp + 2 * S // 10, wall + 2 * S // 100) == ""
+    assert g.stamp_plausible(1 * S, wall + 3 * S // 100) == ""   # restart: stamps back
+    g.forget_time_base()
+    assert g.time_base is None
+    assert g.stamp_plausible(wall, wall) == "" and g.time_base == "clock"
 
 
 def test_screen_places_a_bad_stamp_on_the_sample_grid():
