@@ -7,6 +7,7 @@ import json
 import os
 import signal
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -319,3 +320,102 @@ def test_unwritable_path_is_reported(tmp_path, where):
                                  for s in diags), timeout_s=10, what="ERROR on /diagnostics")
         h.spin_until(lambda: any(reason in m.msg for m in logs), timeout_s=10,
                      what="the log line")
+
+
+# ------------------------------------------------ no silent loss (issue 15)
+def _soak_module():
+    import importlib.util
+    path = Path(__file__).resolve().parents[1] / "scripts" / "soak_recording.py"
+    spec = importlib.util.spec_from_file_location("soak_recording", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _parameter_events(bag: Path) -> list:
+    from rcl_interfaces.msg import ParameterEvent
+    from rclpy.parameter import parameter_value_to_python
+    from rclpy.serialization import deserialize_message
+    out = []
+    for m in BagReader(bag).messages(["/parameter_events"]):
+        ev = deserialize_message(m.data, ParameterEvent)
+        out.extend((ev.node, p.name, parameter_value_to_python(p.value))
+                   for p in list(ev.new_parameters) + list(ev.changed_parameters))
+    return out
+
+
+def test_a_lockstep_run_records_everything_published_and_the_limits(tmp_path):
+    """Plant + kalman + mpc + reference + recorder through the runner: every
+    loop topic holds exactly the plant's grid (published = recorded), no log
+    time is misplaced, the recorder counts no loss, and the MPC's limits (set
+    on the command line) are in the bag."""
+    soak = _soak_module()
+    duration = 20.0
+    soak.write_config(tmp_path / "config", duration)
+    out = subprocess.run(
+        [sys.executable, "-m", "microflu_experiments.run_experiments", "--config-dir",
+         str(tmp_path / "config"), "--profiles", soak.PROFILE, "--controllers", "mpc",
+         "--results", str(tmp_path / "r"), "--domain-id", "61",
+         "--set", "mpc.pressure_max_pa=90000.0"],
+        capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    bag = tmp_path / "r" / f"{soak.PROFILE}_mpc" / "bag"
+    rows, bad, reader = soak.grid_table(bag, duration, 0.1)
+    loop = [r for r in rows if r[1] != "-"]
+    assert len(loop) == 6, rows
+    assert all(r[1] == r[2] == 201 for r in loop), rows
+    assert bad == 0, rows
+    assert reader.custom_data["loss_stamp_gaps"] == "none"
+    assert reader.custom_data["loss_queue_overflows"] == "none"
+    assert reader.custom_data["recorder_dropped"] == "0"
+    assert "/flow_rates" in reader.custom_data["loss_periodic_topics"]
+    assert ("/mpc", "pressure_max_pa", 90000.0) in _parameter_events(bag)
+
+
+def test_a_recorder_started_into_a_running_graph_gets_the_declarations(tmp_path):
+    """The plant declared its parameters before the recorder existed: they
+    reach the bag only through the recorder's snapshot of the node."""
+    bag = tmp_path / "late"
+    with RosHarness() as h:
+        h.add(PlantNode, parameters={"bench_file": BENCH, "clock_mode": "wall",
+                                     "noise_std_m3_s": 2.5e-13})
+        h.spin_for(1.0)
+        proc = start_node("microflu_experiments", "recorder", "-p", f"bag_path:={bag}",
+                          log=tmp_path / "recorder.log")
+        try:
+            h.spin_until(lambda: _recorded(bag, "/flow_rates") >= 20, timeout_s=60,
+                         what="2 s of recorded flow samples")
+            code = stop_node(proc, signal.SIGINT)
+        finally:
+            stop_node(proc, signal.SIGKILL)
+    assert code == 0, (tmp_path / "recorder.log").read_text()
+    events = _parameter_events(bag)
+    assert ("/plant", "bench_file", BENCH) in events
+    assert ("/plant", "noise_std_m3_s", 2.5e-13) in events
+    # the recorder and its helper nodes are not snapshotted
+    assert not any(node.startswith(("/recorder", "/_recorder")) for node, _, _ in events)
+
+
+def test_a_snapshot_event_round_trips_through_rclpy_and_rosbags():
+    from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterValue
+    from rclpy.parameter import parameter_value_to_python
+    from rclpy.serialization import deserialize_message
+    from microflu_experiments.parameter_snapshot_node import event_cdr
+    values = [ParameterValue(type=3, double_value=1.5e5), ParameterValue(type=2, integer_value=-3),
+              ParameterValue(type=4, string_value="bench.yaml"),
+              ParameterValue(type=8, double_array_value=[1.0, 2.0]),
+              ParameterValue(type=9, string_array_value=["a", ""]),
+              ParameterValue(type=6, bool_array_value=[True, False]),
+              ParameterValue(type=5, byte_array_value=[b"\x07"]), ParameterValue(type=1,
+                                                                               bool_value=True)]
+    ev = ParameterEvent(node="/mpc", new_parameters=[Parameter(name=f"p{i}", value=v)
+                                                    for i, v in enumerate(values)])
+    ev.stamp.sec, ev.stamp.nanosec = 12, 300
+    data = event_cdr(ev)
+    back = deserialize_message(data, ParameterEvent)
+    assert back.node == "/mpc" and (back.stamp.sec, back.stamp.nanosec) == (12, 300)
+    assert [parameter_value_to_python(p.value) for p in back.new_parameters] == [
+        parameter_value_to_python(v) for v in values]
+    strict = get_typestore(Stores.ROS2_JAZZY).deserialize_cdr(data,
+                                                              "rcl_interfaces/msg/ParameterEvent")
+    assert [p.name for p in strict.new_parameters] == [f"p{i}" for i in range(len(values))]

@@ -1,17 +1,15 @@
 """``recorder`` (node name ``recorder``): records the project's topics into a
 rosbag2-layout MCAP bag (:class:`.bag.BagWriter`), as ``ros2 bag record -s
-mcap`` does.  The logic is in rclpy-free cores: the parameters in
-:mod:`.recorder_params`; which topics are subscribed, with which QoS, in
-:mod:`.discovery`; batches, log times, holding before the first ``/clock``,
-drops, errors, the schedule and the diagnostics in :mod:`.recording`.  This
-node takes the serialized messages (CDR bytes as received) out of its
-subscriptions and hands them over.  A message does not wake the recorder:
-the recording subscriptions live on a helper node that no executor spins,
-and their queues (``qos_depth``) are emptied in one batch when a
-``wake_topics`` message arrives (the end of a control step) or every
-``idle_drain_period_s`` (``scripts/bench_recorder.py`` measures the effect
-on the loop).  SIGINT / SIGTERM finish the bag; after ``kill -9`` it is
-readable up to the last chunk flushed (every ``flush_period_s``).
+mcap`` does.  The logic is in rclpy-free cores: parameters in
+:mod:`.recorder_params`, subscriptions and QoS in :mod:`.discovery`; batches,
+log times, the hold before ``/clock``, drops, errors, schedule, diagnostics in
+:mod:`.recording`; what may be lost in :mod:`.loss`.  The recording
+subscriptions live on a helper node no executor spins; their queues
+(``qos_depth``) are emptied in one batch when a ``wake_topics`` message
+arrives or every ``idle_drain_period_s``.  Each discovered node's parameters
+go into the bag as a ``ParameterEvent`` (:mod:`.parameter_snapshot_node`).
+SIGINT / SIGTERM finish the bag; after ``kill -9`` it is readable up to the
+last chunk flushed (every ``flush_period_s``).
 """
 
 from __future__ import annotations
@@ -21,15 +19,16 @@ from functools import partial
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rosgraph_msgs.msg import Clock as ClockMsg
 
 from microflu_common import ros_edge as rc
+from microflu_common.topics import PARAMETER_EVENTS
 
 from .discovery import Discovery, Resubscribe, Unrecordable, offer, taps_node_name
+from .parameter_snapshot_node import ParameterSnapshots, event_cdr
 from .recorder_params import TABLE
-from .recorder_taps_node import LostPoll, events as _events, qos_for, take_all as _take_all
-from .recording import RecorderConfig, Recording, Schedule, recorder_status
+from .recorder_taps_node import (LostPoll, clock_subscription, events as _events, poll_lost,
+                                 qos_for, take_all as _take_all)
+from .recording import RecorderConfig, Recording, Schedule, recorder_status, sent_ns
 
 LEVELS = {0: rc.OK, 1: rc.WARN, 2: rc.ERROR}
 __all__ = ["RecorderNode", "qos_for", "main"]
@@ -62,6 +61,8 @@ class RecorderNode(Node):
         self.add_post_set_parameters_callback(self._forward_sim_time)
         self.schedule = Schedule(cfg.idle_drain_period_s, cfg.discovery_period_s,
                                  cfg.flush_period_s)
+        self.snapshots = (ParameterSnapshots(self, lambda: self.get_clock().now().to_msg())
+                          if PARAMETER_EVENTS in cfg.topics else None)
         self.create_timer(self.schedule.tick_period_s, self._tick,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         if self.recording.writer is not None:
@@ -91,11 +92,7 @@ class RecorderNode(Node):
             self._clock_sub = None
         if on and self._clock_sub is None:
             self._clock_reliable = reliable
-            self._clock_sub = self._taps.create_subscription(
-                ClockMsg, rc.CLOCK, lambda msg: None,
-                QoSProfile(depth=self.config.qos_depth, reliability=(
-                    ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT)),
-                event_callbacks=_events())
+            self._clock_sub = clock_subscription(self._taps, self.config.qos_depth, reliable)
             self._lost[rc.CLOCK] = LostPoll(self._clock_sub)
         self.recording.sim_time = self._clock_sub is not None
 
@@ -106,7 +103,7 @@ class RecorderNode(Node):
         taken = _take_all(self._clock_sub, raw=False)
         self.recording.loss.taken(rc.CLOCK, len(taken))
         for msg, info in taken:
-            self.recording.clock_received(info["received_timestamp"],
+            self.recording.clock_received(sent_ns(info),
                                           rc.stamp_to_ns(msg.clock))
             self._time_source.clock_callback(msg)
 
@@ -116,6 +113,8 @@ class RecorderNode(Node):
         weaker request when a new publisher needs one."""
         if self.recording.writer is None:
             return
+        if self.snapshots is not None:
+            self.snapshots.discover(self.get_node_names_and_namespaces())
         if self._clock_sub is not None and self._clock_reliable:
             clocks = self.get_publishers_info_by_topic(rc.CLOCK)
             if clocks and not all(offer(i).reliable for i in clocks):
@@ -190,18 +189,23 @@ class RecorderNode(Node):
         self.recording.maybe_flush()
         if discover:
             self.discover()
+        self._write_snapshots()
         if diagnose:
-            self._poll_lost()
+            poll_lost(self._lost, self.recording.loss)
             self.diagnostics.update()
             line = self.recording.error_log_due()
             if line:
                 self.get_logger().error(line)
 
-    def _poll_lost(self) -> None:
-        for topic, poll in self._lost.items():
-            total = poll.total()
-            if total is not None:
-                self.recording.loss.sample_lost(topic, total)
+    def _write_snapshots(self) -> None:
+        """The parameters of new nodes, once /parameter_events is in the bag."""
+        snaps, w = self.snapshots, self.recording.writer
+        if snaps is None or w is None:
+            return
+        snaps.poll()
+        if snaps.ready and PARAMETER_EVENTS in w.topics:
+            self.recording.batch([(PARAMETER_EVENTS, event_cdr(e), {})
+                                  for e in snaps.take()])
 
     def _diagnostic_status(self):
         level, message, values = recorder_status(self.recording, self.discovery)
@@ -214,7 +218,7 @@ class RecorderNode(Node):
         open_ = rec.writer is not None and not rec.closed
         if open_:
             self._batch()                      # what is still queued
-            self._poll_lost()
+            poll_lost(self._lost, self.recording.loss)
         meta, line = rec.close(write_held=open_)
         if line:
             print(f"[recorder] {line}", flush=True)
@@ -227,6 +231,8 @@ class RecorderNode(Node):
 
     def destroy_node(self):
         self.close()
+        if self.snapshots is not None:
+            self.snapshots.destroy()
         self._taps.destroy_node()
         return super().destroy_node()
 

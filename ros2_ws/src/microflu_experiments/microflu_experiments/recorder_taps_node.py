@@ -9,6 +9,9 @@ from rclpy.event_handler import (QoSSubscriptionEventType, SubscriptionEventCall
 from rclpy.exceptions import InvalidHandle
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+from microflu_common.topics import CLOCK
 
 
 def qos_for(request, depth: int) -> QoSProfile:
@@ -61,3 +64,21 @@ class LostPoll:
                 return int(self._handle.take_event().total_count)
         except (InvalidHandle, RuntimeError, AttributeError):
             return None
+
+
+def clock_subscription(taps, depth: int, reliable: bool):
+    """The recorder's ``/clock`` subscription on ``taps`` (taken with each batch)."""
+    return taps.create_subscription(
+        ClockMsg, CLOCK, lambda msg: None,
+        QoSProfile(depth=depth, reliability=(ReliabilityPolicy.RELIABLE if reliable
+                                             else ReliabilityPolicy.BEST_EFFORT)),
+        event_callbacks=events())
+
+
+def poll_lost(polls: dict, loss) -> None:
+    """Each subscription's lost-sample total (``{topic: LostPoll}``) into ``loss``
+    (a :class:`~.loss.LossCounters`)."""
+    for topic, poll in polls.items():
+        total = poll.total()
+        if total is not None:
+            loss.sample_lost(topic, total)

@@ -7,10 +7,18 @@ when its periodic work is due, and what it reports on ``/diagnostics``.
   simulated reception time is known) and hands them to
   :meth:`Recording.batch`.
 * **Log time** = receive time: the middleware's reception stamp (wall ns);
-  with ``use_sim_time`` the simulated time then, from the ``/clock``
-  receptions (:class:`~microflu_experiments.receipt_clock.ReceiptClock`);
-  the node's clock when a message has no reception stamp.  Publish time =
-  the header stamp of messages that start with one.
+  the node's clock when a message has no reception stamp.  With
+  ``use_sim_time`` it is the simulated time when the message was *sent*: its
+  source timestamp mapped through the source timestamps of the ``/clock``
+  messages (:class:`~microflu_experiments.receipt_clock.ReceiptClock`, no
+  slack: the plant sends ``/clock`` t before its samples of t, and every
+  other message is caused by one).  Not the reception stamps: when the
+  recorder's process is descheduled, its middleware thread stamps the whole
+  backlog at once on wake-up, ``/clock`` t+0.1, t+0.2 included, and a 1800 s
+  run logged 200-350 messages per topic up to 2.3 s late (the "gap" of 16-28
+  messages near t = 1615 s; every message was there).  Sender and recorder
+  must share a wall clock (one host, or hosts synchronised by NTP/PTP).
+  Publish time = the header stamp of messages that start with one.
 * **Before the first /clock** (``use_sim_time``; a recorder joining a running
   simulation may get latched ``/rosout`` first) messages are held, at most
   :data:`HELD_BEFORE_CLOCK_MAX` (the oldest are dropped and counted), and
@@ -115,6 +123,14 @@ class RecorderConfig:
                    values["idle_drain_period_s"], values["flush_period_s"])
 
 
+def sent_ns(info) -> int:
+    """When a message was sent (wall ns): its source timestamp, else its
+    reception stamp, else 0 (unknown)."""
+    if not info:
+        return 0
+    return info.get("source_timestamp", 0) or info.get("received_timestamp", 0)
+
+
 class Recording:
     """One bag being written from batches of received messages.
 
@@ -144,7 +160,7 @@ class Recording:
         self.batches = 0
         self.closed = False
         self.sim_time = False                 # log times from the /clock receptions
-        self.receipts = ReceiptClock()
+        self.receipts = ReceiptClock(slack_ns=0)      # by source timestamps
         self.held: list = []                  # taken before the first /clock
         self.loss = LossCounters(config.qos_depth)
         self._now_ns = now_ns
@@ -182,9 +198,10 @@ class Recording:
             self._stamped.add(info.name)
         return True
 
-    def clock_received(self, received_ns: int, sim_ns: int) -> None:
-        """A ``/clock`` message carrying ``sim_ns`` was received at ``received_ns``."""
-        self.receipts.add(received_ns, sim_ns)
+    def clock_received(self, sent_ns: int, sim_ns: int) -> None:
+        """A ``/clock`` message carrying ``sim_ns`` was sent at ``sent_ns`` (its
+        source timestamp, wall ns; else its reception stamp)."""
+        self.receipts.add(sent_ns, sim_ns)
         self.loss.stamp(CLOCK_TOPIC, sim_ns)
 
     def batch(self, taken: list) -> None:
@@ -209,7 +226,7 @@ class Recording:
         """Log time of a message whose middleware info is ``info``."""
         received = info.get("received_timestamp", 0) if info else 0
         if self.sim_time:
-            return self.receipts.sim_ns_at(received)
+            return self.receipts.sim_ns_at(sent_ns(info))
         return received if received > 0 else self._now_ns()
 
     def record(self, topic: str, data: bytes, info) -> None:

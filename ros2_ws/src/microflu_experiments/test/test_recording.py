@@ -132,6 +132,28 @@ def test_sim_time_maps_receptions_through_the_clock_received_before(tmp_path):
     assert [t for _, t, _ in read(rec)] == [0, 10 * S, 10 * S]
 
 
+def test_sim_time_follows_the_send_times_not_a_burst_of_receptions(tmp_path):
+    """A descheduled recorder's middleware stamps its backlog at once: /clock
+    t, t+0.1, t+0.2 and the sample of t all 'received' within microseconds.
+    The source timestamps keep their order; the log time is the sample's step."""
+    rec, _ = make(tmp_path)
+    rec.sim_time = True
+    burst = 2000 * S
+    sent = 1000 * S
+    rng = np.random.default_rng(7)
+    msgs = []
+    for k in range(50):                 # clock k, then the sample of k, 6.7 ms a step
+        t_send = sent + k * 6_700_000
+        rec.clock_received(t_send, k * S // 10)
+        msgs.append(("/js", js_bytes(k * S // 10),
+                     {"source_timestamp": t_send + 50_000,
+                      "received_timestamp": burst + int(rng.integers(0, 30_000))}))
+    rec.batch(msgs)
+    got = read(rec)
+    assert [lt for _, lt, _ in got] == [pt for _, _, pt in got] == [k * S // 10
+                                                                     for k in range(50)]
+
+
 def test_messages_before_the_first_clock_wait_for_it(tmp_path):
     rec, _ = make(tmp_path)
     rec.sim_time = True
