@@ -419,3 +419,43 @@ def test_a_snapshot_event_round_trips_through_rclpy_and_rosbags():
     strict = get_typestore(Stores.ROS2_JAZZY).deserialize_cdr(data,
                                                               "rcl_interfaces/msg/ParameterEvent")
     assert [p.name for p in strict.new_parameters] == [f"p{i}" for i in range(len(values))]
+
+
+def test_an_overflowing_queue_is_counted_and_reported_not_silent(tmp_path):
+    """A burst of 200 stamped samples into a 20-deep queue that no batch drains
+    meanwhile: keep-last history overwrites most of them.  The recorder counts
+    the full queue, and the stamp gaps equal published - recorded exactly;
+    /diagnostics warns and the bag's metadata says so."""
+    from rclpy.qos import HistoryPolicy
+    bag = tmp_path / "burst"
+    with RosHarness() as h:
+        rec = h.add(RecorderNode, parameters={"bag_path": str(bag), "topics": ["/burst"],
+                                              "wake_topics": [""], "qos_depth": 20,
+                                              "idle_drain_period_s": 1.0})
+        probe = h.node("probe")
+        pub = probe.create_publisher(JointState, "/burst", QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=1000,
+            reliability=ReliabilityPolicy.RELIABLE))
+        statuses = []
+        probe.create_subscription(DiagnosticArray, "/diagnostics", lambda m: statuses.extend(
+            s for s in m.status if "recorder" in s.name), 50)
+        h.spin_until(lambda: "/burst" in rec.subs and pub.get_subscription_count() > 0,
+                     what="recorder subscribed")
+        for k in range(30):                    # a regular start: the period is known
+            pub.publish(rc.joint_state(rc.ns_to_stamp(k * 100_000_000), ["a"],
+                                       velocity=[1.0]))
+            h.spin_for(0.02)
+        h.spin_for(1.2)
+        for k in range(30, 230):               # no spinning: nothing drains the queue
+            pub.publish(rc.joint_state(rc.ns_to_stamp(k * 100_000_000), ["a"],
+                                       velocity=[1.0]))
+        pub.publish(rc.joint_state(rc.ns_to_stamp(230 * 100_000_000), ["a"], velocity=[1.0]))
+        h.spin_until(lambda: any(s.level == rc.WARN and "possible message loss" in s.message
+                                 for s in statuses), timeout_s=10, what="a loss warning")
+        rec.close()
+    r = BagReader(bag)
+    recorded = r.topics["/burst"].message_count
+    assert recorded < 231
+    lost = dict(kv.split("=") for kv in r.custom_data["loss_stamp_gaps"].split(", "))
+    assert int(lost["/burst"]) == 231 - recorded
+    assert r.custom_data["loss_queue_overflows"].startswith("/burst=")
