@@ -251,6 +251,24 @@ def test_status_ok_and_unrecordable(tmp_path):
     assert recorder_status(rec, disc)[:2] == (OK, "closed")
 
 
+def test_status_warns_on_any_possible_loss_and_the_bag_keeps_the_counts(tmp_path):
+    rec, _ = make(tmp_path)
+    disc = Discovery(["/js"])
+    disc.done("/js", None)
+    steps = [k for k in range(40) if k not in (20, 21, 22)]
+    rec.batch([("/js", js_bytes(k * S // 10), {"received_timestamp": k + 1}) for k in steps])
+    level, message, vals = recorder_status(rec, disc)
+    assert level == WARN and "stamp gaps /js=3" in message
+    assert vals["loss_stamp_gaps"] == "/js=3" and vals["loss_periodic_topics"] == "/js"
+    rec.loss.taken("/js", rec.loss.qos_depth)
+    assert "/js=1" in recorder_status(rec, disc)[2]["loss_queue_overflows"]
+    rec.close()
+    meta = BagReader(rec.bag_path).custom_data
+    assert (meta["loss_stamp_gaps"], meta["loss_queue_overflows"], meta["recorder_dropped"]) == (
+        "/js=3", "/js=1", "0")
+    assert meta["loss_first_gap_after_s"] == "/js=1.900"
+
+
 # ------------------------------------------------------------------ schedule
 def test_schedule_batches_when_idle_and_housekeeps_when_due_or_overdue():
     clock = FakeClock()
