@@ -61,6 +61,7 @@ def _bench_with_names(tmp_path, names):
      r"excitation.sample_time_s \(0.05 s\) must be the plant's sensor period"),
     (["--set", "excitation"], r"override 'excitation' must look like node.parameter=value"),
     (["--domain-id", "300"], r"--domain-id must be 0..232, got 300"),
+    (["--set", "excitation.operating_points_pa=[]"], r"an empty list cannot be passed"),
     (["--plant-bench", "/nonexistent/rig.yaml"], r"rig.yaml"),
 ])
 def test_bad_arguments_are_refused_before_anything_starts(tmp_path, extra, match):
@@ -74,6 +75,16 @@ def test_a_rig_with_other_lines_is_refused(tmp_path):
     with pytest.raises(identify.IdentifyError, match=r"--plant-bench lines \['a', 'b', 'c'\] "
                                                      r"differ from the nominal bench's"):
         identify._prepare(_args(tmp_path, "--plant-bench", str(rig)), GRAPH)
+
+
+def test_the_excitation_must_announce_the_duration_the_plant_was_set_to():
+    line = "[INFO] [1.0] [excitation]: excitation ready: 972 commands over 97.100000 s on [...]"
+    identify.check_announced_duration(line, 97.1 + 1e-12)
+    with pytest.raises(identify.IdentifyError, match=r"announces 97.100000 s of schedule, the "
+                                                     r"plant was set to stop at 30.2 s"):
+        identify.check_announced_duration(line, 30.2)
+    with pytest.raises(identify.IdentifyError, match="announces nothing"):
+        identify.check_announced_duration("no ready line", 30.2)
 
 
 def test_an_earlier_identification_is_not_overwritten(tmp_path):

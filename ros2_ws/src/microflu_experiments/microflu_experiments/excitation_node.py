@@ -64,7 +64,7 @@ class ExcitationNode(Node):
         self.create_timer(1.0, self.diagnostics.update, clock=self._wall)
         self.get_logger().info(
             f"excitation ready: {self.schedule.n_samples} commands over "
-            f"{self.schedule.duration_s:g} s on {self.line_names} ({self.design.mode}; phases "
+            f"{self.schedule.duration_s:.6f} s on {self.line_names} ({self.design.mode}; phases "
             f"{[(p.name, p.start * self.design.sample_time_s) for p in self.schedule.phases]}),"
             f" {'lockstep' if self.lockstep else 'timer'}")
 

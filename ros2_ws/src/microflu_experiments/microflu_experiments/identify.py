@@ -2,7 +2,7 @@
 
     identify [--plant-bench FILE] [--results DIR] [--set node.param=value ...]
              [--config-dir DIR] [--profiles a,b] [--duration S] [--seed N]
-             [--no-experiments]
+             [--domain-id N] [--no-experiments]
 
 1. **Excitation experiment** on the simulated bench, through the graph
    (:meth:`microflu_common.graph.Graph.identification`: recorder, excitation,
@@ -10,7 +10,8 @@
    ``DIR/identification/bag``, the logs next to it.
 2. **Fit** (:func:`microflu_experiments.identification.fit_bags`) against
    the nominal bench; ``DIR/bench_identified.yaml``,
-   ``DIR/identification_report.md`` and ``DIR/validation.png``.  Data the
+   ``DIR/identification_report.md``, ``DIR/validation.png`` and the numbers
+   in ``DIR/identification.json``.  Data the
    fit refuses: one line naming what is missing, status 2, no bench file.
 3. **The paper's experiments** again (:func:`run_experiments.main` with the
    graph description), the plant on ``--plant-bench`` throughout:
@@ -30,6 +31,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -45,6 +47,7 @@ RUN_TIMEOUT_FACTOR = 10.0
 #: wall seconds the plant waits, once the loop listens, before time starts
 START_WAIT_S = 1.0
 IDENTIFIED = "bench_identified.yaml"
+SUMMARY = "identification.json"
 
 
 class IdentifyError(RuntimeError):
@@ -87,7 +90,7 @@ def config_file(config_dir: Path | None, package: str, name: str) -> Path:
         The file does not exist.
     """
     if config_dir is not None:
-        path = Path(config_dir) / name
+        path = (Path(config_dir) / name).resolve()
     else:
         from microflu_common.ros_edge import default_config_file
         path = Path(default_config_file(package, name))
@@ -110,6 +113,10 @@ def split_overrides(texts) -> dict:
             node, param, value = parse_override(text)
         except ValueError as exc:
             raise IdentifyError(str(exc)) from None
+        if value == [] or value == "[]":
+            raise IdentifyError(f"override '{text}': an empty list cannot be passed on a "
+                                "ROS command line (rclpy reads it as unset); put it in the "
+                                "node's params file instead")
         out.setdefault(node, {})[param] = value
     return out
 
@@ -192,6 +199,8 @@ def run_excitation(comp: Composition, specs: dict, log_dir: Path, duration_s: fl
                 log = log_dir / f"{entry.name}.log"
                 _wait_for(lambda: entry.ready_line in _tail_text(log), procs,
                           START_TIMEOUT_S, f"{entry.name} start-up")
+            if entry is exc:
+                check_announced_duration(_tail_text(log_dir / f"{exc.name}.log"), duration_s)
         budget = START_TIMEOUT_S + max(60.0, RUN_TIMEOUT_FACTOR * duration_s)
         _wait_for(lambda: procs.procs[exc.name].poll() is not None, procs, budget,
                   f"excitation run ({duration_s:g} s simulated)", allowed_exit=exc.name)
@@ -206,6 +215,18 @@ def run_excitation(comp: Composition, specs: dict, log_dir: Path, duration_s: fl
     finally:
         procs.close()
     return time.monotonic() - t0
+
+
+def check_announced_duration(log_text: str, duration_s: float) -> None:
+    """The excitation's ready line says how long its schedule is; the plant
+    was set to stop then.  IdentifyError if they differ (a parameter the node
+    did not take as this command read it), before time starts."""
+    found = re.search(r"excitation ready: \d+ commands over ([0-9.eE+-]+) s", log_text)
+    if found is None or abs(float(found.group(1)) - duration_s) > 1e-5:
+        said = found.group(1) if found else "nothing"
+        raise IdentifyError(f"the excitation announces {said} s of schedule, the plant was set "
+                            f"to stop at {duration_s:g} s: a parameter the node did not take "
+                            "as given")
 
 
 def _tail_text(path: Path) -> str:
@@ -229,8 +250,23 @@ def fit_bench(bag: Path, nominal: Path, out_dir: Path) -> Path:
     t0 = time.monotonic()
     result = fit_bags([bag], nominal, progress=lambda text: print(f"fit: {text}", flush=True))
     result.write(out_dir, nominal)
+    (out_dir / SUMMARY).write_text(json.dumps(fit_summary(result), indent=1))
     print(f"fit: done in {time.monotonic() - t0:.1f} s -> {out_dir / IDENTIFIED}", flush=True)
     return out_dir / IDENTIFIED
+
+
+def fit_summary(result) -> dict:
+    """The fitted numbers of an ``IdentificationResult`` as plain JSON
+    (``DIR/identification.json``, what scripts compare against a rig's truth)."""
+    hyd = result.hydraulics
+    return {
+        "lines": list(result.line_names),
+        "regulators": [{"order": r.order, "coefficients": list(r.coefficients),
+                        "std_errors": list(r.std_errors)} for r in result.regulators],
+        "r_line_pa_s_m3": list(hyd.r_line), "r_line_se_pa_s_m3": list(hyd.r_line_se),
+        "r_out_pa_s_m3": hyd.r_out, "r_out_se_pa_s_m3": hyd.r_out_se,
+        "validation_fit_pct": dict(result.validation_fit_pct),
+        "fit_seconds": result.fit_seconds, "n_samples": result.n_samples}
 
 
 #: the controller whose model is identified, and the baseline it is compared with
