@@ -134,7 +134,7 @@ def _probe(harness):
 
 
 def run_loop(faults: list[Fault], duration_s: float, seed: int = 0,
-             lockstep_timeout_s: float = 0.2, real_time_factor: float = 0.0,
+             lockstep_timeout_s: float = 1.0, real_time_factor: float = 0.0,
              kalman: dict | None = None) -> dict:
     """Run the loop with ``faults`` for ``duration_s`` simulated seconds
     (paced at ``real_time_factor``, 0 = as fast as it goes; ``kalman``: extra
@@ -163,6 +163,7 @@ def run_loop(faults: list[Fault], duration_s: float, seed: int = 0,
                      timeout_s=60 + 10 * duration_s, what=f"{duration_s} s of loop")
         h.spin_for(0.3)
         rec["clamped_commands"] = plant.envelope.clamped_commands
+        rec["lockstep_timeouts"] = plant.lockstep_timeouts
         rec["rejected"] = dict(kf.gate.rejected)
         rec["matcher_rejected"] = mpc.matcher.rejected
         rec["output_disturbance_m3_s"] = mpc.controller.output_disturbance
@@ -276,7 +277,9 @@ def main(argv=None) -> int:
     rows = evaluate(rec, faults, duration, args.band)
     print(table(rows))
     print(f"\n{duration:g} s simulated in {time.monotonic() - wall:.1f} s wall; seed "
-          f"{args.seed}; plant clamped {rec['clamped_commands']} commands; recovery band "
+          f"{args.seed}; plant clamped {rec['clamped_commands']} commands, "
+          f"{rec['lockstep_timeouts']} lockstep timeouts (the filter's ERROR stops the "
+          f"answers until the MPC's hold); recovery band "
           f"{args.band} uL/s of the setpoints {list(SETPOINTS_UL_S)} uL/s (true flows)")
     return 0
 

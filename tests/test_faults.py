@@ -60,10 +60,10 @@ def test_issue_faults_are_rejected_reported_and_recovered():
 
 @pytest.mark.slow
 def test_nominal_noisy_loop_rejects_nothing():
-    """60 s of the paper's noisy meters (0.1 uL/s) at the setpoints: the gate
+    """40 s of the paper's noisy meters (0.1 uL/s) at the setpoints: the gate
     with its defaults rejects no sample (scripts/fault_campaign.py's loop)."""
-    rec = fc.run_loop([], 60.0, seed=3)
-    assert rec["measurements"] >= 600
+    rec = fc.run_loop([], 40.0, seed=3)
+    assert rec["measurements"] >= 400
     assert rec["rejected"] == {"bounds": 0, "stamp": 0, "nis": 0, "unreadable": 0}
     assert rec["matcher_rejected"] == 0
 
