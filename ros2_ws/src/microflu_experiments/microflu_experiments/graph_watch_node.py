@@ -48,6 +48,12 @@ class GraphWatch:
             if time.monotonic() >= end:
                 return
 
+    def present(self, node_names, recorder: str = "recorder") -> list[str]:
+        """Those of ``node_names`` (and the recorder's taps node) that are in
+        the ROS graph."""
+        wanted = set(node_names) | {taps_node_name(recorder)}
+        return sorted(wanted & set(self.node.get_node_names()))
+
     def subscribers(self, topic: str) -> int:
         return self.node.count_subscribers(topic)
 

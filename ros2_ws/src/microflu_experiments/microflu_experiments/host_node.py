@@ -26,6 +26,7 @@ or the end of stdin ends the host.
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import json
 import os
@@ -34,6 +35,7 @@ import sys
 import traceback
 
 import rclpy
+import rclpy.utilities
 
 
 def _load(target: str):
@@ -42,11 +44,15 @@ def _load(target: str):
     return getattr(importlib.import_module(module), name or "main")
 
 
-def _forget_global_executor() -> None:
-    """rclpy keeps the global executor of ``rclpy.spin`` (which ``run_node``
-    uses) bound to the first default context; a later run would spin a shut
-    down executor and return at once.  A fresh one per run, as in a new process."""
+def _forget_run(context) -> None:
+    """What a process exit would end: rclpy keeps the global executor of
+    ``rclpy.spin`` (which ``run_node`` uses) bound to the run's context (a
+    later run would spin a shut down executor and return at once), and a
+    shut down context keeps its DDS participant, whose last node list the
+    other participants would go on seeing.  Both go; the next run gets new ones."""
     setattr(rclpy, "__executor", None)
+    context.destroy()
+    gc.collect()
 
 
 def run_one(request: dict) -> int:
@@ -64,6 +70,7 @@ def run_one(request: dict) -> int:
         os.dup2(log.fileno(), 2)
     code = 0
     sys.argv = list(request["argv"])
+    context = rclpy.utilities.get_default_context()     # the one the run's init uses
     signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         result = main()
@@ -77,7 +84,7 @@ def run_one(request: dict) -> int:
         code = 1
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-        _forget_global_executor()
+        _forget_run(context)
         sys.stdout.flush()
         sys.stderr.flush()
         os.dup2(saved[0], 1)

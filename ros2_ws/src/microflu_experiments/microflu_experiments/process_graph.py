@@ -242,6 +242,26 @@ class ProcessGraph:
                 codes[name] = stop_process(proc, signal.SIGINT, timeout_s)
         return codes
 
+    def stop_together(self, names: list[str], timeout_s: float = 10.0) -> dict[str, int]:
+        """SIGINT the named processes at once, then wait for each; SIGKILL
+        what has not stopped ``timeout_s`` after the signal (for nodes whose
+        order of stopping does not matter, e.g. a lockstep loop whose time is over)."""
+        running = {name: self.procs[name] for name in names if name in self.procs}
+        for proc in running.values():
+            if proc.poll() is None:
+                try:
+                    os.killpg(proc.pid, signal.SIGINT)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + timeout_s
+        codes = {}
+        for name, proc in running.items():
+            try:
+                codes[name] = proc.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                codes[name] = stop_process(proc, signal.SIGKILL, timeout_s)
+        return codes
+
     def close(self) -> None:
         self.stop()
 

@@ -37,8 +37,13 @@ CONTROLLERS = GRAPH.controllers()
 #: wall-clock budget of one run: generous, the machine may be shared
 RUN_TIMEOUT_FACTOR = 10.0
 RUN_TIMEOUT_MIN_S = 120.0
+#: wall seconds the previous run's nodes have to leave the ROS graph
+GONE_TIMEOUT_S = 20.0
 #: wall seconds the graph has to come up before time starts
 START_TIMEOUT_S = 60.0
+#: wall seconds between the end of simulated time and stopping the nodes, for
+#: the last samples to reach the recorder (local DDS delivers in milliseconds)
+RECORDER_SETTLE_S = 0.2
 #: the controller parameter the reference sets (its first value = the graph is up)
 SETPOINT_PARAMETER = "flow_setpoints_ul_s"
 
@@ -162,6 +167,7 @@ def _run_one(args, watcher, profile, controller: str, run_dir: Path, overrides: 
     t_start = time.monotonic()
     label = f"[{index}/{total}] {profile.name} / {controller}"
     try:
+        _wait_until_gone(watcher, comp)
         initial = [float(v) for v in profile.setpoints_ul_s(0.0)]
         for entry in comp.nodes:
             if entry.role == "plant":     # the clock: time starts once the loop is up
@@ -169,10 +175,10 @@ def _run_one(args, watcher, profile, controller: str, run_dir: Path, overrides: 
             procs.start(specs[entry.name])
         t_loop = _follow(procs, watcher, duration, label, t_start)
         result.startup_s = t_loop - t_start
-        watcher.spin(0.5)  # let the last samples reach the recorder
+        watcher.spin(RECORDER_SETTLE_S)  # let the last samples reach the recorder
         t_stop = time.monotonic()
         result.loop_s = t_stop - t_loop
-        result.exit_codes = procs.stop(list(comp.stop_order))
+        result.exit_codes = _stop(procs, comp)
         result.stop_s = time.monotonic() - t_stop
         bad = {k: v for k, v in result.exit_codes.items() if v not in (0, None)}
         if bad:
@@ -187,6 +193,42 @@ def _run_one(args, watcher, profile, controller: str, run_dir: Path, overrides: 
         procs.close()
         result.wall_s = time.monotonic() - t_start
     return result
+
+
+def _stop(procs: ProcessGraph, comp: Composition) -> dict:
+    """Stop the run's nodes: the loop's at once (simulated time is over, none
+    of them is doing anything), the recorder once they have gone, so that it
+    finishes the bag with everything they published."""
+    (recorder,) = comp.role("recorder")
+    loop = [name for name in comp.stop_order if name != recorder.name]
+    codes = procs.stop_together(loop)
+    codes.update(procs.stop([recorder.name]))
+    return codes
+
+
+def _wait_until_gone(watcher, comp: Composition) -> None:
+    """Until no node of ``comp`` is in the ROS graph any more: the previous
+    run's nodes must have left it, or the readiness checks below would count
+    their subscriptions (same names) and time could start before the new
+    recorder listens.
+
+    Raises
+    ------
+    RuntimeError
+        They are still there after GONE_TIMEOUT_S (another graph on this ROS
+        domain: use --domain-id).
+    """
+    (recorder,) = comp.role("recorder")
+    deadline = time.monotonic() + GONE_TIMEOUT_S
+    while True:
+        present = watcher.present(comp.start_order, recorder.name)
+        if not present:
+            return
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"nodes {present} are still in the ROS graph "
+                               f"{GONE_TIMEOUT_S:.0f} s after the previous run: another "
+                               "graph on this ROS domain? (use --domain-id)")
+        watcher.spin(0.02)
 
 
 def _wait_until_up(procs: ProcessGraph, watcher, comp: Composition, initial) -> None:

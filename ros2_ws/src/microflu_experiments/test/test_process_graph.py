@@ -234,3 +234,19 @@ def test_main_target_is_the_console_script_or_the_module():
     assert main_target(NodeSpec(None, None, "t", module="toy_controller_node")) == \
         "toy_controller_node:main"
     assert main_target(NodeSpec("microflu_mpc", "lqr_node", "lqr")) is None
+
+
+def test_stop_together_signals_all_then_waits_and_kills_the_stubborn(tmp_path):
+    graph = ProcessGraph(tmp_path / "logs")
+    try:
+        for name, code in (("p1", POLITE), ("p2", POLITE), ("s", STUBBORN)):
+            spec = NodeSpec(None, None, name, module="x")
+            spec.base_command = lambda code=code: [sys.executable, "-c", code]
+            graph.start(spec)
+            _wait_for_line(tmp_path / "logs" / f"{name}.log", UP)
+        t0 = time.monotonic()
+        assert graph.stop_together(["p1", "s", "p2", "missing"], timeout_s=0.5) == {
+            "p1": 0, "s": -9, "p2": 0}
+        assert time.monotonic() - t0 < 5.0          # one timeout for all, not one each
+    finally:
+        graph.close()
