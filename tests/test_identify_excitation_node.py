@@ -139,3 +139,15 @@ def test_the_executable_exits_0_by_itself_once_the_schedule_is_played(harness, t
         assert "excitation done" in log.read_text()
     finally:
         stop_node(proc)
+
+
+def test_stopped_before_the_end_it_commands_the_safe_pressure(harness):
+    node = harness.add(ExcitationNode, parameters={"bench_file": BENCH_FILE, "lockstep": True,
+                                                   "safe_pressure_pa": 1000.0, **SHORT})
+    loop = Loop(harness)
+    _connected(harness, loop, node)
+    loop.sample(0)
+    harness.spin_until(lambda: len(loop.commands) == 1, 5.0, "the first command")
+    node.on_shutdown()
+    harness.spin_until(lambda: len(loop.commands) == 2, 5.0, "the safe command")
+    assert loop.commands[-1][1] == [1000.0] * 3

@@ -13,9 +13,12 @@ Every command passes the one command clamp (bounds and rate limit, from the
 last command sent; the schedule already respects both).  Once the last
 command (the safe pressure) is out, ``/diagnostics`` says ``done`` and, with
 ``exit_when_done``, the node shuts down with status 0 a second later (wall),
-so the recorder gets the last messages.  Stopped early (Ctrl-C), it sends the
-safe pressure first.  ``pressure_commands``: JointState ``effort`` = Pa gauge,
-``name`` = bench lines, COMMAND_QOS.
+so the recorder gets the last messages.  Stopped early: if its context is
+still up (destroyed from Python) it sends the safe pressure; after Ctrl-C the
+context is down and the source takes over (``fluigent_node``'s watchdog ramps
+to its safe pressure after ``watchdog_timeout_s``; the plant holds the last
+command).  ``pressure_commands``: JointState ``effort`` = Pa gauge, ``name`` =
+bench lines, COMMAND_QOS.
 """
 
 from __future__ import annotations
@@ -120,7 +123,7 @@ class ExcitationNode(Node):
         self.context.try_shutdown()
 
     def on_shutdown(self) -> None:
-        """Stopped before the end: command the safe pressure (the driver ramps to it)."""
+        """Stopped before the end with the context up: command the safe pressure."""
         if self.done or not self.context.ok():
             return
         safe = np.full(len(self.line_names), self.design.safe_pressure_pa)
