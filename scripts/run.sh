@@ -4,6 +4,8 @@
 # with the MPC and with the PI baseline, recorded to MCAP, analysed into the
 # paper's Table 1 and figures.  Extra arguments go to run_experiments
 # (see --help), e.g.  scripts/run.sh --profiles triangle --set mpc.alpha=1.0e-6
+# or, for studies, scripts/run.sh --in-process --seed 3 (the same cores in one
+# process, no DDS: the same bags and flows per seed, in a few seconds)
 set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 start=$(date +%s)

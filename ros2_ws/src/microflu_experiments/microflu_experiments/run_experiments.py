@@ -12,9 +12,19 @@ PI, per profile), settling times and constraint checks, writes a figure per
 run and a Markdown report, and exits non-zero if any run failed or any
 constraint was violated.
 
+Each node's process is started once for all the runs (a node host,
+:mod:`microflu_experiments.host_node`, runs the node afresh for every run
+with that run's command line; ``--fresh-processes``: a new process per node
+and run); a run waits, by graph events, for the previous run's nodes to leave
+the ROS graph and for its own to be up, and the time split (start-up, loop,
+stop, analysis) is printed at the end.  ``--in-process`` steps the same cores
+in this process instead (:mod:`microflu_experiments.inprocess`: no DDS, the
+same bags and flows per seed) for sweeps and Monte Carlo studies.
+
     run_experiments --config-dir config [--profiles different_steps,triangle]
                     [--controllers mpc,pi] [--set mpc.alpha=1.0e-6 ...]
                     [--plant-bench config/bench_perturbed.yaml] [--duration 5]
+                    [--in-process | --fresh-processes]
 """
 
 from __future__ import annotations
