@@ -15,7 +15,7 @@
     step_cycles: 2
     operating_points_pa: [40000.0, 100000.0] # Pa
     prbs_amplitude_pa: 10000.0           # Pa
-    prbs_switch_s: 0.2                   # s
+    prbs_switch_s: 0.1                   # s
     prbs_duration_s: 20.0                # s
     mode: together
     safe_pressure_pa: 0.0                # Pa gauge

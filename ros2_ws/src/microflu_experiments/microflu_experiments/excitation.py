@@ -99,7 +99,7 @@ class ExcitationDesign:
     step_cycles: int = 2
     operating_points_pa: tuple = (40.0e3, 100.0e3)
     prbs_amplitude_pa: float = 10.0e3
-    prbs_switch_s: float = 0.2
+    prbs_switch_s: float = 0.1
     prbs_duration_s: float = 20.0
     mode: str = "together"
     safe_pressure_pa: float = 0.0

@@ -50,9 +50,10 @@ TABLE = ParamTable(
         Param("prbs_amplitude_pa", "float", 10.0e3, "Pa",
               "Half the PRBS swing; operating point +- this within the pressure bounds",
               range=(1.0, 1.0e7), read_only=True),
-        Param("prbs_switch_s", "float", 0.2, "s",
+        Param("prbs_switch_s", "float", 0.1, "s",
               "PRBS switching interval, a whole number of samples (power up to about "
-              "1/(2 prbs_switch_s) Hz)", range=(1.0e-3, 60.0), read_only=True),
+              "1/(2 prbs_switch_s) Hz; one sample: up to the Nyquist frequency, shaped by "
+              "the rate limit)", range=(1.0e-3, 60.0), read_only=True),
         Param("prbs_duration_s", "float", 20.0, "s",
               "Length of one PRBS segment (per operating point; one_at_a_time: per line too)",
               range=(0.1, 3600.0), read_only=True),

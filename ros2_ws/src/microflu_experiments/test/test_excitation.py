@@ -20,6 +20,11 @@ def default_schedule():
     return design_schedule(_design())
 
 
+@pytest.fixture(scope="module")
+def two_sample_prbs():
+    return design_schedule(_design(prbs_switch_s=0.2))
+
+
 def test_every_command_within_the_bounds_and_the_rate_limit(default_schedule):
     d = _design()
     u = default_schedule.commands_pa
@@ -60,22 +65,28 @@ def test_every_step_level_is_reached_and_held_for_hold_s(default_schedule):
         assert len(levels) >= len(PAPER_LEVELS_PA) * d.step_cycles - 3
 
 
-def test_lines_are_uncorrelated_in_the_prbs_phase_and_switch_at_the_interval(default_schedule):
-    d = _design()
-    prbs = next(p for p in default_schedule.phases if p.name == "prbs")
-    seg = default_schedule.targets_pa[prbs.start:prbs.stop]
-    n = int(d.prbs_duration_s / T)
-    for block in (seg[:n], seg[n:2 * n]):
-        centred = block - block.mean(axis=0)
-        corr = np.corrcoef(centred.T)
-        assert np.max(np.abs(corr[np.triu_indices(3, 1)])) < 0.35
-        switches = np.flatnonzero(np.diff(block[:, 0]) != 0) + 1
-        assert np.all(switches % d.switch_samples == 0)
-    np.testing.assert_allclose(np.unique(seg[:n]), [30.0e3, 50.0e3])
-    np.testing.assert_allclose(np.unique(seg[n:]), [90.0e3, 110.0e3])
-    # with a 2-sample interval the rate limit still lets the commands reach both levels
-    u = default_schedule.commands_pa[prbs.start + 20:prbs.start + n]  # after the ramp in
+def test_lines_are_uncorrelated_in_the_prbs_phase_and_switch_at_the_interval(
+        default_schedule, two_sample_prbs):
+    for schedule, switch in ((default_schedule, 1), (two_sample_prbs, 2)):
+        prbs = next(p for p in schedule.phases if p.name == "prbs")
+        seg = schedule.targets_pa[prbs.start:prbs.stop]
+        n = int(20.0 / T)
+        for block in (seg[:n], seg[n:2 * n]):
+            centred = block - block.mean(axis=0)
+            corr = np.corrcoef(centred.T)
+            assert np.max(np.abs(corr[np.triu_indices(3, 1)])) < 0.35
+            switches = np.flatnonzero(np.diff(block[:, 0]) != 0) + 1
+            assert np.all(switches % switch == 0)
+        np.testing.assert_allclose(np.unique(seg[:n]), [30.0e3, 50.0e3])
+        np.testing.assert_allclose(np.unique(seg[n:]), [90.0e3, 110.0e3])
+    # with a 2-sample interval the rate limit still lets the commands reach both levels;
+    # with one sample it shapes the swing (10 kPa per sample) and stays within them
+    prbs = two_sample_prbs.phases[1]
+    u = two_sample_prbs.commands_pa[prbs.start + 20:prbs.start + 200]   # after the ramp in
     assert u.min() == 30.0e3 and u.max() == 50.0e3
+    prbs = default_schedule.phases[1]
+    u = default_schedule.commands_pa[prbs.start + 20:prbs.start + 200]
+    assert u.min() >= 30.0e3 and u.max() <= 50.0e3 and len(np.unique(u)) == 3
 
 
 def test_step_levels_of_the_lines_are_independent(default_schedule):
