@@ -163,3 +163,23 @@ def test_table_1_puts_the_three_side_by_side_and_counts_the_cells(tmp_path):
     assert body[2] == ["PI", "0.330", "0.730", "0.460"]
     assert text[-2] == "MPC nominal file below PI in 3 of 6 cells"
     assert text[-1] == "MPC identified file below PI in 5 of 6 cells"
+
+
+def test_the_rig_identification_graph_and_its_command_line(capsys):
+    from microflu_common.graph import main as graph_main
+    hw = GRAPH.identification("hardware")
+    assert hw.start_order == ("fluigent", "recorder", "excitation")
+    assert hw.stop_order == ("excitation", "fluigent", "recorder")
+    assert hw.node("excitation").ready_line == "excitation ready:"
+    assert graph_main(["start", "identification"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [ln.split("\t")[:2] for ln in lines] == [["fluigent", "driver"],
+                                                    ["recorder", "recorder"],
+                                                    ["excitation", "excitation"]]
+    assert graph_main(["stop", "identification"]) == 0
+    assert capsys.readouterr().out.split() == ["excitation", "fluigent", "recorder"]
+    with pytest.raises(ValueError, match="identification source 'rig', expected one of "
+                                         r"\['hardware', 'sim'\]"):
+        GRAPH.identification("rig")
+    # the controllers' compositions do not change
+    assert GRAPH.sim("mpc").start_order == ("recorder", "kalman", "mpc", "reference", "plant")
