@@ -30,11 +30,14 @@ bounds.
 
 Usage:  . scripts/env.sh && python scripts/fault_campaign.py
         [--faults absurd backward future_stamp in_range_spike] [--seed 0]
+        [--real-time] [--rejection-error-count N] [--domain-id D]
+Runs in a ROS domain of its own (``--domain-id``; localhost discovery).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -264,9 +267,14 @@ def main(argv=None) -> int:
     ap.add_argument("--real-time", action="store_true",
                     help="pace the plant at real time (the 1 Hz diagnostics then see "
                          "the MPC's hold / ramp)")
+    ap.add_argument("--domain-id", type=int, default=1 + os.getpid() % 100,
+                    help="ROS_DOMAIN_ID of the run (default: from the process id; "
+                         "another graph on the same domain would drive this plant too)")
     ap.add_argument("--rejection-error-count", type=int, default=None,
                     help="the filter's rejection_error_count (default: its params)")
     args = ap.parse_args(argv)
+    os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)      # before rclpy starts
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     faults = schedule(args.faults, args.settle_s, args.fault_s, args.gap_s)
     duration = faults[-1].end_s + args.gap_s
     wall = time.monotonic()
