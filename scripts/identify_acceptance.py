@@ -5,6 +5,7 @@ against the reference (MPC with the nominal file on the nominal bench).
 
     scripts/identify_acceptance.py [--rigs config/rigs/a.yaml,...] [--results DIR]
                                    [--domain-id N] [--profiles ...] [--duration S]
+                                   [--fresh-processes]
 
 Prints per rig: regulator order and largest coefficient error against the
 truth, the resistance errors (lines and outlet, lumped as the simplified
@@ -93,6 +94,8 @@ def _common(args) -> list[str]:
         out += ["--profiles", args.profiles]
     if args.duration is not None:
         out += ["--duration", str(args.duration)]
+    if args.fresh_processes:
+        out.append("--fresh-processes")
     return out
 
 
@@ -117,6 +120,7 @@ def main(argv=None) -> int:
     ap.add_argument("--domain-id", type=int, default=None)
     ap.add_argument("--profiles", default="")
     ap.add_argument("--duration", type=float, default=None)
+    ap.add_argument("--fresh-processes", action="store_true")
     args = ap.parse_args(argv)
     reference = reference_rmse(args)
     report, lines = {"reference": reference, "rigs": {}}, []

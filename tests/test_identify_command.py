@@ -110,7 +110,8 @@ def test_the_experiments_run_the_model_on_the_identified_file(tmp_path, monkeypa
     monkeypatch.setattr("microflu_experiments.run_experiments.main", fake_main)
     args = SimpleNamespace(results=tmp_path, seed=3, plant_bench=Path("/rig.yaml"),
                            config_dir=CONFIG, profiles="triangle", duration=5.0, domain_id=7,
-                           overrides=["excitation.seed=2", "mpc.alpha=1e-6"])
+                           overrides=["excitation.seed=2", "mpc.alpha=1e-6"],
+                           fresh_processes=True)
     folders = identify.run_paper_experiments(args, Path("/id/bench_identified.yaml"))
     assert folders == {"nominal": tmp_path / "nominal", "identified": tmp_path / "identified"}
     nominal, identified = calls
@@ -119,6 +120,7 @@ def test_the_experiments_run_the_model_on_the_identified_file(tmp_path, monkeypa
     for argv in calls:
         assert argv[argv.index("--plant-bench") + 1] == "/rig.yaml"
         assert argv[argv.index("--domain-id") + 1] == "7"
+        assert "--fresh-processes" in argv
         assert "excitation.seed=2" not in argv and "mpc.alpha=1e-6" in argv
     sets = [identified[i + 1] for i, w in enumerate(identified) if w == "--set"]
     assert "mpc.bench_file=/id/bench_identified.yaml" in sets

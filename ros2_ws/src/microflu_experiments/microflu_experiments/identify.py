@@ -2,7 +2,7 @@
 
     identify [--plant-bench FILE] [--results DIR] [--set node.param=value ...]
              [--config-dir DIR] [--profiles a,b] [--duration S] [--seed N]
-             [--domain-id N] [--no-experiments]
+             [--domain-id N] [--fresh-processes] [--no-experiments]
 
 1. **Excitation experiment** on the simulated bench, through the graph
    (:meth:`microflu_common.graph.Graph.identification`: recorder, excitation,
@@ -76,6 +76,8 @@ def _parse_args(argv):
     ap.add_argument("--domain-id", type=int, default=None,
                     help="ROS_DOMAIN_ID of every graph (default: inherited); use a free one to "
                          "keep other graphs on the network out of the experiment")
+    ap.add_argument("--fresh-processes", action="store_true",
+                    help="run_experiments --fresh-processes: a new process per node and run")
     ap.add_argument("--no-experiments", action="store_true",
                     help="stop after the fit (no closed-loop experiments)")
     return ap.parse_args(argv)
@@ -285,6 +287,8 @@ def experiment_argv(args, results: Path, controllers: str, overrides: list[str])
         argv += ["--duration", str(args.duration)]
     if args.domain_id is not None:
         argv += ["--domain-id", str(args.domain_id)]
+    if getattr(args, "fresh_processes", False):
+        argv.append("--fresh-processes")
     for text in overrides:
         argv += ["--set", text]
     return argv
