@@ -290,8 +290,7 @@ class MPCController:
         st.solve_time_s = time.perf_counter() - t0
         u = self._apply(res, u_prev, free)
         safe = self.safety_clamp(u, u_prev)
-        st.clamped = bool(np.max(np.abs(safe - u)) > 1e-6 * (1.0 + np.max(np.abs(u)))) \
-            if np.all(np.isfinite(u)) else True
+        st.clamp_pair = (u, safe)               # st.clamped is computed when read
         self._u_last = safe.copy()
         return safe
 
@@ -305,7 +304,7 @@ class MPCController:
         st.polished = res.polished
         ok = res.status.usable
         x = res.x
-        if ok and (x is None or x.shape != (self._qp.n_variables,) or not np.all(np.isfinite(x))):
+        if ok and (x is None or x.shape != (self._qp.n_variables,) or not np.isfinite(x).all()):
             ok = False
             st.status = f"{st.status} (non-finite solution)"
         st.used = ok

@@ -181,7 +181,7 @@ class MPCStatus:
     refinements: int = 0
     steps: int = 0
     objective: float = math.nan
-    clamped: bool = False
+    clamp_pair: tuple | None = field(default=None, repr=False, compare=False)
     _diagnose: object = field(default=None, repr=False, compare=False)
     _diagnosis: tuple | None = field(default=None, repr=False, compare=False)
 
@@ -195,6 +195,17 @@ class MPCStatus:
         if self._diagnosis is None:
             self._diagnosis = self._diagnose() if self._diagnose is not None else ({}, (), 0.0)
         return self._diagnosis
+
+    @property
+    def clamped(self) -> bool:
+        """The safety clamp changed the last command (beyond 1e-6 relative), or
+        it was not finite; from ``clamp_pair`` = (proposed, clamped)."""
+        if self.clamp_pair is None:
+            return False
+        u, safe = self.clamp_pair
+        if not np.isfinite(u).all():
+            return True
+        return bool(np.max(np.abs(safe - u)) > 1e-6 * (1.0 + np.max(np.abs(u))))
 
     @property
     def active(self) -> dict:

@@ -433,3 +433,18 @@ def test_output_disturbance_filter_off_and_input_checks():
         on.step(x, np.zeros(3), y_meas=np.array([1.0, np.nan, 0.0]))
     with pytest.raises(ValueError, match=r"offset_filter_time_s must be > 0 \(s; inf = off\)"):
         MPCSettings(offset_filter_time_s=0.0)
+
+
+def test_clamped_is_computed_when_read_from_the_last_step():
+    from microflu_mpc.mpc_settings import MPCStatus
+    st = MPCStatus()
+    assert st.clamped is False                                  # no step yet
+    st.clamp_pair = (np.array([1.0, math.nan]), np.array([1.0, 0.0]))
+    assert st.clamped is True                                   # non-finite proposal
+    st.clamp_pair = (np.array([1.0e4, 2.0e4]), np.array([1.0e4, 2.0e4 - 1e-3]))
+    assert st.clamped is False                                  # within 1e-6 relative
+    st.clamp_pair = (np.array([1.0e4, 2.0e4]), np.array([1.0e4, 1.5e4]))
+    assert st.clamped is True
+    ctrl = MPCController(DM, _settings(solver="daqp"))
+    ctrl.step(SM.steady_state(np.zeros(3)), REF, np.zeros(3))
+    assert ctrl.last_status.clamped is False                    # the QP respects the bounds
