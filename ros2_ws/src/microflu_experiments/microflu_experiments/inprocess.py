@@ -47,6 +47,7 @@ from microflu_common.graph import Composition, NodeEntry
 from microflu_common.units import M3_S_PER_UL_S, s_to_ns
 from microflu_common.topics import (FLOW_ESTIMATE, FLOW_RATES, FLOW_SETPOINTS, JOINT_TOPICS,
                                     PLANT_STATE, PRESSURE_COMMANDS, STATE_ESTIMATE)
+from microflu_estimator import gate as gt
 from microflu_estimator import timeline as tl
 from microflu_estimator.kalman import KalmanFilter
 from microflu_estimator.kalman_params import tuning
@@ -58,6 +59,7 @@ from microflu_mpc.profiles import load_profile
 from microflu_mpc.reference_player import PLAYING, ReferencePlayer
 from microflu_mpc.supervisor import Supervisor
 from microflu_plant.bench import load_bench
+from microflu_plant.envelope import CommandEnvelope
 from microflu_plant.full_model import FullModel
 from microflu_plant.plant_core import SimSchedule
 from microflu_plant.simplified_model import SimplifiedModel
@@ -247,13 +249,16 @@ class _PI(_Controller):
 
 
 class _Estimator:
-    """``kalman_node``'s filter and timeline (events carried out in order)."""
+    """``kalman_node``'s filter, measurement gate and timeline (events
+    carried out in order, as the node does)."""
 
     def __init__(self, values: dict, bench):
         self.model = m = SimplifiedModel(bench)
         cfg = tuning(m, values)
         period_s = values["sample_time_s"]
         self.kf = KalmanFilter(m.discretize(period_s), cfg.q, cfg.r, p0=cfg.p0)
+        self.gate = gt.MeasurementGate(cfg.gate)
+        self.rejected = False        # the last estimate's measurement was rejected
         self.p0 = cfg.p0
         self.timeline = tl.FilterTimeline(s_to_ns(period_s), cfg.initial_command,
                                           values["command_wait_s"])
@@ -261,8 +266,19 @@ class _Estimator:
         self.reg_idx = m.regulator_pressure_indices
 
     def measurement(self, t_ns: int, y: np.ndarray) -> bool:
-        """Filter the measurement of ``t_ns``; whether an estimate is out."""
-        return self._run(self.timeline.measurement(tl.Measurement(t_ns, y, "", t_ns)))
+        """Screen and filter the measurement of ``t_ns`` (read at node-clock
+        ``t_ns``: lockstep); whether an estimate is out.
+
+        Raises
+        ------
+        RuntimeError
+            The gate is in ERROR (a run of rejected samples): the node would
+            publish nothing and the controller hold on its timer, which this
+            loop does not reproduce.
+        """
+        t = self.timeline
+        y, stamp_ns, kind, why = self.gate.screen(y, t_ns, t_ns, t.last_stamp_ns, t.period_ns)
+        return self._run(t.measurement(tl.Measurement(stamp_ns, y, why, (kind, why))))
 
     def command(self, t_ns: int, u: np.ndarray) -> None:
         self._run(self.timeline.command(t_ns, u))
@@ -271,14 +287,20 @@ class _Estimator:
         out = False
         for ev in events:
             if ev.kind == tl.STEP:
-                self.kf.step(ev.u, ev.y)
+                self.gate.step(self.kf, ev.u, ev.y, self.p0)
             elif ev.kind == tl.PREDICT:
                 self.kf.predict(ev.u)
             elif ev.kind == tl.UPDATE:
                 self.kf.update(ev.y)
             elif ev.kind == tl.RESET:
                 self.kf.reset(p0=self.p0)
+                self.gate.forget_time_base()
             elif ev.kind == tl.ESTIMATE:
+                self.rejected = bool(self.gate.settle(*ev.tag))
+                if self.gate.in_error:
+                    raise RuntimeError(f"in-process loop: the filter's gate is in ERROR "
+                                       f"({self.gate.last_reason}); the node graph would hold "
+                                       "the command on the controller's timer: use it here")
                 out = True
             elif ev.kind == tl.WAIT:
                 raise RuntimeError("in-process loop: a measurement waits for its command, "
@@ -364,6 +386,9 @@ class Loop:
 
         self.plant_values = values("plant", plant_bench)
         pv = self.plant_values
+        # the regulators' range, as plant_node applies it to every command
+        self.envelope = CommandEnvelope(plant_bench.limits.pressure_min_pa,
+                                        plant_bench.limits.pressure_max_pa)
         self.plant = SimulatedBench(FullModel(plant_bench), pv["noise_std_m3_s"], pv["seed"],
                                     pv["max_substep_s"],
                                     pressure_noise_std_pa=plant_bench.pressure_noise_std_pa)
@@ -396,7 +421,7 @@ class Loop:
         t0, cpu0 = time.monotonic(), time.process_time()
         pv = self.plant_values
         schedule = SimSchedule(pv["sensor_rate_hz"], 0.0, pv["sim_duration_s"])
-        command = np.asarray(pv["initial_command_pa"], dtype=float)
+        command = self.envelope.apply(pv["initial_command_pa"])
         self.bag = LoopBag(self.run.bag, self.topics, best_effort=["/" + FLOW_RATES],
                            custom_data={"controller": self.comp.controller,
                                         "profile": self.run.profile_name,
@@ -411,7 +436,7 @@ class Loop:
                 samples += 1
                 if schedule.finished():
                     break
-                self.plant.advance(command, schedule.period_s)
+                self.plant.advance(self.envelope.apply(command), schedule.period_s)
                 schedule.advance()
             self.bag.close()
         except BaseException:
@@ -434,11 +459,13 @@ class Loop:
             if not est.measurement(t_ns, q):
                 raise RuntimeError(f"in-process loop: no estimate for t = {t_ns} ns")
             inp = est.kf.x.copy()
+            frame = gt.REJECTED_FRAME_ID if est.rejected else ""
             self._write(STATE_ESTIMATE, t_ns, est.model.state_names, position=inp,
-                        velocity=est.kf.std())
+                        velocity=est.kf.std(), frame_id=frame)
             self._write(FLOW_ESTIMATE, t_ns, self.line_names, velocity=inp[est.flow_idx],
-                        effort=inp[est.reg_idx])
-        u = self.controller.step(t_ns, inp, q)
+                        effort=inp[est.reg_idx], frame_id=frame)
+        # the MPC's matcher never hands a rejected measurement to the offset filter
+        u = self.controller.step(t_ns, inp, None if est is not None and est.rejected else q)
         self._write(PRESSURE_COMMANDS, t_ns, self.line_names, effort=u)
         self._write(FLOW_SETPOINTS, t_ns, self.line_names,
                     velocity=self.controller.config.setpoints_m3_s)

@@ -68,24 +68,25 @@ class JointStateEncoder:
     gives the same, four times slower; the tests compare the two)."""
 
     def __init__(self):
-        self._names: dict[tuple[str, ...], bytes] = {}
+        self._names: dict[tuple, bytes] = {}
 
-    def _name_block(self, names: tuple[str, ...]) -> bytes:
-        block = self._names.get(names)
+    def _name_block(self, frame_id: str, names: tuple[str, ...]) -> bytes:
+        block = self._names.get((frame_id, names))
         if block is None:
-            frame, offset = _cdr_string("", 8)          # after the stamp
+            frame, offset = _cdr_string(frame_id, 8)    # after the stamp
             parts = [frame, b"\0" * (-offset % 4), struct.pack("<I", len(names))]
             offset += -offset % 4 + 4
             for name in names:
                 raw, offset = _cdr_string(name, offset)
                 parts.append(raw)
-            block = self._names[names] = b"".join(parts)
+            block = self._names[(frame_id, names)] = b"".join(parts)
         return block
 
-    def encode(self, t_ns: int, names, position=(), velocity=(), effort=()) -> bytes:
+    def encode(self, t_ns: int, names, position=(), velocity=(), effort=(),
+               frame_id: str = "") -> bytes:
         """The serialized message (4-byte encapsulation header included)."""
         head = struct.pack("<iI", int(t_ns // 1_000_000_000), int(t_ns % 1_000_000_000))
-        names_block = self._name_block(tuple(names))
+        names_block = self._name_block(frame_id, tuple(names))
         out = [b"\0\1\0\0", head, names_block]
         offset = 8 + len(names_block)
         for values in (position, velocity, effort):
@@ -151,9 +152,9 @@ class LoopBag:
                              durability=_VOLATILE)]))
 
     def joint_state(self, topic: str, t_ns: int, names: Sequence[str], *, position=(),
-                    velocity=(), effort=()) -> None:
+                    velocity=(), effort=(), frame_id: str = "") -> None:
         """One JointState stamped ``t_ns`` (empty fields stay empty)."""
-        data = self._joint.encode(t_ns, names, position, velocity, effort)
+        data = self._joint.encode(t_ns, names, position, velocity, effort, frame_id)
         self.writer.write(topic, data, t_ns, t_ns)
 
     def parameters(self, t_ns: int, node: str, values: dict, *, new: bool = False) -> None:

@@ -48,16 +48,16 @@ def test_joint_state_bytes_are_those_of_the_dynamic_encoder(names):
     oracle = _encoder(JOINT_STATE)        # mcap-ros2-support, from the .msg definitions
     ours = JointStateEncoder()
     n = len(names)
-    for t_ns in (0, 5, 123_456_789_012):
+    for t_ns, frame in ((0, ""), (5, "measurement_rejected"), (123_456_789_012, "ab")):
         for fields in ((rng.normal(size=n), (), ()), ((), rng.normal(size=n), ()),
                        ((), (), rng.normal(size=n)), (rng.normal(size=n),) * 3, ((), (), ())):
             expected = oracle({"header": {"stamp": {"sec": t_ns // 10**9,
                                                     "nanosec": t_ns % 10**9},
-                                          "frame_id": ""},
+                                          "frame_id": frame},
                                "name": names, "position": list(map(float, fields[0])),
                                "velocity": list(map(float, fields[1])),
                                "effort": list(map(float, fields[2]))})
-            assert ours.encode(t_ns, names, *fields) == expected
+            assert ours.encode(t_ns, names, *fields, frame_id=frame) == expected
 
 
 def test_joint_state_decodes_with_the_bag_schema():
@@ -198,3 +198,20 @@ def test_refused_parameters_stop_the_run_with_the_reason(tmp_path):
     with pytest.raises(ValueError, match="pressure_min_pa .* must be below pressure_max_pa"):
         _run(tmp_path, profile="triangle", duration=1.0,
              overrides={"mpc": {"pressure_min_pa": 70000.0}})
+
+
+def test_rejected_measurements_are_flagged_and_a_run_of_them_stops_the_loop(tmp_path):
+    # a meter range below line_1's 3 uL/s setpoint: the filter's gate rejects those
+    # samples (predicted over, estimate flagged), as kalman_node does
+    loop, _ = _run(tmp_path, duration=6.0, name="a",
+                   overrides={"kalman": {"flow_range_ul_s": 2.5,
+                                         "rejection_error_count": 100000}})
+    assert loop.estimator.gate.total_rejected > 10
+    decoder = DecoderFactory().decoder_for("cdr", _schema(JOINT_STATE))
+    frames = [decoder(m.data).header.frame_id
+              for m in BagReader(tmp_path / "a").messages(["/state_estimate"])]
+    assert frames.count("measurement_rejected") == loop.estimator.gate.total_rejected
+    assert frames[0] == ""                       # at rest at t = 0: a plausible reading
+    with pytest.raises(RuntimeError, match="gate is in ERROR"):
+        _run(tmp_path, duration=6.0, name="b",
+             overrides={"kalman": {"flow_range_ul_s": 2.5, "rejection_error_count": 5}})
