@@ -17,6 +17,7 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-osqp</exec_depend>
+  <exec_depend>python3-daqp</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <!-- test-only: the independent QP solution (CVXPY + Clarabel) and the closed loop -->

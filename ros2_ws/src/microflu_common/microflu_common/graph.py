@@ -366,7 +366,7 @@ def _entries() -> tuple[NodeEntry, ...]:
                   description="Kalman filter on the simplified model"),
         NodeEntry("mpc", "controller", "microflu_mpc", "mpc_node", "mpc.yaml",
                   "microflu_mpc.mpc_params:TABLE", subscribes=(STATE_ESTIMATE, FLOW_RATES),
-                  publishes=loop, description="model predictive controller (OSQP)"),
+                  publishes=loop, description="model predictive controller (DAQP or OSQP)"),
         NodeEntry("pi", "controller", "microflu_mpc", "pi_node", "pi.yaml",
                   "microflu_mpc.pi_params:TABLE", subscribes=(FLOW_RATES,), publishes=loop,
                   description="PI baseline, one loop per line on the measured flow"),

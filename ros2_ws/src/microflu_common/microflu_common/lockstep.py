@@ -26,12 +26,12 @@ as integer nanoseconds.
    ``command_wait_s`` (wall; the experiment runner sets 1 s), then goes on
    with the held command (counted as ``late_commands``).
 3. **controller** (``mpc_node`` on ``state_estimate``, ``pi_node`` on
-   ``flow_rates``) steps on its timer at ``sample_time_s`` on the simulated
-   clock, consuming a *new* input each step (it waits for one if none came),
-   and publishes ``pressure_commands`` and ``flow_setpoints`` stamped with its
-   clock, which reads ``t`` at that step: the **command for t**.  Its
-   staleness limits count simulated periods, which do not pass while the
-   plant waits.
+   ``flow_rates``) steps as soon as its input for ``t`` arrives (event-driven;
+   its timer at ``sample_time_s`` on the simulated clock only watches for
+   stale input), and publishes ``pressure_commands`` and ``flow_setpoints``
+   stamped with its clock, which reads ``t`` at that step: the **command for
+   t**.  Its staleness limits count simulated periods, which do not pass while
+   the plant waits.
 4. **reference** (``reference_node`` with ``lockstep:=true``) answers the
    controller's ``flow_setpoints`` stamped ``t``: it sets the setpoints due at
    the controller's next step ``t + sample_time_s`` through the controller's
