@@ -28,6 +28,41 @@ from pathlib import Path
 from microflu_common.graph import GRAPH, NodeEntry
 
 
+#: ROS domains a simulated experiment picks from when none is given (the
+#: range every RMW maps to free ports on one host)
+PRIVATE_DOMAINS = range(1, 102)
+
+
+def choose_domain_id(requested: int | None, env=os.environ) -> tuple[int, str]:
+    """The ROS domain for a simulated experiment and why.
+
+    ``requested`` (``--domain-id``) wins; then an inherited ``ROS_DOMAIN_ID``;
+    else one derived from this process id, so that two experiments started
+    on one machine (or a lab's other graphs on domain 0) do not answer each
+    other's nodes.
+
+    Raises
+    ------
+    ValueError
+        ``requested`` or the inherited value outside 0..232.
+    """
+    if requested is not None:
+        if not 0 <= requested <= 232:
+            raise ValueError(f"--domain-id must be 0..232, got {requested}")
+        value, why = requested, "--domain-id"
+    elif env.get("ROS_DOMAIN_ID", "").strip():
+        text = env["ROS_DOMAIN_ID"].strip()
+        if not text.isdigit():
+            raise ValueError(f"ROS_DOMAIN_ID must be an integer 0..232, got '{text}'")
+        value, why = int(text), "ROS_DOMAIN_ID"
+    else:
+        value = PRIVATE_DOMAINS[os.getpid() % len(PRIVATE_DOMAINS)]
+        why = "private to this run: set ROS_DOMAIN_ID or --domain-id to watch it"
+    if not 0 <= value <= 232:
+        raise ValueError(f"ROS_DOMAIN_ID must be an integer 0..232, got {value}")
+    return value, why
+
+
 def installed_executable(package: str, executable: str) -> Path:
     """``<prefix>/lib/<package>/<executable>`` of the installed workspace:
     what ``ros2 run`` execs.

@@ -40,7 +40,7 @@ from pathlib import Path
 from microflu_common.graph import GRAPH, Composition, Graph
 from microflu_common.topics import FLOW_RATES
 
-from .process_graph import HostPool, NodeSpec, ProcessGraph, parse_override
+from .process_graph import HostPool, NodeSpec, ProcessGraph, choose_domain_id, parse_override
 from .sim_graph import SimRun, loop_listeners, node_specs, recorded_first
 
 CONTROLLERS = GRAPH.controllers()
@@ -113,8 +113,9 @@ def _parse_args(argv, controllers=CONTROLLERS):
                     help="analyse the bags of an earlier results folder again (e.g. with "
                          "another --settling-floor or --flow-source) instead of running")
     ap.add_argument("--domain-id", type=int, default=None,
-                    help="ROS_DOMAIN_ID for the runs (default: inherited); use a free one to "
-                         "keep other graphs on the network out of the experiment")
+                    help="ROS_DOMAIN_ID for the runs (default: an inherited ROS_DOMAIN_ID, "
+                         "else one private to this run, so that other graphs on the machine "
+                         "stay out of the experiment)")
     ap.add_argument("--flow-source", choices=("true", "measured"), default="true",
                     help="flows for the RMSE: the plant's true flows or the noisy "
                          "measurements (default: true)")
@@ -371,10 +372,12 @@ def _check_args(args, controllers) -> tuple[dict, list[str], list[str], dict]:
             overrides.setdefault(node, {})[param] = value
     except ValueError as exc:
         raise SystemExit(f"run_experiments: {exc}") from None
-    if args.domain_id is not None:
-        if not 0 <= args.domain_id <= 232:
-            raise SystemExit(f"run_experiments: --domain-id must be 0..232, got {args.domain_id}")
-        os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
+    try:
+        domain, why = choose_domain_id(args.domain_id)
+    except ValueError as exc:
+        raise SystemExit(f"run_experiments: {exc}") from None
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    print(f"ROS domain {domain} ({why})", flush=True)
     return profiles, names, chosen, overrides
 
 

@@ -250,3 +250,17 @@ def test_stop_together_signals_all_then_waits_and_kills_the_stubborn(tmp_path):
         assert time.monotonic() - t0 < 5.0          # one timeout for all, not one each
     finally:
         graph.close()
+
+
+def test_a_simulated_experiment_gets_a_domain_of_its_own_unless_one_is_given():
+    from microflu_experiments.process_graph import PRIVATE_DOMAINS, choose_domain_id
+    assert choose_domain_id(7, {"ROS_DOMAIN_ID": "3"}) == (7, "--domain-id")
+    assert choose_domain_id(None, {"ROS_DOMAIN_ID": " 3 "}) == (3, "ROS_DOMAIN_ID")
+    value, why = choose_domain_id(None, {})
+    assert value in PRIVATE_DOMAINS and why.startswith("private")
+    with pytest.raises(ValueError, match=r"ROS_DOMAIN_ID must be an integer 0..232, got 'x'"):
+        choose_domain_id(None, {"ROS_DOMAIN_ID": "x"})
+    with pytest.raises(ValueError, match=r"--domain-id must be 0..232, got 300"):
+        choose_domain_id(300, {})
+    with pytest.raises(ValueError, match=r"ROS_DOMAIN_ID must be an integer 0..232, got 300"):
+        choose_domain_id(None, {"ROS_DOMAIN_ID": "300"})
