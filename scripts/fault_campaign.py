@@ -52,8 +52,9 @@ SETPOINTS_UL_S = (1.0, 2.0, 3.0)
 FUTURE_S = 1.0e6
 LEVELS = ("OK", "WARN", "ERROR", "STALE")
 #: recovery is judged on the 1 s trailing mean of the true flows: the meter
-#: noise (0.1 uL/s) alone moves the true flows of the fault-free loop by up to
-#: 0.22 uL/s sample to sample; their 1 s mean stays within 0.09 uL/s
+#: noise (0.1 uL/s) alone moves the true flows of the fault-free loop up to
+#: 0.16 uL/s off the setpoints; their 1 s mean stays within 0.093 uL/s
+#: (1200 s simulated, seed 5)
 MEAN_SAMPLES = 10
 
 
