@@ -332,6 +332,11 @@ def run_node(factory: Callable[[], Node], args=None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        # a signal shut the context down while the executor was building its
+        # wait set ("context is not valid"): that is a shutdown, not a failure
+        if rclpy.ok():
+            raise
     except (ValueError, rclpy.exceptions.ParameterException) as exc:
         if node is not None:
             raise
