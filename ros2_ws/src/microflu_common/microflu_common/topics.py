@@ -26,6 +26,10 @@ CLOCK = "/clock"
 PARAMETER_EVENTS = "/parameter_events"
 #: every node's log lines (rcl_interfaces/msg/Log, latched)
 ROSOUT = "/rosout"
+#: ``header.frame_id`` of a ``state_estimate`` / ``flow_estimate`` made
+#: without its measurement (rejected by the filter's gate, predicted over):
+#: nothing downstream uses that stamp's raw reading
+REJECTED_FRAME_ID = "measurement_rejected"
 
 
 @dataclass(frozen=True)

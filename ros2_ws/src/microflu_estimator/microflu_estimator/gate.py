@@ -51,10 +51,7 @@ from scipy.stats import chi2
 
 from microflu_common.units import UL_S_PER_M3_S, ns_to_s
 
-#: the ``header.frame_id`` of a state_estimate / flow_estimate whose
-#: measurement was rejected (predicted over); the MPC's matcher
-#: (:mod:`microflu_mpc.matching`) then uses no measurement for that stamp
-REJECTED_FRAME_ID = "measurement_rejected"
+from microflu_common.topics import REJECTED_FRAME_ID  # noqa: E402,F401 (the contract's marker)
 
 BOUNDS, STAMP, NIS, UNREADABLE = "bounds", "stamp", "nis", "unreadable"
 KINDS = (BOUNDS, STAMP, NIS, UNREADABLE)

@@ -41,15 +41,13 @@ from __future__ import annotations
 from collections import OrderedDict
 from typing import Any
 
+from microflu_common.topics import REJECTED_FRAME_ID
+
 #: measurements kept to match estimates by stamp
 CACHE_SIZE = 50
 #: wall seconds an estimate waits for the measurement of its stamp (the
 #: executor may hand us the estimate first); then the step goes on without it
 WAIT_S = 0.5
-#: ``header.frame_id`` of an estimate made without its measurement (rejected
-#: by the filter's gate); the same string as
-#: ``microflu_estimator.gate.REJECTED_FRAME_ID`` (a test checks it)
-REJECTED_FRAME_ID = "measurement_rejected"
 
 
 def measurement_rejected(item) -> bool:

@@ -6,7 +6,8 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
-from microflu_mpc.matching import REJECTED_FRAME_ID, EstimateMatcher, measurement_rejected
+from microflu_common.topics import REJECTED_FRAME_ID
+from microflu_mpc.matching import EstimateMatcher, measurement_rejected
 
 
 def _estimate(stamp_ns: int, rejected: bool):
@@ -46,8 +47,3 @@ def test_items_without_a_header_are_never_rejected():
     assert not measurement_rejected("x100")
     assert not measurement_rejected(SimpleNamespace(header=SimpleNamespace(frame_id="")))
     assert measurement_rejected(_estimate(1, True))
-
-
-def test_the_marker_is_the_filters():
-    from microflu_estimator.gate import REJECTED_FRAME_ID as FILTER_MARKER
-    assert REJECTED_FRAME_ID == FILTER_MARKER
