@@ -1,7 +1,7 @@
-# recorder: records the project's topics into a rosbag2-layout MCAP bag, as
+# recorder: records the project's topics into a rosbag2-layout MCAP bag
 # scripts/recorder.sh, or: ros2 run microflu_experiments recorder --ros-args --params-file config/recorder.yaml
-# ros2 bag record -s mcap does; start it before the controllers, so that their
-# first parameter declarations (the limits) are in the bag.
+# As ros2 bag record -s mcap does; the parameters of every node it discovers go into the
+# bag too (a snapshot through their parameter services), whenever it is started.
 /**:
   ros__parameters:
     topics: [flow_rates, pressure_commands, plant_state, state_estimate, flow_estimate, flow_setpoints, /diagnostics, /rosout, /parameter_events] # relative names resolve in the node's namespace

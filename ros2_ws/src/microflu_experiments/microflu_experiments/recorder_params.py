@@ -23,9 +23,9 @@ DEFAULT_TOPICS = [FLOW_RATES, PRESSURE_COMMANDS, PLANT_STATE, STATE_ESTIMATE, FL
 DEFAULT_WAKE_TOPICS = [PRESSURE_COMMANDS]
 
 TABLE = ParamTable("recorder", (
-    "recorder: records the project's topics into a rosbag2-layout MCAP bag, as\n"
-    "ros2 bag record -s mcap does; start it before the controllers, so that their\n"
-    "first parameter declarations (the limits) are in the bag."), [
+    "recorder: records the project's topics into a rosbag2-layout MCAP bag\n"
+    "As ros2 bag record -s mcap does; the parameters of every node it discovers go into the\n"
+    "bag too (a snapshot through their parameter services), whenever it is started."), [
     Param("topics", "strs", DEFAULT_TOPICS, "-",
           "Topics to record (relative names resolve in the node namespace)", read_only=True,
           yaml_comment="relative names resolve in the node's namespace"),
