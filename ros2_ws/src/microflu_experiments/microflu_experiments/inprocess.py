@@ -54,6 +54,7 @@ from microflu_estimator.kalman_params import tuning
 from microflu_mpc.controller_config import config_from_values
 from microflu_mpc.controller_params import FLOW_SETPOINTS_PARAM, PRESSURE_MAX_PARAM
 from microflu_mpc.mpc import MPCController, MPCSettings
+from microflu_mpc.mpc_settings import settings_from_values
 from microflu_mpc.pi import PIController
 from microflu_mpc.profiles import load_profile
 from microflu_mpc.reference_player import PLAYING, ReferencePlayer
@@ -189,15 +190,8 @@ class _MPC(_Controller):
     """``mpc_node``'s core: settings from the values as ``MPCNode._settings``."""
 
     def settings(self, config, values) -> MPCSettings:
-        base = self.core.settings if hasattr(self, "core") else MPCSettings()
-        return base.replace(
-            horizon=int(values["horizon"]), alpha=float(values["alpha"]),
-            soft_penalty=float(values["flow_bound_penalty"]),
-            offset_filter_time_s=float(values["offset_filter_time_s"]),
-            solver=str(values["qp_solver"]),
-            u_min=config.pressure_min_pa, u_max=config.pressure_max_pa,
-            du_max=config.du_max_pa, y_min=config.flow_min_m3_s.copy(),
-            y_max=config.flow_max_m3_s.copy())
+        return settings_from_values(self.core.settings if hasattr(self, "core") else None,
+                                    config, values)
 
     def build(self) -> None:
         self.model = SimplifiedModel(self.bench)

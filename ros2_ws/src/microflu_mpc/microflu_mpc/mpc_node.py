@@ -48,6 +48,7 @@ from .controller_node import ControllerNode
 from .matching import WAIT_S as MEASUREMENT_WAIT_S  # noqa: F401 (re-export)
 from .matching import EstimateMatcher
 from .mpc import MPCController, MPCSettings
+from .mpc_settings import settings_from_values
 
 
 class MPCNode(ControllerNode):
@@ -76,15 +77,8 @@ class MPCNode(ControllerNode):
 
     # ------------------------------------------------------------ parameters
     def _settings(self, config: ControllerConfig, values: dict) -> MPCSettings:
-        base = self.controller.settings if self.controller is not None else MPCSettings()
-        return base.replace(
-            horizon=int(values["horizon"]), alpha=float(values["alpha"]),
-            soft_penalty=float(values["flow_bound_penalty"]),
-            offset_filter_time_s=float(values["offset_filter_time_s"]),
-            solver=str(values["qp_solver"]),
-            u_min=config.pressure_min_pa, u_max=config.pressure_max_pa,
-            du_max=config.du_max_pa, y_min=config.flow_min_m3_s.copy(),
-            y_max=config.flow_max_m3_s.copy())
+        base = self.controller.settings if self.controller is not None else None
+        return settings_from_values(base, config, values)
 
     def check_parameters(self, config: ControllerConfig, values: dict) -> None:
         self._settings(config, values)       # MPCSettings validates N, alpha, penalty

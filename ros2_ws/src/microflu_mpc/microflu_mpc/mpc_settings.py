@@ -221,3 +221,26 @@ class MPCStatus:
     def slack_max_ul_s(self) -> float:
         """Largest output-bound violation planned over the horizon (uL/s)."""
         return self._diagnosed()[2]
+
+
+def settings_from_values(base: "MPCSettings | None", config, values: dict) -> "MPCSettings":
+    """The MPC settings of ``mpc_node``'s parameters: ``base`` (the settings in
+    force, or the defaults) with the node's own values (``horizon``,
+    ``alpha``, ``flow_bound_penalty``, ``offset_filter_time_s``,
+    ``qp_solver``) and the shared limits of ``config`` (a
+    :class:`~microflu_mpc.controller_config.ControllerConfig`).  One place
+    for the node and the in-process loop.
+
+    Raises
+    ------
+    ValueError
+        A value MPCSettings refuses (its message names it).
+    """
+    return (base if base is not None else MPCSettings()).replace(
+        horizon=int(values["horizon"]), alpha=float(values["alpha"]),
+        soft_penalty=float(values["flow_bound_penalty"]),
+        offset_filter_time_s=float(values["offset_filter_time_s"]),
+        solver=str(values["qp_solver"]),
+        u_min=config.pressure_min_pa, u_max=config.pressure_max_pa,
+        du_max=config.du_max_pa, y_min=config.flow_min_m3_s.copy(),
+        y_max=config.flow_max_m3_s.copy())
