@@ -73,6 +73,15 @@ class RosHarness:
         self.close()
 
 
+def runner_domain_id() -> int:
+    """A ROS domain for the experiment runner's graphs other than this test
+    session's: nodes that tests keep alive in this process (harnesses,
+    module fixtures) carry the names the runner waits to see leave."""
+    import os
+    own = int(os.environ.get("ROS_DOMAIN_ID", "0"))
+    return 1 + (own + 50) % 101
+
+
 def executable(package: str, name: str) -> Path:
     """The installed executable ``name`` of ``package`` (RuntimeError if absent)."""
     return installed_executable(package, name)

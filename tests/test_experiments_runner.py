@@ -6,13 +6,14 @@ import subprocess
 
 import numpy as np
 import pytest
-from ros_harness import CONFIG, executable
+from ros_harness import CONFIG, executable, runner_domain_id
 
 
 def _run(tmp_path, *args, name="results", timeout=300):
     results = tmp_path / name
     cmd = [str(executable("microflu_experiments", "run_experiments")),
-           "--config-dir", str(CONFIG), "--results", str(results), *args]
+           "--config-dir", str(CONFIG), "--results", str(results),
+           "--domain-id", str(runner_domain_id()), *args]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
     return proc, results
 

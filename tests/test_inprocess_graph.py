@@ -9,7 +9,7 @@ import subprocess
 import sys
 
 import pytest
-from ros_harness import CONFIG, executable
+from ros_harness import CONFIG, executable, runner_domain_id
 
 ROOT = CONFIG.parent
 
@@ -17,7 +17,8 @@ ROOT = CONFIG.parent
 def _run(tmp_path, name, *args):
     results = tmp_path / name
     cmd = [str(executable("microflu_experiments", "run_experiments")),
-           "--config-dir", str(CONFIG), "--results", str(results), *args]
+           "--config-dir", str(CONFIG), "--results", str(results),
+           "--domain-id", str(runner_domain_id()), *args]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     return results, proc.stdout

@@ -9,7 +9,7 @@ import os
 from pathlib import Path
 
 import pytest
-from ros_harness import CONFIG
+from ros_harness import CONFIG, runner_domain_id
 
 from microflu_common.graph import GRAPH
 from microflu_experiments import run_experiments
@@ -19,6 +19,7 @@ TESTS = Path(__file__).resolve().parent
 
 
 def test_toy_controller_runs_through_the_runner(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(runner_domain_id()))
     monkeypatch.setenv("PYTHONPATH", f"{TESTS}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
     graph = GRAPH.with_nodes(ENTRY)
     results = tmp_path / "results"
