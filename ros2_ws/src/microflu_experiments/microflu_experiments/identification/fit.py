@@ -95,6 +95,15 @@ class IdentificationResult:
         return write_outputs(self, Path(out_dir), previous_bench_path)
 
 
+def _previous(bench) -> tuple[Bench, dict, str]:
+    """The previous bench parsed once: (Bench, its mapping, its source)."""
+    prev_dict, prev_source = _previous_dict(bench)
+    try:
+        return bench_from_dict(prev_dict, prev_source), prev_dict, prev_source
+    except BenchError as exc:
+        raise IdentificationError(str(exc)) from None
+
+
 def _previous_dict(bench) -> tuple[dict, str]:
     if isinstance(bench, Bench):
         if not Path(bench.source).is_file():
@@ -148,13 +157,13 @@ def fit_records(records, bench, *, validation_fraction: float = 0.3, max_order: 
                 progress=None) -> IdentificationResult:
     """:func:`fit_bags` on records already loaded and checked
     (:func:`.data.records_from_bags`); ``bench`` as there."""
+    return _fit_loaded(records, _previous(bench), validation_fraction, max_order, progress)
+
+
+def _fit_loaded(records, prev, validation_fraction, max_order, progress) -> IdentificationResult:
     t0 = time.perf_counter()
     say = progress or (lambda text: None)
-    prev_dict, prev_source = _previous_dict(bench)
-    try:
-        previous = bench_from_dict(prev_dict, prev_source)
-    except BenchError as exc:
-        raise IdentificationError(str(exc)) from None
+    previous, prev_dict, prev_source = prev
     if not 1 <= int(max_order) <= 3:
         raise IdentificationError(f"max_order must be 1, 2 or 3, got {max_order}")
     dt = check_same_period(records)
@@ -233,13 +242,7 @@ def fit_bags(bags, bench, *, validation_fraction: float = 0.3, max_order: int = 
         the message is one line naming what is missing.
     """
     say = progress or (lambda text: None)
-    prev_dict, prev_source = _previous_dict(bench)
-    try:
-        previous = bench_from_dict(prev_dict, prev_source)
-    except BenchError as exc:
-        raise IdentificationError(str(exc)) from None
-    records = records_from_bags([str(b) for b in bags], previous)
+    prev = _previous(bench)
+    records = records_from_bags([str(b) for b in bags], prev[0])
     say(f"read {len(records)} bag(s): {sum(len(r) for r in records)} samples")
-    return fit_records(records, prev_dict if prev_source == "<dict>" else prev_source,
-                       validation_fraction=validation_fraction, max_order=max_order,
-                       progress=progress)
+    return _fit_loaded(records, prev, validation_fraction, max_order, progress)
