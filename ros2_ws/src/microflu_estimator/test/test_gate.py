@@ -23,8 +23,8 @@ BENCH = load_bench(BENCH_FILE)
 MODEL = SimplifiedModel(BENCH)
 T = 0.1
 DISCRETE = MODEL.discretize(T)
-UL = 1.0e-9          # m^3/s per uL/s
-S = 10**9            # ns per s
+from microflu_common.units import M3_S_PER_UL_S as UL  # noqa: E402 (m^3/s per uL/s)
+from microflu_common.units import NS_PER_S as S  # noqa: E402 (ns per s)
 
 
 def _gate(**kw) -> MeasurementGate:

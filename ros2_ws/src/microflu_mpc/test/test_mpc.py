@@ -27,7 +27,7 @@ CONFIG = Path(__file__).resolve().parents[4] / "config"
 BENCH = load_bench(CONFIG / "bench.yaml")
 SM = SimplifiedModel(BENCH)
 DM = SM.discretize(0.1)
-UL = 1.0e-9                    # m^3/s per uL/s
+from microflu_common.units import M3_S_PER_UL_S as UL  # noqa: E402 (m^3/s per uL/s)
 REF = np.array([1.0, 2.0, 3.0]) * UL
 
 

@@ -18,7 +18,7 @@ from microflu_mpc.pi_params import PAPER_GAINS
 
 CONFIG = Path(__file__).resolve().parents[4] / "config"
 BENCH = load_bench(CONFIG / "bench.yaml")
-UL = 1.0e-9
+from microflu_common.units import M3_S_PER_UL_S as UL  # noqa: E402
 
 
 def test_gains_are_the_papers():
