@@ -39,7 +39,7 @@ from pathlib import Path
 from microflu_common.graph import GRAPH, Composition, Graph
 from microflu_common.topics import FLOW_RATES, PLANT_STATE
 
-from .process_graph import NodeSpec, ProcessGraph, parse_override
+from .process_graph import NodeSpec, ProcessGraph, choose_domain_id, parse_override
 
 #: wall seconds the graph has to come up, and per simulated second at least
 START_TIMEOUT_S = 60.0
@@ -74,8 +74,9 @@ def _parse_args(argv):
     ap.add_argument("--seed", type=int, default=0,
                     help="plant noise seed (excitation and experiments)")
     ap.add_argument("--domain-id", type=int, default=None,
-                    help="ROS_DOMAIN_ID of every graph (default: inherited); use a free one to "
-                         "keep other graphs on the network out of the experiment")
+                    help="ROS_DOMAIN_ID of every graph (default: an inherited ROS_DOMAIN_ID, "
+                         "else one private to this run, so that other graphs on the machine "
+                         "stay out of the excitation and the experiments)")
     ap.add_argument("--fresh-processes", action="store_true",
                     help="run_experiments --fresh-processes: a new process per node and run")
     ap.add_argument("--no-experiments", action="store_true",
@@ -383,10 +384,12 @@ def _prepare(args, graph: Graph):
         raise IdentifyError(f"--plant-bench lines {rig.line_names} differ from the nominal "
                             f"bench's {bench.line_names}")
     overrides = split_overrides(args.overrides)
-    if args.domain_id is not None:
-        if not 0 <= args.domain_id <= 232:
-            raise IdentifyError(f"--domain-id must be 0..232, got {args.domain_id}")
-        os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
+    try:
+        domain, why = choose_domain_id(args.domain_id)
+    except ValueError as exc:
+        raise IdentifyError(str(exc)) from None
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    print(f"ROS domain {domain} ({why})", flush=True)
     comp = graph.identification("sim")
     files = {e.name: config_file(args.config_dir, e.package, e.params_file)
              for e in comp.nodes if e.params_file}
