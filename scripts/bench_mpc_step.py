@@ -15,8 +15,14 @@ Every repeat runs every horizon with every solver, one after the other, so the
 solvers are compared in the same minute of a shared machine; the ratio column
 is OSQP's p50 over the other solver's, in that repeat.
 
+With ``--baseline REV`` every repeat, horizon and solver runs twice, with
+today's code and with the packages of git revision ``REV`` (e.g. ``main``),
+one after the other in fresh processes; the ratio is then the baseline's p50
+over today's, and the command difference is today's against the baseline's
+on the same estimates (the "same commands to 1e-6 Pa" check of a speed-up).
+
 Usage:  . scripts/env.sh && python scripts/bench_mpc_step.py [--seconds 30]
-        [--repeat 3] [--horizons 10 20 50] [--solvers osqp daqp]
+        [--repeat 3] [--horizons 10 20 50] [--solvers osqp daqp] [--baseline REV]
 Prints per repeat, horizon and solver: set-up (ms), p50 / p99 / max (ms),
 iterations p50 / p99, fallbacks, and the largest command difference to the
 first solver (Pa) on the same estimates.
@@ -25,7 +31,10 @@ first solver (Pa) on the same estimates.
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import shutil
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -102,6 +111,56 @@ def row(rep: int, horizon: int, solver: str, run: dict, first: dict, dt: float) 
             f"{f50 / p50:>7.2f} {du:>10.2e}")
 
 
+def worker(args) -> int:
+    """``--worker``: the runs of one repeat as JSON on stdout (for --baseline)."""
+    ctx = context(args.seconds)
+    out = {}
+    for horizon in args.horizons:
+        for solver in args.solvers:
+            run = closed_loop(ctx, horizon, solver, seed=args.seed)
+            out[f"{horizon}/{solver}"] = {k: (v.tolist() if isinstance(v, np.ndarray) else v)
+                                          for k, v in run.items()}
+    json.dump(out, sys.stdout)
+    return 0
+
+
+def _worker_runs(args, rep: int, env: dict) -> dict:
+    cmd = [sys.executable, __file__, "--worker", "--seed", str(rep), "--seconds",
+           str(args.seconds), "--horizons", *map(str, args.horizons), "--solvers", *args.solvers]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    if proc.returncode != 0:
+        raise SystemExit(f"bench_mpc_step: worker failed:\n{proc.stderr[-3000:]}")
+    return {k: {n: np.asarray(v) if isinstance(v, list) else v for n, v in run.items()}
+            for k, run in json.loads(proc.stdout).items()}
+
+
+def against_baseline(args, ctx: dict) -> None:
+    """Every repeat: today's code and the baseline's, side by side (module doc)."""
+    from bench_baseline import baseline_env, current_env, export_revision
+    tree = export_revision(args.baseline)
+    try:
+        print(f"{'rep':>3} {'N':>4} {'solver':>6} {'code':>8} {'setup ms':>9} {'p50 ms':>8} "
+              f"{'p99 ms':>8} {'max ms':>8} {'it p50':>8} {'fallbacks':>9} {'base/now':>8} "
+              f"{'max |du| Pa':>11}")
+        for rep in range(1, args.repeat + 1):
+            now = _worker_runs(args, rep, current_env())
+            base = _worker_runs(args, rep, baseline_env(tree))
+            for key in now:
+                horizon, solver = key.split("/")
+                n50 = np.percentile(now[key]["times"], 50)
+                for label, run in (("now", now[key]), (args.baseline[:8], base[key])):
+                    ms = run["times"] * 1e3
+                    p50, p99 = np.percentile(ms, [50, 99])
+                    ratio = np.percentile(base[key]["times"], 50) / n50
+                    du = np.max(np.abs(now[key]["u"] - base[key]["u"]))
+                    print(f"{rep:>3} {horizon:>4} {solver:>6} {label:>8} "
+                          f"{run['setup_s'] * 1e3:>9.2f} {p50:>8.4f} {p99:>8.4f} {ms.max():>8.3f} "
+                          f"{np.percentile(run['iters'], 50):>8.0f} {run['fallbacks']:>9d} "
+                          f"{ratio:>8.2f} {du:>11.2e}", flush=True)
+    finally:
+        shutil.rmtree(tree, ignore_errors=True)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=30.0, help="simulated seconds per run")
@@ -110,13 +169,23 @@ def main() -> int:
     ap.add_argument("--solvers", nargs="+", default=["osqp", "daqp"],
                     help="QP back-ends (keys of microflu_mpc.qp.BACKENDS); the first is "
                          "the reference of the ratio and the command difference")
+    ap.add_argument("--baseline", metavar="REV", default=None,
+                    help="also run the packages of this git revision, side by side")
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--seed", type=int, default=1, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.worker:
+        return worker(args)
     ctx = context(args.seconds)
     bench = ctx["bench"]
     print(f"one MPC step on {bench.n_lines} lines, {ctx['model'].n_states} states, "
           f"T = {ctx['dt']:g} s, alpha = {ctx['tune']['alpha']:g}; {len(ctx['setpoints'])} "
           f"steps per run (different_steps, noise {bench.flowmeter_noise_std_m3_s:g} m^3/s); "
           f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
+    if args.baseline:
+        against_baseline(args, ctx)
+        print(f"load average after: {os.getloadavg()[0]:.2f}")
+        return 0
     print(f"{'rep':>3} {'N':>4} {'solver':>6} {'setup ms':>9} {'p50 ms':>8} {'p99 ms':>8} "
           f"{'max ms':>8} {'it p50':>8} {'it p99':>8} {'fallbacks':>9} "
           f"{args.solvers[0] + '/':>7} {'max |du| Pa':>10}")

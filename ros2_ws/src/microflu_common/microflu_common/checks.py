@@ -84,6 +84,6 @@ def finite_vector(value, n: int, name: str, what: str) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.shape != (n,):
         raise ValueError(f"{name} must have shape ({n},) ({what}), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise ValueError(f"{name} must be finite ({what}), got {arr.tolist()}")
     return arr

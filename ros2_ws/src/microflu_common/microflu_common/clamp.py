@@ -42,9 +42,13 @@ def clamp_command(u, last, *, u_min_pa: float, u_max_pa: float, du_max_pa) -> np
     """
     last = np.asarray(last, dtype=float)
     u = np.asarray(u, dtype=float)
-    u = np.where(np.isfinite(u), u, last)
-    u = np.clip(u, last - du_max_pa, last + du_max_pa)
-    return np.clip(u, u_min_pa, u_max_pa)
+    finite = np.isfinite(u)
+    if not finite.all():
+        u = np.where(finite, u, last)
+    # np.clip(u, lo, hi) is minimum(maximum(u, lo), hi); the ufuncs skip its
+    # Python wrapper (a controller calls this every step)
+    u = np.minimum(np.maximum(u, last - du_max_pa), last + du_max_pa)
+    return np.minimum(np.maximum(u, u_min_pa), u_max_pa)
 
 
 def jumped_bounds(out, last, du_max_pa, rtol: float = 1e-9) -> bool:

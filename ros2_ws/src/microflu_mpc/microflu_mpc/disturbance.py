@@ -77,7 +77,7 @@ class OutputDisturbanceFilter:
         if y_meas is None or not math.isfinite(tau):
             return self.value
         y_meas = np.asarray(y_meas, dtype=float)
-        if y_meas.shape != (self.n_outputs,) or not np.all(np.isfinite(y_meas)):
+        if y_meas.shape != (self.n_outputs,) or not np.isfinite(y_meas).all():
             raise ValueError(f"y_meas must be {self.n_outputs} finite measured flows (m^3/s), "
                              f"got {y_meas.tolist()}")
         residual = y_meas - y_model

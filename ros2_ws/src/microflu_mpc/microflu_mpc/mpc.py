@@ -47,6 +47,7 @@ import numpy as np
 
 from microflu_common.checks import finite_vector
 from microflu_common.clamp import clamp_command
+from microflu_common.units import UL_S_PER_M3_S
 from microflu_plant.simplified_model import DiscreteModel
 
 from .active_set import active_masks, summarize
@@ -204,6 +205,8 @@ class MPCController:
                       np.full(rows, np.inf), s.qp_settings())
         self._pred, self._qp, self._backend, self._finite = pred, qp, backend, finite
         self._n, self._m, self._p = pred.n_states, pred.n_inputs, pred.n_outputs
+        self._yd = np.empty((s.horizon, self._p))       # the held reference, uL/s
+        self._xa = np.empty(self._n + self._p)          # the augmented state
 
     # ------------------------------------------------------------ running
     def reset(self) -> None:
@@ -275,12 +278,11 @@ class MPCController:
             and ``[u_min, u_max]``.  On a solver failure: ``u(k-1)`` (clamped).
         """
         x_hat, u_prev = self._check_inputs(x_hat, u_prev)
-        yd = self._pred.reference(y_ref)
+        yd = self._reference(y_ref)
         d = self._filter.update(y_meas, self._model.h_ctrl @ x_hat, dt=self._model.dt,
                                 tau=self._settings.offset_filter_time_s)
-        xa = self.augmented_state(x_hat, self._x_prev, d)
+        free = self._pred.psi @ self._augmented(x_hat, d)
         self._x_prev = x_hat.copy()
-        free = self._pred.free_response(xa)
         q, lo, hi = self._qp.step_vectors(free, yd, u_prev)
         st = self.last_status
         st.steps += 1
@@ -293,6 +295,29 @@ class MPCController:
         st.clamp_pair = (u, safe)               # st.clamped is computed when read
         self._u_last = safe.copy()
         return safe
+
+    def _reference(self, y_ref) -> np.ndarray:
+        """:meth:`Prediction.reference` into a buffer kept between steps for a
+        setpoint held over the horizon (the same numbers)."""
+        r = np.asarray(y_ref, dtype=float)
+        if r.shape != (self._p,) or not np.isfinite(r).all():
+            return self._pred.reference(r)          # a preview, or the error
+        np.multiply(r, UL_S_PER_M3_S, out=self._yd)  # every row: r in uL/s
+        return self._yd.reshape(-1)
+
+    def _augmented(self, x_hat: np.ndarray, d: np.ndarray | None) -> np.ndarray:
+        """:meth:`augmented_state` against the previous estimate, into a
+        buffer kept between steps (the same numbers)."""
+        xa, n = self._xa, self._n
+        if self._x_prev is None:
+            xa[:n] = 0.0
+        else:
+            np.subtract(x_hat, self._x_prev, out=xa[:n])
+        y = xa[n:]
+        np.dot(self._pred.hm, x_hat, out=y)
+        if d is not None:
+            y += d * UL_S_PER_M3_S
+        return xa
 
     def _apply(self, res: QPResult, u_prev: np.ndarray, free: np.ndarray) -> np.ndarray:
         """The command before the clamp from a solve; fills :attr:`last_status`."""

@@ -52,12 +52,41 @@ feasible.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy import sparse
 
 from microflu_common.units import UL_S_PER_M3_S
 
 from .prediction import Prediction
+
+
+@dataclass(frozen=True)
+class _Tiled:
+    """What :meth:`CondensedQP.set_bounds` prepares for the steps: the bounds
+    ``b``, the tiled bounds, and ``q, l, u`` with views of their per-step parts."""
+
+    b: dict
+    q: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    q_v: np.ndarray
+    err: np.ndarray
+    u_min: np.ndarray
+    u_max: np.ndarray
+    lo_u: np.ndarray
+    hi_u: np.ndarray
+    lo_du: np.ndarray
+    hi_du: np.ndarray
+    tmp: np.ndarray
+    du_lo: np.ndarray
+    du_hi: np.ndarray
+    y_min: np.ndarray
+    y_max: np.ndarray
+    lo_y: np.ndarray
+    hi_y: np.ndarray
+    rows: np.ndarray | None
 
 
 def _invertible(a: np.ndarray) -> bool:
@@ -138,7 +167,7 @@ class CondensedQP:
         self.n_moves, self.n_slack, self.n_lo, self.n_hi = nv, ns, n_lo, n_hi
         self._rows = rows
         self._grad = 2.0 * phi_s.T            # q of v = 2 Phi_s^T (free - yd)
-        self._tiled: dict | None = None
+        self._tiled: _Tiled | None = None
 
     @property
     def n_variables(self) -> int:
@@ -197,8 +226,10 @@ class CondensedQP:
 
     def set_bounds(self, b: dict, soft_penalty: float) -> None:
         """Tile the bounds ``b`` (see :meth:`bounds`) and the constant parts of
-        ``q, l, u`` once, for :meth:`step_vectors`."""
-        big_n, nv, nsl = self.pred.horizon, self.n_moves, self.n_lo + self.n_hi
+        ``q, l, u`` once, for :meth:`step_vectors`; also the views of ``q, l,
+        u`` that a step fills, so that a step only runs ufuncs into them."""
+        big_n, nv, nsl, m = self.pred.horizon, self.n_moves, self.n_lo + self.n_hi, \
+            self.pred.n_inputs
         ny = len(self._rows)
         q = np.empty(nv + nsl)
         q[nv:] = soft_penalty
@@ -206,30 +237,41 @@ class CondensedQP:
         lo[2 * nv + ny:], hi[2 * nv + ny:] = 0.0, np.inf
         lo[nv:2 * nv] = np.tile(-b["du_max"], big_n) / self.u_scale
         hi[nv:2 * nv] = np.tile(b["du_max"], big_n) / self.u_scale
-        self._tiled = {
-            "b": b, "q": q, "lo": lo, "hi": hi, "ny": ny,
-            "u_min": np.tile(b["u_min"], big_n).reshape(big_n, -1),
-            "u_max": np.tile(b["u_max"], big_n).reshape(big_n, -1),
-            "du_lo": np.tile(-b["du_max"], big_n)[:self.pred.n_inputs],
-            "du_hi": np.tile(b["du_max"], big_n)[:self.pred.n_inputs],
-            "y_min": np.tile(b["y_min"] * UL_S_PER_M3_S, big_n)[self._rows],
-            "y_max": np.tile(b["y_max"] * UL_S_PER_M3_S, big_n)[self._rows],
-        }
+        every_row = ny == self.n_slack           # no output row dropped: no gather
+        self._tiled = _Tiled(
+            b=b, q=q, lo=lo, hi=hi, q_v=q[:nv], err=np.empty(self.n_slack),
+            u_min=np.tile(b["u_min"], big_n).reshape(big_n, -1),
+            u_max=np.tile(b["u_max"], big_n).reshape(big_n, -1),
+            lo_u=lo[:nv].reshape(big_n, m), hi_u=hi[:nv].reshape(big_n, m),
+            lo_du=lo[nv:nv + m], hi_du=hi[nv:nv + m], tmp=np.empty(m),
+            du_lo=np.tile(-b["du_max"], big_n)[:m], du_hi=np.tile(b["du_max"], big_n)[:m],
+            y_min=np.tile(b["y_min"] * UL_S_PER_M3_S, big_n)[self._rows],
+            y_max=np.tile(b["y_max"] * UL_S_PER_M3_S, big_n)[self._rows],
+            lo_y=lo[2 * nv:2 * nv + ny], hi_y=hi[2 * nv:2 * nv + ny],
+            rows=None if every_row else self._rows)
 
     def step_vectors(self, free: np.ndarray, yd: np.ndarray, u_prev: np.ndarray):
         """``(q, l, u)`` of one step, the same numbers as :meth:`vectors` of
         :meth:`bounds` with the bounds of :meth:`set_bounds`, filled into
         arrays kept between steps (copy them to keep them)."""
-        t, nv, m, us = self._tiled, self.n_moves, self.pred.n_inputs, self.u_scale
-        b, q, lo, hi, ny = t["b"], t["q"], t["lo"], t["hi"], t["ny"]
-        q[:nv] = self._grad @ (free - yd)
-        lo[:nv].reshape(t["u_min"].shape)[:] = (t["u_min"] - u_prev) / us    # row per step
-        hi[:nv].reshape(t["u_max"].shape)[:] = (t["u_max"] - u_prev) / us
-        lo[nv:nv + m] = np.minimum(t["du_lo"], b["u_max"] - u_prev) / us
-        hi[nv:nv + m] = np.maximum(t["du_hi"], b["u_min"] - u_prev) / us
-        lo[2 * nv:2 * nv + ny] = t["y_min"] - free[self._rows]
-        hi[2 * nv:2 * nv + ny] = t["y_max"] - free[self._rows]
-        return q, lo, hi
+        t, us = self._tiled, self.u_scale
+        np.subtract(free, yd, out=t.err)
+        np.dot(self._grad, t.err, out=t.q_v)
+        np.subtract(t.u_min, u_prev, out=t.lo_u)                    # row per step
+        np.divide(t.lo_u, us, out=t.lo_u)
+        np.subtract(t.u_max, u_prev, out=t.hi_u)
+        np.divide(t.hi_u, us, out=t.hi_u)
+        # pressure bounds before the rate limit: widen the first move just enough
+        np.subtract(t.b["u_max"], u_prev, out=t.tmp)
+        np.minimum(t.du_lo, t.tmp, out=t.lo_du)
+        np.divide(t.lo_du, us, out=t.lo_du)
+        np.subtract(t.b["u_min"], u_prev, out=t.tmp)
+        np.maximum(t.du_hi, t.tmp, out=t.hi_du)
+        np.divide(t.hi_du, us, out=t.hi_du)
+        kept = free if t.rows is None else free[t.rows]
+        np.subtract(t.y_min, kept, out=t.lo_y)
+        np.subtract(t.y_max, kept, out=t.hi_y)
+        return t.q, t.lo, t.hi
 
     def split(self, z: np.ndarray):
         """``(dU in Pa (N m,), slack in uL/s (N p,))`` from a solution ``z``

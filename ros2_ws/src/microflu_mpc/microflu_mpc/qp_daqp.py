@@ -108,6 +108,7 @@ class DAQPBackend(QPBackend):
         has = rows >= 0
         self._src = np.concatenate([rows[has], self._general])
         self._dst = np.concatenate([np.flatnonzero(has), n + np.arange(len(self._general))])
+        self._dense_dst = np.array_equal(self._dst, np.arange(len(self._dst)))
         self._lo_buf = np.full(n + len(self._general), -DAQP_INF)
         self._hi_buf = np.full(n + len(self._general), DAQP_INF)
         self._q = np.asarray(q, dtype=float).copy()
@@ -131,16 +132,21 @@ class DAQPBackend(QPBackend):
         """DAQP's (lower, upper): one simple bound per variable (+-1e30 for a
         variable without), then the general rows; filled in place."""
         lo, hi = self._lo_buf, self._hi_buf
-        lo[self._dst] = self._l[self._src]
-        hi[self._dst] = self._u[self._src]
-        np.clip(lo, -DAQP_INF, DAQP_INF, out=lo)
-        np.clip(hi, -DAQP_INF, DAQP_INF, out=hi)
+        if self._dense_dst:              # every variable has its simple bound
+            np.take(self._l, self._src, out=lo)
+            np.take(self._u, self._src, out=hi)
+        else:
+            lo[self._dst] = self._l[self._src]
+            hi[self._dst] = self._u[self._src]
+        for v in (lo, hi):               # np.clip, without its Python wrapper
+            np.maximum(v, -DAQP_INF, out=v)
+            np.minimum(v, DAQP_INF, out=v)
         return lo, hi
 
     def update(self, *, q=None, l=None, u=None) -> None:
         kw = {}
         if q is not None:
-            self._q = np.asarray(q, dtype=float).copy()
+            np.copyto(self._q, q)        # same length as at set-up
             kw["f"] = self._q
         if l is not None:
             self._l = np.asarray(l, dtype=float)
@@ -187,7 +193,7 @@ class DAQPBackend(QPBackend):
         t0 = time.perf_counter()
         x, fval, flag, info = self.model.solve()
         status = STATUS.get(int(flag), QPStatus.UNSOLVED)
-        x = None if x is None or not status.usable else np.array(x, dtype=float)
+        x = None if x is None or not status.usable else np.asarray(x, dtype=float)
         return QPResult(x=x, status=status, status_val=int(flag),
                         iterations=int(info.get("iterations", 0)),
                         solve_time_s=time.perf_counter() - t0,
