@@ -34,7 +34,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Callable, Iterable, Mapping, Sequence
+from collections.abc import Iterable
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -133,27 +134,32 @@ class Param:
 
     def _scalar(self, v, what: str):
         base = self.type.rstrip("s") if self.is_list else self.type
-        bad = ValueError(f"{what} must be {self._expected(entry=self.is_list)}, got {v!r}")
+        given = v
+
+        def bad() -> ValueError:       # the message is built only when it is raised
+            return ValueError(f"{what} must be {self._expected(entry=self.is_list)}, "
+                              f"got {given!r}")
+
         if base == "bool":
             if not isinstance(v, bool):
-                raise bad
+                raise bad()
             return v
         if base == "str":
             if not isinstance(v, str) or (self.choices and v not in self.choices):
-                raise bad
+                raise bad()
             return v
         if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise bad
+            raise bad()
         if base == "int":
             if isinstance(v, float) and not v.is_integer():
-                raise bad
+                raise bad()
             v = int(v)
         else:
             v = float(v)
             if math.isnan(v) or (math.isinf(v) and not self.allow_inf):
-                raise bad
+                raise bad()
         if self.range is not None and not self.range[0] <= v <= self.range[1]:
-            raise bad
+            raise bad()
         return v
 
 
