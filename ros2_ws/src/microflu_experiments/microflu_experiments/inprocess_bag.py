@@ -63,36 +63,44 @@ def _cdr_doubles(values: np.ndarray, offset: int) -> tuple[bytes, int]:
 
 class JointStateEncoder:
     """CDR (little endian) of ``sensor_msgs/msg/JointState``, the name block
-    built once per list of names: the same bytes as rosbag2's serialisation
-    but with zero padding (:func:`mcap_ros2._dynamic.serialize_dynamic`
-    gives the same, four times slower; the tests compare the two)."""
+    and the sequence headers built once per list of names and field lengths:
+    the same bytes as rosbag2's serialisation but with zero padding
+    (:func:`mcap_ros2._dynamic.serialize_dynamic` gives the same, several
+    times slower; the tests compare the two)."""
 
     def __init__(self):
-        self._names: dict[tuple, bytes] = {}
+        self._layouts: dict[tuple, tuple[bytes, ...]] = {}
 
-    def _name_block(self, frame_id: str, names: tuple[str, ...]) -> bytes:
-        block = self._names.get((frame_id, names))
-        if block is None:
+    def _layout(self, frame_id: str, names: tuple[str, ...], lengths: tuple[int, ...]
+                ) -> tuple[bytes, ...]:
+        """(encapsulation header is the caller's) the name block with the
+        first sequence header, then the header before each next sequence."""
+        key = (frame_id, names, lengths)
+        layout = self._layouts.get(key)
+        if layout is None:
             frame, offset = _cdr_string(frame_id, 8)    # after the stamp
             parts = [frame, b"\0" * (-offset % 4), struct.pack("<I", len(names))]
             offset += -offset % 4 + 4
             for name in names:
                 raw, offset = _cdr_string(name, offset)
                 parts.append(raw)
-            block = self._names[(frame_id, names)] = b"".join(parts)
-        return block
+            heads = []
+            for n in lengths:                            # each sequence's header
+                head, offset = _cdr_doubles(np.zeros(n), offset)
+                heads.append(head[:len(head) - 8 * n])
+            layout = self._layouts[key] = (b"".join(parts) + heads[0], *heads[1:])
+        return layout
 
     def encode(self, t_ns: int, names, position=(), velocity=(), effort=(),
                frame_id: str = "") -> bytes:
         """The serialized message (4-byte encapsulation header included)."""
-        head = struct.pack("<iI", int(t_ns // 1_000_000_000), int(t_ns % 1_000_000_000))
-        names_block = self._name_block(frame_id, tuple(names))
-        out = [b"\0\1\0\0", head, names_block]
-        offset = 8 + len(names_block)
-        for values in (position, velocity, effort):
-            raw, offset = _cdr_doubles(np.asarray(values, dtype=float), offset)
-            out.append(raw)
-        return b"".join(out)
+        fields = [np.asarray(v, dtype="<f8") for v in (position, velocity, effort)]
+        first, second, third = self._layout(frame_id, tuple(names),
+                                            tuple(len(f) for f in fields))
+        return b"".join((b"\0\1\0\0", struct.pack("<iI", int(t_ns // 1_000_000_000),
+                                                    int(t_ns % 1_000_000_000)),
+                         first, fields[0].tobytes(), second, fields[1].tobytes(),
+                         third, fields[2].tobytes()))
 
 
 def _stamp(t_ns: int) -> dict:
