@@ -52,30 +52,35 @@ def _steady_state_errors(analysis) -> dict[str, list[float]]:
 
 
 def analyse_runs(results, bench_file: Path, args) -> int:
-    """Analyse every successful run in place; return the number of
-    constraint violations found (commands out of bounds or too fast)."""
-    source = PLANT_STATE if args.flow_source == "true" else FLOW_RATES
-    violations = 0
+    """Analyse every successful run not analysed yet, in place; return the
+    number of constraint violations found in all of them (commands out of
+    bounds or too fast).  The runner analyses each run while the next one
+    starts (:func:`analyse_run`); this picks up the rest."""
     for r in results:
-        if not r.ok:
-            continue
-        print(f"analysing {r.profile} / {r.controller} ...", flush=True)
-        try:
-            a = analyze_bag(r.bag, source=source, limits_node=r.controller,
-                            bench_file=str(bench_file),
-                            settling_abs_tol_m3_s=args.settling_floor * UL)
-        except Exception as exc:  # noqa: BLE001 - report it as a failed run
-            r.ok, r.error = False, f"analysis failed: {exc}"
-            continue
-        r.metrics = a
-        r.steady_errors = _steady_state_errors(a)
-        r.violations = sum(m.violations.total for m in a.lines.values() if m.violations)
-        if a.limits is None:
-            r.ok, r.error = False, f"constraints not checked: {a.limits_note}"
-        violations += r.violations
-        r.figure = plot_analysis(a, r.bag.parent / "figure.png",
-                                 title=f"{r.profile} - {r.controller.upper()}")
-    return violations
+        if r.ok and r.metrics is None:
+            analyse_run(r, bench_file, args)
+    return sum(r.violations for r in results if r.violations)
+
+
+def analyse_run(r, bench_file: Path, args) -> None:
+    """Analyse one successful run in place (metrics, steady-state errors,
+    violations, figure); a failure marks the run failed with the reason."""
+    source = PLANT_STATE if args.flow_source == "true" else FLOW_RATES
+    print(f"analysing {r.profile} / {r.controller} ...", flush=True)
+    try:
+        a = analyze_bag(r.bag, source=source, limits_node=r.controller,
+                        bench_file=str(bench_file),
+                        settling_abs_tol_m3_s=args.settling_floor * UL)
+    except Exception as exc:  # noqa: BLE001 - report it as a failed run
+        r.ok, r.error = False, f"analysis failed: {exc}"
+        return
+    r.metrics = a
+    r.steady_errors = _steady_state_errors(a)
+    r.violations = sum(m.violations.total for m in a.lines.values() if m.violations)
+    if a.limits is None:
+        r.ok, r.error = False, f"constraints not checked: {a.limits_note}"
+    r.figure = plot_analysis(a, r.bag.parent / "figure.png",
+                             title=f"{r.profile} - {r.controller.upper()}")
 
 
 def _cell(x: float) -> str:

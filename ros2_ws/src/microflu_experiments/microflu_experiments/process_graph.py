@@ -404,10 +404,17 @@ class NodeHost:
             elif line == "closed":
                 return self.proc.wait()
 
+    def end_input(self) -> None:
+        """Close the host's stdin: it exits once its current run is over."""
+        try:
+            self.proc.stdin.close()
+        except OSError:
+            pass
+
     def close(self, timeout_s: float = 10.0) -> None:
         """End the host (end of stdin); SIGKILL if it does not go."""
         try:
-            self.proc.stdin.close()
+            self.end_input()
             self.proc.wait(timeout_s)
         except (OSError, subprocess.TimeoutExpired):
             stop_process(self.proc, signal.SIGKILL, timeout_s)
@@ -452,6 +459,11 @@ class HostPool:
         return self.host(spec).run(spec, log, main_target(spec))
 
     def close(self) -> None:
+        """End every host: all are told at once, then waited for (each
+        takes a moment to tear down rclpy; one after the other they added
+        up to seconds)."""
+        for host in self.hosts.values():
+            host.end_input()
         for host in self.hosts.values():
             host.close()
         self.hosts.clear()

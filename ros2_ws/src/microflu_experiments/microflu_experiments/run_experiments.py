@@ -34,12 +34,14 @@ import datetime as _dt
 import os
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from microflu_common.graph import GRAPH, Composition, Graph
 from microflu_common.topics import FLOW_RATES
 
+from .dds_profile import discovery_env
 from .process_graph import HostPool, NodeSpec, ProcessGraph, choose_domain_id, parse_override
 from .sim_graph import SimRun, loop_listeners, node_specs, recorded_first
 
@@ -311,7 +313,8 @@ def time_split(results, runs_wall_s: float, analysis_s: float) -> str:
     """Where the wall time went: start-up (processes up and discovered until
     time starts), loop (simulated time running), stop (processes exiting),
     the rest of the runs (between them) and the analysis (metrics, figures,
-    report)."""
+    report) left after the runs (each run of the node graph is analysed while
+    the next one starts)."""
     startup = sum(r.startup_s for r in results)
     loop = sum(r.loop_s for r in results)
     stop = sum(r.stop_s for r in results)
@@ -418,20 +421,37 @@ def _run_all(args, plan, overrides: dict, graph: Graph) -> list[RunResult]:
                                            len(results) + 1, len(plan), graph))
         return results
     from .graph_watch_node import GraphWatch
+    if plan:    # before any participant (hosts, watcher) exists
+        print(discovery_env(plan[0][2].parent, os.environ), flush=True)
     hosts = None
     if not args.fresh_processes and plan:
         hosts = HostPool(plan[0][2].parent / "hosts")
         hosts.prestart(NodeSpec.of(entry) for entry in _plan_entries(plan, graph))
     watcher = GraphWatch()
+    # each run is analysed in a thread while the next one starts (its
+    # start-up mostly waits on discovery); _report analyses what is left
+    analyst = ThreadPoolExecutor(max_workers=1, thread_name_prefix="analysis")
+    analyses = []
     try:
         for profile, controller, run_dir in plan:
-            results.append(_run_one(args, watcher, profile, controller, run_dir, overrides,
-                                    len(results) + 1, len(plan), graph, hosts))
+            result = _run_one(args, watcher, profile, controller, run_dir, overrides,
+                              len(results) + 1, len(plan), graph, hosts)
+            results.append(result)
+            if result.ok:
+                analyses.append(analyst.submit(_analyse_run, result, args))
     finally:
         watcher.close()
         if hosts is not None:
             hosts.close()
+        analyst.shutdown(wait=True)
+    for done in analyses:
+        done.result()           # an error of the analysis is raised as if it ran here
     return results
+
+
+def _analyse_run(result: RunResult, args) -> None:
+    from .experiment_report import analyse_run
+    analyse_run(result, _config_file(args.config_dir, "microflu_plant", "bench.yaml"), args)
 
 
 def _plan_entries(plan, graph: Graph) -> list:
