@@ -9,6 +9,10 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+#: yaml.safe_load's loader, LibYAML's C one where PyYAML has it (the same
+#: documents, several times faster: every node reads its bench file at start)
+_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
 
 def read_yaml(path: str | Path, kind: str, error: type[ValueError] = ValueError):
     """Parse a YAML file; ``error`` says which ``kind`` of file could not be
@@ -19,7 +23,7 @@ def read_yaml(path: str | Path, kind: str, error: type[ValueError] = ValueError)
     except OSError as exc:
         raise error(f"cannot read {kind} file '{path}': {exc.strerror}") from None
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_SAFE_LOADER)
     except yaml.YAMLError as exc:
         raise error(f"{kind} file '{path}' is not valid YAML: {exc}") from None
 

@@ -306,9 +306,7 @@ class _Reference:
     """``reference_node`` in lockstep: profile time 0 at node-clock 0 (the
     service is there from the start), then the setpoints of each next step."""
 
-    def __init__(self, values: dict, bench, controller: _Controller, on_change):
-        profile = load_profile(values["profile_file"], values["profile_name"],
-                               n_lines=bench.n_lines)
+    def __init__(self, values: dict, profile, controller: _Controller, on_change):
         self.player = ReferencePlayer(profile, values["ramp_update_period_s"],
                                       values["start_time_s"], values["sample_time_s"])
         self.controller, self.on_change = controller, on_change
@@ -392,7 +390,10 @@ class Loop:
                               ctrl_entry.load_table())
         self.estimator = (_Estimator(values("estimator", nominal), nominal)
                           if comp.role("estimator") else None)
-        self.reference_values = values("reference", nominal)
+        self.reference_values = rv = values("reference", nominal)
+        # read here, not in execute(): the loop's time is the loop's
+        self.profile = load_profile(rv["profile_file"], rv["profile_name"],
+                                    n_lines=nominal.n_lines)
         self.topics = self._recorded_topics()
         self.bag: LoopBag | None = None
 
@@ -422,8 +423,8 @@ class Loop:
                                         "in_process": "true"})
         try:
             self._declare_parameters()
-            reference = _Reference(self.reference_values, load_bench(self.run.nominal_bench),
-                                   self.controller, self._parameters_changed)
+            reference = _Reference(self.reference_values, self.profile, self.controller,
+                                   self._parameters_changed)
             samples = 0
             while True:
                 command = self._sample(schedule.t_ns, reference)
