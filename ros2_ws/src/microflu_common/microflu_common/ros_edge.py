@@ -28,7 +28,9 @@ from rclpy.node import Node
 from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile,
                        QoSReliabilityPolicy, qos_profile_sensor_data)
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+from . import regulator_model
 from .params import Param, ParamTable
 from .topics import (CLOCK, DIAGNOSTICS, FLOW_ESTIMATE, FLOW_RATES,  # noqa: F401 (re-export)
                      FLOW_SETPOINTS, PLANT_STATE, PRESSURE_COMMANDS, REFERENCE_ACK,
@@ -53,6 +55,10 @@ COMMAND_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=10,
 CLOCK_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=1,
                        reliability=QoSReliabilityPolicy.RELIABLE,
                        durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+#: latched state (``regulator_model``): reliable, transient local, the last one
+LATCHED_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=QoSReliabilityPolicy.RELIABLE,
+                         durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
 
 OK = DiagnosticStatus.OK
 WARN = DiagnosticStatus.WARN
@@ -113,6 +119,21 @@ def joint_state_field(msg: JointState, field: str, expected_names: Sequence[str]
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"'{field}' has non-finite values {arr.tolist()}")
     return arr
+
+
+def regulator_model_msg(line_names: Sequence[str], models) -> Float64MultiArray:
+    """``std_msgs/Float64MultiArray`` of :func:`microflu_common.regulator_model.encode`."""
+    dims, data = regulator_model.encode(line_names, models)
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=lb, size=n, stride=st) for lb, n, st in dims]
+    msg.data = data
+    return msg
+
+
+def regulator_model_from_msg(msg: Float64MultiArray, line_names: Sequence[str]) -> list:
+    """:func:`microflu_common.regulator_model.decode` of a received message (ValueError)."""
+    dims = [(d.label, d.size, d.stride) for d in msg.layout.dim]
+    return regulator_model.decode(dims, list(msg.data), line_names)
 
 
 # ----------------------------------------------------------------- parameters

@@ -21,6 +21,9 @@ FLOW_ESTIMATE = "flow_estimate"
 FLOW_SETPOINTS = "flow_setpoints"
 #: std_msgs/Header stamped t: "my work for sample t is done" (sim lockstep)
 REFERENCE_ACK = "reference_ack"
+#: std_msgs/Float64MultiArray: identified regulator models, see
+#: :mod:`microflu_common.regulator_model`
+REGULATOR_MODEL = "regulator_model"
 DIAGNOSTICS = "/diagnostics"
 CLOCK = "/clock"
 PARAMETER_EVENTS = "/parameter_events"
@@ -58,6 +61,9 @@ TOPICS: tuple[Topic, ...] = (
     Topic(REFERENCE_ACK, "std_msgs/msg/Header",
           "sim lockstep only: the reference has set the setpoints of the step stamped t",
           "command"),
+    Topic(REGULATOR_MODEL, "std_msgs/msg/Float64MultiArray",
+          "online-identified regulator model per line: rows `[gain, c1_s, c2_s2, c3_s3]` "
+          "(see `microflu_common.regulator_model`); latched", "latched"),
     Topic(DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", "each node's health, ~1 Hz",
           "default"),
     Topic(CLOCK, "rosgraph_msgs/msg/Clock", "simulated time (plant in sim mode)", "clock"),
