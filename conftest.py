@@ -1,6 +1,7 @@
 """Test session set-up shared by the package tests and the graph tests.
 
-Every pytest run gets its own ROS_DOMAIN_ID (derived from the process id) and
+Every pytest run gets its own ROS_DOMAIN_ID (one no process on this host
+uses, see ``microflu_common.domains``; tried from the process id) and
 localhost-only discovery, so concurrent runs on one machine never see each
 other's nodes.  Set MICROFLU_TEST_DOMAIN_ID to force one.
 
@@ -27,8 +28,11 @@ ROOT = Path(__file__).resolve().parent
 GRAPH_TESTS = ROOT / "tests"
 FAKE_FLUIGENT_SDK = ROOT / "ros2_ws" / "src" / "microflu_fluigent_driver" / "test" / "fake_sdk"
 
-os.environ["ROS_DOMAIN_ID"] = os.environ.get("MICROFLU_TEST_DOMAIN_ID",
-                                             str(1 + os.getpid() % 100))
+if "MICROFLU_TEST_DOMAIN_ID" in os.environ:
+    os.environ["ROS_DOMAIN_ID"] = os.environ["MICROFLU_TEST_DOMAIN_ID"]
+else:
+    from microflu_common.domains import free_domain_id
+    os.environ["ROS_DOMAIN_ID"] = str(free_domain_id(range(1, 101), os.getpid()))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("PYTHONUNBUFFERED", "1")
 for _path in (GRAPH_TESTS, FAKE_FLUIGENT_SDK):

@@ -76,10 +76,13 @@ class RosHarness:
 def runner_domain_id() -> int:
     """A ROS domain for the experiment runner's graphs other than this test
     session's: nodes that tests keep alive in this process (harnesses,
-    module fixtures) carry the names the runner waits to see leave."""
+    module fixtures) carry the names the runner waits to see leave.  Taken
+    from 102..232 (test sessions use 1..100), free on this host if one is."""
     import os
+
+    from microflu_common.domains import MAX_DOMAIN_ID, free_domain_id
     own = int(os.environ.get("ROS_DOMAIN_ID", "0"))
-    return 1 + (own + 50) % 101
+    return free_domain_id(range(102, MAX_DOMAIN_ID + 1), own + os.getpid())
 
 
 def executable(package: str, name: str) -> Path:

@@ -25,6 +25,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from microflu_common.domains import free_domain_id
 from microflu_common.graph import GRAPH, NodeEntry
 
 
@@ -37,9 +38,11 @@ def choose_domain_id(requested: int | None, env=os.environ) -> tuple[int, str]:
     """The ROS domain for a simulated experiment and why.
 
     ``requested`` (``--domain-id``) wins; then an inherited ``ROS_DOMAIN_ID``;
-    else one derived from this process id, so that two experiments started
-    on one machine (or a lab's other graphs on domain 0) do not answer each
-    other's nodes.
+    else one that no process on this host uses
+    (:func:`microflu_common.domains.free_domain_id`, tried from an offset
+    derived from this process id), so that two experiments started on one
+    machine (or a lab's other graphs on domain 0) do not answer each other's
+    nodes.
 
     Raises
     ------
@@ -56,7 +59,7 @@ def choose_domain_id(requested: int | None, env=os.environ) -> tuple[int, str]:
             raise ValueError(f"ROS_DOMAIN_ID must be an integer 0..232, got '{text}'")
         value, why = int(text), "ROS_DOMAIN_ID"
     else:
-        value = PRIVATE_DOMAINS[os.getpid() % len(PRIVATE_DOMAINS)]
+        value = free_domain_id(PRIVATE_DOMAINS, os.getpid())
         why = "private to this run: set ROS_DOMAIN_ID or --domain-id to watch it"
     if not 0 <= value <= 232:
         raise ValueError(f"ROS_DOMAIN_ID must be an integer 0..232, got {value}")
