@@ -12,13 +12,21 @@ truth, the resistance errors (lines and outlet, lumped as the simplified
 model has them), the lowest validation fit, and the Table-1 cells where the
 MPC on the identified file beats the PI and stays within 10 % of the
 reference; writes ``DIR/acceptance.json``.  Run it with ``. scripts/env.sh``.
+
+A rig slower than the nominal bench cannot track as well as the nominal
+bench, whatever the model: so each rig also gets the *true-model* MPC (the
+rig's own bench file as the filter's and the MPC's model, i.e. a perfect
+identification), and the identified file is also compared with that, the
+best any identification can reach on that rig.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -55,11 +63,12 @@ def fit_errors(rig: Path, out: Path) -> dict:
             "validation_fit_pct": fit["validation_fit_pct"]}
 
 
-def loop_cells(out: Path, reference: dict) -> dict:
-    """Table-1 cells: identified-file MPC below PI, and within 10 % of the reference."""
+def loop_cells(out: Path, reference: dict, true_model: dict) -> dict:
+    """Table-1 cells: identified-file MPC below PI, within 10 % of the
+    reference, and within 10 % of the true-model MPC on the same rig."""
     from microflu_experiments.identify import rmse_table
     rows = rmse_table({"nominal": out / "nominal", "identified": out / "identified"})
-    below = within = nominal_below = cells = 0
+    below = within = within_true = nominal_below = cells = 0
     for profile, by_label in rows.items():
         if profile is None:
             continue
@@ -69,21 +78,38 @@ def loop_cells(out: Path, reference: dict) -> dict:
         below += sum(a < b for a, b in zip(mpc, pi))
         nominal_below += sum(a < b for a, b in zip(by_label["MPC nominal file"], pi))
         within += sum(a <= 1.1 * r for a, r in zip(mpc, ref))
+        within_true += sum(a <= 1.1 * r for a, r in zip(mpc, true_model[profile]))
+        by_label["MPC true model"] = true_model[profile]
     return {"cells": cells, "identified_below_pi": below, "nominal_below_pi": nominal_below,
-            "identified_within_10pct_of_reference": within, "table": rows}
+            "identified_within_10pct_of_reference": within,
+            "identified_within_10pct_of_true_model": within_true, "table": rows}
+
+
+def _mpc_rmse(config_dir: Path, folder: Path, args, extra=()) -> dict:
+    """RMSE per profile and line of the MPC runs of ``config_dir`` into ``folder``."""
+    from microflu_experiments.run_experiments import main as run_main
+    argv = ["--config-dir", str(config_dir), "--controllers", "mpc", "--results", str(folder)]
+    argv += list(extra) + _common(args)
+    if run_main(argv) != 0:
+        raise SystemExit(f"identify_acceptance: the MPC runs into {folder} failed")
+    summary = json.loads((folder / "results.json").read_text())
+    return {r["profile"]: [v["rmse_ul_s"] for v in r["analysis"]["lines"].values()]
+            for r in summary["runs"]}
+
+
+def true_model_rmse(rig: Path, args) -> dict:
+    """The MPC with the rig's own file as its model (and the filter's), on the rig."""
+    with tempfile.TemporaryDirectory(prefix="microflu_true_model_") as tmp:
+        config = Path(tmp) / "config"
+        shutil.copytree(CONFIG, config)
+        shutil.copyfile(rig, config / "bench.yaml")
+        return _mpc_rmse(config, args.results / rig.stem / "true_model", args,
+                         ["--plant-bench", str(rig)])
 
 
 def reference_rmse(args) -> dict:
     """RMSE per profile and line of the MPC with the nominal file on the nominal bench."""
-    from microflu_experiments.run_experiments import main as run_main
-    folder = args.results / "reference"
-    argv = ["--config-dir", str(CONFIG), "--controllers", "mpc", "--results", str(folder)]
-    argv += _common(args)
-    if run_main(argv) != 0:
-        raise SystemExit("identify_acceptance: the reference runs failed")
-    summary = json.loads((folder / "results.json").read_text())
-    return {r["profile"]: [v["rmse_ul_s"] for v in r["analysis"]["lines"].values()]
-            for r in summary["runs"]}
+    return _mpc_rmse(CONFIG, args.results / "reference", args)
 
 
 def _common(args) -> list[str]:
@@ -108,7 +134,9 @@ def _line(name: str, fit: dict, loop: dict, wall: float) -> str:
             f" validation >= {fit['min_validation_fit_pct']:.2f} %; identified MPC < PI in "
             f"{loop['identified_below_pi']}/{loop['cells']} (nominal-file MPC "
             f"{loop['nominal_below_pi']}/{loop['cells']}), within 10 % of the reference in "
-            f"{loop['identified_within_10pct_of_reference']}/{loop['cells']}; {wall:.0f} s wall")
+            f"{loop['identified_within_10pct_of_reference']}/{loop['cells']} and of the "
+            f"true-model MPC in {loop['identified_within_10pct_of_true_model']}/{loop['cells']}"
+            f"; {wall:.0f} s wall")
 
 
 def main(argv=None) -> int:
@@ -133,8 +161,10 @@ def main(argv=None) -> int:
         if code != 0:
             lines.append(f"{rig.stem:22s} identify failed (status {code})")
             continue
-        fit, loop = fit_errors(rig, out), loop_cells(out, reference)
+        fit = fit_errors(rig, out)
+        loop = loop_cells(out, reference, true_model_rmse(rig, args))
         report["rigs"][rig.stem] = {"fit": fit, "loop": loop, "wall_s": wall}
+        print("\n".join(identify.table_text(loop["table"], rig)))
         lines.append(_line(rig.stem, fit, loop, wall))
     (args.results / "acceptance.json").write_text(json.dumps(report, indent=1, default=str))
     print("\n".join(["", "identification acceptance:"] + lines))

@@ -345,13 +345,16 @@ def rmse_table(folders: dict[str, Path]) -> dict:
 
 
 def table_text(rows: dict, plant_bench: Path) -> list[str]:
-    """Table 1 with the three controllers side by side, and who beats PI."""
+    """Table 1 with the controllers side by side, and who beats PI (rows in
+    this order: nominal file, identified file, any other label, PI)."""
     names = rows.get(None, [])
-    order = ("MPC nominal file", "MPC identified file", "PI")
+    order = ["MPC nominal file", "MPC identified file"]
+    order += sorted({lb for p, by in rows.items() if p is not None for lb in by}
+                    - set(order) - {"PI"}) + ["PI"]
     out = [f"Table 1 on {plant_bench}: RMSE of the true flows against the setpoints, uL/s",
            f"{'Reference':18s}{'controller':22s}" + "".join(f"{'RMSE ' + n:>14s}" for n in names),
            "-" * (40 + 14 * len(names))]
-    better = {label: 0 for label in order[:2]}
+    better = {label: 0 for label in order[:-1]}
     cells = 0
     for profile, by_label in rows.items():
         if profile is None:
