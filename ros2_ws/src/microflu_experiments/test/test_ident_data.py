@@ -79,6 +79,37 @@ def test_a_few_dropped_flow_messages_are_bridged(tmp_path, clean):
     assert res.validation_fit_pct == pytest.approx(full.validation_fit_pct, abs=0.5)
 
 
+def test_late_samples_of_a_busy_timer_keep_their_slot(tmp_path, clean):
+    """A driver's timer on a loaded PC fires late (never early): a sample
+    0.6 period late is its own slot's, not a dropped one, and the next one on
+    time is not a duplicate; the fit is the same as on clean stamps."""
+    from microflu_experiments.identification.data import grid_slots, load_record
+    t = clean[0].copy()
+    rng = np.random.default_rng(3)
+    late = rng.choice(np.arange(5, N - 5), 40, replace=False)
+    t[late] += DT * rng.uniform(0.3, 0.7, len(late))
+    k, period, lateness = grid_slots(t)
+    assert k.tolist() == list(range(N)) and period == pytest.approx(DT, rel=1e-3)
+    assert lateness[late].min() > 0.2 and np.abs(np.delete(lateness, late)).max() < 0.1
+    rec = load_record(write(tmp_path / "late", t, *clean[1:]), ["line_1", "line_2", "line_3"])
+    assert len(rec) == N and rec.present.all()
+    full = fit_bags([write(tmp_path / "full", *clean)], BENCH)
+    res = fit_bags([write(tmp_path / "late2", t, *clean[1:])], BENCH)
+    assert [r.order for r in res.regulators] == [r.order for r in full.regulators]
+    np.testing.assert_allclose(res.hydraulics.r_line, full.hydraulics.r_line, rtol=2e-3)
+
+
+def test_grid_slots_follow_a_timer_slower_than_its_median_and_see_drops():
+    t = 0.10003 * np.arange(6000.0)   # 3 s behind a 0.1 s grid after 10 minutes
+    t = np.delete(t, [100, 101, 4000])
+    from microflu_experiments.identification.data import grid_slots
+    k, period, _ = grid_slots(t)
+    assert period == pytest.approx(0.10003, rel=1e-9)
+    assert np.flatnonzero(np.diff(k) == 3).tolist() == [99]
+    assert np.flatnonzero(np.diff(k) == 2).tolist() == [3997]
+    assert (np.diff(k) >= 1).all()
+
+
 def _cases(clean):
     t, u, q, p = clean
     nan_q = q.copy()
@@ -115,6 +146,7 @@ def _cases(clean):
         "the fitted model does not explain the data: validation fit line_1.pressure":
             ((t, other_u, q, p), {}),
         "gap in flow_rates: 0.7 s between t = 9.9 s and the next sample (sample period 0.1 s;"
+        " samples late by less than 0.75 period, and"
         " up to 5 dropped samples in a row":
             ((t, u, q, p), {"drop": set(range(100, 106))}),
         f"too short: {short} samples": ((t[:short], u[:short], q[:short], p[:short]), {}),

@@ -28,8 +28,10 @@ from microflu_common.topics import FLOW_RATES, PRESSURE_COMMANDS
 
 #: fewer samples than this (per record) cannot support a fit
 MIN_SAMPLES = 200
-#: sample intervals this many times the median are a gap in the record
-GAP_FACTOR = 1.5
+#: how early (in periods) a stamp may be against the line through its
+#: neighbours and still be in its own slot; later than 1 - EARLY_TOL, it is
+#: a late sample of the next slot (see :func:`grid_slots`)
+EARLY_TOL = 0.25
 #: dropped flow_rates messages (best-effort QoS under load) that are bridged:
 #: runs of at most MAX_DROPPED_RUN samples, MAX_DROPPED_SHARE of all at most;
 #: the models run through them on the commands, the residuals skip them
@@ -158,23 +160,49 @@ def held_commands(t_meas: np.ndarray, t_cmd: np.ndarray, u_cmd: np.ndarray) -> n
     return out
 
 
-def bridge_dropped(t: np.ndarray, *arrays: np.ndarray):
-    """Re-insert dropped samples: where an interval is a whole number ``n``
-    of sample periods (2..``MAX_DROPPED_RUN`` + 1), add ``n - 1`` samples,
-    NaN in ``arrays``.  Returns ``t``, the arrays and the ``present`` mask;
-    unchanged when nothing is bridgeable (the gap check then refuses).
+def grid_slots(t: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+    """The sample slot of every stamp: ``(k, period, lateness)``.
+
+    A measurement timer (the driver's on a rig, the plant's) fires on a grid
+    ``a + period * k``, and fires late when the machine is busy, never early:
+    so a sample belongs to the slot at or before it, if it is at most
+    ``EARLY_TOL`` periods early (the line through the stamps sits at their
+    mean lateness) and less than ``1 - EARLY_TOL`` late.  ``a`` and
+    ``period`` are fitted to the stamps (least squares on the slots, twice),
+    which follows a timer whose period differs slightly from the median
+    interval.  ``lateness`` is each stamp's offset from its slot, in periods.
+    Slots are not checked here: dropped samples skip slots, and a sample too
+    far from its slot shares one with a neighbour (see :func:`bridge_dropped`).
     """
     dt = np.diff(t)
+    period = float(np.median(dt)) if len(dt) else 0.0
+    if len(dt) == 0 or not period > 0:
+        return np.zeros(len(t), int), period, np.zeros(len(t))
+    k = np.r_[0, np.cumsum(np.maximum(1, np.floor(dt / period + EARLY_TOL)))]
+    for _ in range(2):
+        period, a = np.polyfit(k, t, 1)
+        k = np.floor((t - a) / period + EARLY_TOL)
+    return k.astype(int), float(period), (t - a) / period - k
+
+
+def bridge_dropped(t: np.ndarray, *arrays: np.ndarray):
+    """Re-insert dropped samples: where :func:`grid_slots` skips slots (runs
+    of up to ``MAX_DROPPED_RUN``, ``MAX_DROPPED_SHARE`` of all at most), add
+    the missing samples, NaN in ``arrays``, at the interpolated times.
+    Returns ``t``, the arrays and the ``present`` mask; unchanged when
+    nothing is to bridge or the stamps do not sit one per slot (the gap
+    check then refuses).  Present samples keep their own stamps: the
+    commands are looked up at the time the sample was really taken.
+    """
     present = np.ones(len(t), bool)
-    if len(dt) == 0:
+    if len(t) < 2:
         return (t, *arrays, present)
-    period = float(np.median(dt))
-    n = np.rint(dt / period).astype(int)
-    whole = np.abs(dt - n * period) <= 0.25 * period
-    if (not np.any(n > 1) or not np.all(whole) or np.any(n < 1)
-            or n.max() - 1 > MAX_DROPPED_RUN or (n - 1).sum() > MAX_DROPPED_SHARE * len(t)):
+    k, _, _ = grid_slots(t)
+    n = np.diff(k)
+    if (not np.any(n > 1) or np.any(n < 1) or n.max() - 1 > MAX_DROPPED_RUN
+            or (n - 1).sum() > MAX_DROPPED_SHARE * len(t)):
         return (t, *arrays, present)
-    idx = np.r_[0, np.cumsum(n)]
+    idx = k - k[0]
     full_t = np.interp(np.arange(idx[-1] + 1), idx, t)
     out = []
     for a in arrays:
@@ -264,17 +292,19 @@ def _check_grid(rec: Record) -> None:
             f"{rec.source}: too short: {len(rec)} samples after the first command, at least "
             f"{MIN_SAMPLES} are needed")
     dt = np.diff(rec.t)
-    period = float(np.median(dt))
-    if not period > 0:
+    if not float(np.median(dt)) > 0:
         raise IdentificationError(f"{rec.source}: measurement stamps do not advance")
-    gaps = np.flatnonzero((dt > GAP_FACTOR * period) | (dt < period / GAP_FACTOR))
+    k, period, _ = grid_slots(rec.t)
+    gaps = np.flatnonzero(np.diff(k) != 1)
     if len(gaps):
-        k = gaps[0]
+        g = gaps[0]
+        what = "gap in flow_rates" if k[g + 1] > k[g] else "two flow_rates samples in one period"
         raise IdentificationError(
-            f"{rec.source}: gap in flow_rates: {dt[k]:.6g} s between t = {rec.t[k]:.6g} s and "
-            f"the next sample (sample period {period:.6g} s; up to {MAX_DROPPED_RUN} dropped "
-            f"samples in a row and {100 * MAX_DROPPED_SHARE:g} % in all are bridged): record "
-            "without gaps or split")
+            f"{rec.source}: {what}: {dt[g]:.6g} s between t = {rec.t[g]:.6g} s and "
+            f"the next sample (sample period {period:.6g} s; samples late by less than "
+            f"{1 - EARLY_TOL:g} period, and up to {MAX_DROPPED_RUN} dropped samples in a row "
+            f"and {100 * MAX_DROPPED_SHARE:g} % in all are bridged): record without gaps or "
+            "split")
 
 
 def _check_finite(rec: Record) -> None:
