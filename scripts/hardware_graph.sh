@@ -8,8 +8,14 @@
 #   4. recorder  (scripts/recorder.sh: MCAP bag of every topic, in the run folder)
 # Wall clock throughout (no use_sim_time): this is the real bench.
 #
-# Usage: scripts/hardware_graph.sh [--controller mpc|pi] [--no-recorder] [--run-dir DIR]
+# Usage: scripts/hardware_graph.sh [--controller mpc|pi | --identification [--no-fit]]
+#                                  [--no-recorder] [--run-dir DIR]
 #   --controller picks the controller of the graph (default mpc; pi runs without the filter).
+#   --identification runs the rig's identification experiment instead: fluigent, recorder,
+#     then excitation (scripts/excitation.sh: open-loop steps and PRBS on pressure_commands,
+#     config/excitation.yaml); when the excitation has played its schedule the graph stops
+#     and identify_fit fits the bag against config/bench.yaml into DIR/identified
+#     (bench_identified.yaml, identification_report.md, validation.png); --no-fit skips that.
 #   Extra --ros-args per node (whitespace-separated words) in <NODE>_ARGS: FLUIGENT_ARGS,
 #   KALMAN_ARGS, MPC_ARGS, PI_ARGS, RECORDER_ARGS, e.g.
 #     MPC_ARGS='-p flow_setpoints_ul_s:=[1.0,2.0,3.0]' scripts/hardware_graph.sh
@@ -26,12 +32,16 @@ ROOT="$(cd "$DIR/.." && pwd)"
 with_recorder=1
 run_dir=""
 controller=mpc
+identification=0
+fit=1
 while [ $# -gt 0 ]; do
   case "$1" in
     --no-recorder) with_recorder=0 ;;
     --run-dir) run_dir="${2:?--run-dir needs a folder}"; shift ;;
     --controller) controller="${2:?--controller needs a name}"; shift ;;
-    -h|--help) sed -n '2,22p' "$0"; exit 0 ;;
+    --identification) identification=1 ;;
+    --no-fit) fit=0 ;;
+    -h|--help) sed -n '2,28p' "$0"; exit 0 ;;
     *) echo "hardware_graph: unknown argument '$1' (see --help)" >&2; exit 2 ;;
   esac
   shift
@@ -41,6 +51,15 @@ done
 
 # the graph description: start order (name, role, ready line) and stop order
 graph_args=(hardware --controller "$controller")
+if [ "$identification" = 1 ]; then
+  if [ "$with_recorder" = 0 ]; then
+    echo "hardware_graph: --identification needs the recorder (the fit reads its bag)" >&2
+    exit 2
+  fi
+  graph_args=(identification)
+  # the excitation ends the experiment: it exits 0 once its schedule is played
+  EXCITATION_ARGS="-p exit_when_done:=true ${EXCITATION_ARGS:-}"
+fi
 [ "$with_recorder" = 0 ] && graph_args+=(--no-recorder)
 starts="$(python -m microflu_common.graph start "${graph_args[@]}")" || exit 2
 stops="$(python -m microflu_common.graph stop "${graph_args[@]}")" || exit 2
@@ -125,10 +144,29 @@ for k in "${!names[@]}"; do
 done
 echo "[hardware_graph] running: ${order[*]} (Ctrl-C stops)"
 
+fit_bag() {  # the identification bag of this run, fitted into $run_dir/identified
+  local bags=()
+  mapfile -t bags < <(find "$run_dir" -name metadata.yaml -printf '%h\n')
+  if [ "${#bags[@]}" != 1 ]; then
+    echo "hardware_graph: expected one bag in $run_dir, found ${#bags[@]}" >&2
+    return 2
+  fi
+  echo "[hardware_graph] fitting ${bags[0]} (identify_fit, previous bench config/bench.yaml)"
+  python -m microflu_experiments.identification.cli "${bags[0]}" \
+    --bench "$ROOT/config/bench.yaml" --out "$run_dir/identified"
+}
+
 # until a node exits by itself (or a signal arrives: on_signal exits)
 wait -n "${pid[@]}"
 code=$?
 [ "$stopping" = 1 ] && exit 0
+if [ "$identification" = 1 ] && ! alive excitation && [ "$code" = 0 ]; then
+  echo "[hardware_graph] excitation done; stopping the graph"
+  stop_all
+  [ "$fit" = 1 ] || exit 0
+  fit_bag
+  exit $?
+fi
 for name in "${order[@]}"; do
   alive "$name" || echo "[hardware_graph] $name exited (status $code); stopping the others" >&2
 done
