@@ -9,11 +9,11 @@ the runner measured 1.7-3.5 s of each run's start-up spent there (the plant
 seeing its third ``flow_rates`` subscriber).  :data:`PROFILE` announces 10
 times 50 ms apart, then every 0.25 s.  Its lease is 5 s instead of 20 s: a
 node that stops cleanly leaves the graph at once by its goodbye message,
-but when that message is lost the next run waited for the lease, and with
-20 s its wait for the previous run's nodes to leave (``GONE_TIMEOUT_S``,
-20 s) failed a run ("nodes ['plant'] are still in the ROS graph", seen on
-a loaded machine).  The traffic is a few small packets a second per
-participant on the local machine.
+but one whose goodbye is lost (or whose process was killed) stays in the
+graph until its lease ends, and with 20 s the next run's wait for the
+previous run's nodes to leave (``GONE_TIMEOUT_S``, 20 s) would fail ("nodes
+[...] are still in the ROS graph").  The traffic is a few small packets a
+second per participant on the local machine.
 
 :func:`discovery_env` writes the profile into the results folder and points
 ``FASTRTPS_DEFAULT_PROFILES_FILE`` (Fast DDS 2.x, Jazzy's) at it, unless the
