@@ -33,6 +33,28 @@ covariance is widened and the sample used): after a long prediction the
 filter, not the meter, is the likely culprit, and without this a gate could
 lock itself out for good.
 
+Measured pressures.  With the regulators' read-back among the measurements
+(rows after the ``n_flows`` flows, ``NaN`` = not measured) the *pressure
+part* of a sample is judged on its own, and only it is dropped (set to NaN:
+the sample's flows are still used):
+
+* **bounds**: a read-back outside ``pressure_range_pa`` (the bench's limits
+  widened by a margin) is dropped, per line;
+* **innovation**: the NIS of the pressure rows alone (the marginal
+  ``nu_p^T S_pp^-1 nu_p``, chi-square with as many degrees of freedom as
+  read-backs measured this sample) above the ``nis_quantile`` quantile drops
+  them all.
+
+The flows' innovation test is then the marginal NIS of the flow rows, with
+``n_flows`` degrees of freedom: the same test, on the same prediction, as
+a filter without read-backs.  A sample whose flows it rejects still updates
+the filter with its read-backs (the flow rows left out): a hydraulic mismatch
+that trips the flow test says nothing against the pressure sensors, and
+without them the regulator states would be predicted over on the model that
+is wrong.  Pressure-part rejections are counted apart
+(:attr:`MeasurementGate.pressure_rejected`); they never make a run of
+rejected samples (the sample is used).
+
 Examples
 --------
 >>> g = MeasurementGate(GateSettings(flow_range_m3_s=2e-8, flow_tolerance_m3_s=1e-9,
@@ -43,6 +65,7 @@ Examples
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -55,8 +78,11 @@ from microflu_common.topics import REJECTED_FRAME_ID  # noqa: E402,F401 (the con
 
 BOUNDS, STAMP, NIS, UNREADABLE = "bounds", "stamp", "nis", "unreadable"
 KINDS = (BOUNDS, STAMP, NIS, UNREADABLE)
+#: why a sample's pressure part was dropped
+PRESSURE_KINDS = (BOUNDS, NIS, UNREADABLE)
 
 
+@functools.lru_cache(maxsize=64)
 def nis_threshold(quantile: float, dimension: int) -> float:
     """The chi-square ``quantile`` for ``dimension`` degrees of freedom
     (``inf`` for ``quantile == 1``: the innovation test is off).
@@ -71,6 +97,29 @@ def nis_threshold(quantile: float, dimension: int) -> float:
     if dimension < 1:
         raise ValueError(f"the measurement dimension must be >= 1, got {dimension}")
     return math.inf if quantile == 1.0 else float(chi2.ppf(quantile, dimension))
+
+
+def read_back(values, names, expected_names) -> tuple[np.ndarray, str]:
+    """The pressure read-backs (``flow_rates.effort``, Pa) in the order of
+    ``expected_names``, NaN where not finite: ``(p, '')``; all NaN with no
+    reason for an empty field (a meter-only sample), all NaN with the reason
+    for a wrong length or names (same rules as the flows: empty ``names`` =
+    line order)."""
+    n = len(expected_names)
+    nan = np.full(n, np.nan)
+    if len(values) == 0:
+        return nan, ""
+    if len(values) != n:
+        return nan, (f"pressure read-back 'effort' has {len(values)} values, expected 0 or {n} "
+                     f"(one per line: {list(expected_names)})")
+    p = np.asarray(values, dtype=float)
+    if len(names):
+        if len(names) != n or set(names) != set(expected_names):
+            return nan, (f"pressure read-back: names {list(names)} do not match the bench lines "
+                         f"{list(expected_names)}")
+        order = {name: k for k, name in enumerate(names)}
+        p = p[[order[name] for name in expected_names]]
+    return np.where(np.isfinite(p), p, np.nan), ""
 
 
 @dataclass(frozen=True)
@@ -89,12 +138,29 @@ class GateSettings:
         Largest plausible ``|stamp - now|`` (ns).
     error_run : int
         Consecutive rejections that make the ERROR state (>= 1).
+    n_flows : int or None
+        Flow rows at the start of a sample; the rows after them are pressure
+        read-backs, Pa (None: every row is a flow).
+    pressure_range_pa : (float, float)
+        Plausible read-backs (Pa gauge), both ends included.
+    nis_quantile : float or None
+        Chi-square quantile of the pressure part's innovation test, whose
+        dimension changes with the sample (None or 1: no test).
     """
     flow_range_m3_s: float
     flow_tolerance_m3_s: float
     nis_max: float
     stamp_tolerance_ns: int
     error_run: int
+    n_flows: int | None = None
+    pressure_range_pa: tuple[float, float] = (-math.inf, math.inf)
+    nis_quantile: float | None = None
+
+    def pressure_nis_max(self, dimension: int) -> float:
+        """NIS above which the pressure part (``dimension`` read-backs) is dropped."""
+        if self.nis_quantile is None:
+            return math.inf
+        return nis_threshold(self.nis_quantile, dimension)
 
     def __post_init__(self):
         if not (self.flow_range_m3_s > 0 and self.flow_tolerance_m3_s >= 0):
@@ -105,6 +171,10 @@ class GateSettings:
         if not (self.stamp_tolerance_ns > 0 and self.error_run >= 1):
             raise ValueError(f"need stamp_tolerance_ns > 0 and error_run >= 1, got "
                              f"{self.stamp_tolerance_ns}, {self.error_run}")
+        lo, hi = self.pressure_range_pa
+        if not lo < hi:
+            raise ValueError(f"pressure_range_pa must be (low, high) with low < high (Pa), "
+                             f"got {self.pressure_range_pa}")
 
 
 class MeasurementGate:
@@ -129,6 +199,11 @@ class MeasurementGate:
         Why the last rejected sample was rejected.
     nis_rejected_max : float
         Largest NIS of a sample rejected by the innovation test.
+    pressure_rejected : dict
+        Samples whose pressure part (or a line of it, for bounds) was
+        dropped, by kind (:data:`PRESSURE_KINDS`).
+    last_pressure_reason : str
+        Why the last pressure part was dropped.
     """
 
     def __init__(self, settings: GateSettings):
@@ -143,6 +218,9 @@ class MeasurementGate:
         self.time_base: str | None = None            # "clock" | "stream", None: undecided
         self._ref: tuple[int, int] | None = None    # (stamp, clock) of the last plausible
         self._reported = 0                           # total_rejected at the last health
+        self.pressure_rejected = {kind: 0 for kind in PRESSURE_KINDS}
+        self.last_pressure_reason = ""
+        self._pressure_reported = 0
 
     @property
     def in_error(self) -> bool:
@@ -195,6 +273,40 @@ class MeasurementGate:
                         f"forward)")
         return ""
 
+    def flows_of(self, y: np.ndarray) -> np.ndarray:
+        """The flow part of a sample."""
+        n = self.settings.n_flows
+        return y if n is None else y[:n]
+
+    def pressure_rows(self, y: np.ndarray) -> np.ndarray:
+        """Indices of the pressure rows of a sample (empty without read-backs)."""
+        n = self.settings.n_flows
+        return np.arange(len(y))[(len(y) if n is None else n):]
+
+    def reject_pressures(self, kind: str, reason: str) -> None:
+        """Count a dropped pressure part (or line) of ``kind`` (:data:`PRESSURE_KINDS`)."""
+        if kind not in self.pressure_rejected:
+            raise ValueError(f"unknown pressure rejection kind '{kind}', expected one of "
+                             f"{PRESSURE_KINDS}")
+        self.pressure_rejected[kind] += 1
+        self.last_pressure_reason = reason
+
+    def screen_pressures(self, y: np.ndarray) -> np.ndarray:
+        """``y`` with the read-backs outside ``pressure_range_pa`` set to NaN
+        (counted once per sample, the reason naming the first line)."""
+        rows = self.pressure_rows(y)
+        lo, hi = self.settings.pressure_range_pa
+        p = y[rows]
+        bad = ~np.isnan(p) & ((p < lo) | (p > hi))
+        if not bad.any():
+            return y
+        y = y.copy()
+        y[rows[bad]] = np.nan
+        i = int(np.flatnonzero(bad)[0])
+        self.reject_pressures(BOUNDS, f"line {i + 1} pressure read-back {p[i]:.6g} Pa outside "
+                                      f"the plausible [{lo:g}, {hi:g}] Pa")
+        return y
+
     def plausible(self, y: np.ndarray, stamp_ns: int, now_ns: int) -> str:
         """Bounds, then stamp: '' if both pass, else the first reason."""
         return self.bounds_plausible(y) or self.stamp_plausible(stamp_ns, now_ns)
@@ -242,7 +354,7 @@ class MeasurementGate:
         """
         if y is None:
             return None, stamp_ns, UNREADABLE, ""
-        reason, kind = self.bounds_plausible(y), BOUNDS
+        reason, kind = self.bounds_plausible(self.flows_of(y)), BOUNDS
         if not reason:
             reason, kind = self.stamp_plausible(stamp_ns, now_ns), STAMP
             if reason:
@@ -250,7 +362,7 @@ class MeasurementGate:
                 stamp_ns = now if last_stamp_ns is None else last_stamp_ns + max(
                     1, round((now - last_stamp_ns) / period_ns)) * period_ns
         if not reason:
-            return y, stamp_ns, "", ""
+            return self.screen_pressures(y), stamp_ns, "", ""
         return None, stamp_ns, kind, "implausible: " + reason
 
     def step(self, kf, u: np.ndarray, y: np.ndarray | None, p_widen: np.ndarray) -> str:
@@ -263,13 +375,40 @@ class MeasurementGate:
         kf.predict(u)
         self._verdict = ("accept", float("nan"))
         if y is not None:
-            nis = kf.innovation_nis(y)
+            y = self._pressure_innovation(kf, y)
+            nis = kf.innovation_nis(y, np.arange(len(self.flows_of(y))))
             self._verdict = (self.nis_verdict(nis), nis)
             if self._verdict[0] == "reacquire":
                 kf.widen(p_widen)
             if self._verdict[0] != "reject":
                 kf.update(y)
+            elif self._has_pressures(y):      # the read-backs are still evidence
+                y = y.copy()
+                y[:len(self.flows_of(y))] = np.nan
+                kf.update(y)
         return self._verdict[0]
+
+    def _has_pressures(self, y: np.ndarray) -> bool:
+        return bool(np.any(~np.isnan(y[self.pressure_rows(y)])))
+
+    def _pressure_innovation(self, kf, y: np.ndarray) -> np.ndarray:
+        """``y`` without its pressure part if that part fails its own
+        innovation test (dimension = read-backs measured)."""
+        rows = self.pressure_rows(y)
+        dim = int(np.count_nonzero(~np.isnan(y[rows])))
+        if dim == 0:
+            return y
+        limit = self.settings.pressure_nis_max(dim)
+        if math.isinf(limit):
+            return y
+        nis = kf.innovation_nis(y, rows)
+        if not nis > limit:
+            return y
+        self.reject_pressures(NIS, f"pressure NIS {nis:.4g} above the gate {limit:.4g} "
+                                   f"({dim} read-backs)")
+        y = y.copy()
+        y[rows] = np.nan
+        return y
 
     def settle(self, kind: str, reason: str) -> str:
         """Count the sample whose estimate is due: rejected with ``kind``
@@ -286,16 +425,21 @@ class MeasurementGate:
         return kind
 
     def health(self) -> tuple[int, str] | None:
-        """``(level, message)`` for the diagnostics (1 = WARN: rejections
-        since the last call, 2 = ERROR: a run of ``error_run``), None if
-        nothing was rejected since the last call."""
+        """``(level, message)`` for the diagnostics (1 = WARN: rejections, or
+        dropped pressure parts, since the last call, 2 = ERROR: a run of
+        ``error_run``), None if nothing was rejected since the last call."""
         new = self.total_rejected - self._reported
         self._reported = self.total_rejected
+        total_p = sum(self.pressure_rejected.values())
+        new_p, self._pressure_reported = total_p - self._pressure_reported, total_p
         if self.in_error:
             return 2, (f"{self.run} consecutive measurements rejected, no estimate "
                        f"published: {self.last_reason}")
         if new:
             return 1, f"{new} measurements rejected (predicted over): {self.last_reason}"
+        if new_p:
+            return 1, (f"{new_p} pressure read-backs rejected (flows used): "
+                       f"{self.last_pressure_reason}")
         return None
 
     def values(self) -> dict:
@@ -303,4 +447,41 @@ class MeasurementGate:
         return {**{f"rejected_{kind}": n for kind, n in self.rejected.items()},
                 "rejection_run": self.run, "rejection_run_longest": self.longest_run,
                 "reacquisitions": self.reacquisitions,
-                "nis_rejected_max": self.nis_rejected_max, "nis_gate": self.settings.nis_max}
+                "nis_rejected_max": self.nis_rejected_max, "nis_gate": self.settings.nis_max,
+                **{f"pressure_rejected_{kind}": n for kind, n in self.pressure_rejected.items()}}
+
+
+class NisWindow:
+    """The NIS of the samples used since the diagnostics last took them: of
+    the whole measurement, of its flow rows and of its pressure rows (each
+    chi-square with its own dimension for a consistent filter, so each mean
+    should be near its expected value, the mean dimension)."""
+
+    PARTS = ("", "flow_", "pressure_")
+
+    def __init__(self):
+        self._nis: dict[str, list[float]] = {}
+        self._dims: dict[str, list[int]] = {}
+        self.take()
+
+    def add(self, kf, n_flows: int) -> None:
+        """The last update of ``kf`` (flows = its first ``n_flows`` rows)."""
+        parts = ((float(kf.last_nis), int(kf.last_rows.size)), kf.nis_of(range(n_flows)),
+                 kf.nis_of(range(n_flows, kf.n_outputs)))
+        for part, (nis, dim) in zip(self.PARTS, parts):
+            if dim:
+                self._nis[part].append(nis)
+                self._dims[part].append(dim)
+
+    def take(self) -> dict:
+        """``nis_mean``, ``nis_expected``, ``nis_flow_mean``, ... since the
+        last call (NaN where there was none), and forget them."""
+        out = {}
+        for part in self.PARTS:
+            nis, dims = self._nis.get(part, []), self._dims.get(part, [])
+            out[f"nis_{part}mean"] = float(np.mean(nis)) if nis else float("nan")
+            out[f"nis_{part}expected"] = float(np.mean(dims)) if dims else float("nan")
+            out[f"nis_{part}samples"] = len(nis)
+        self._nis = {part: [] for part in self.PARTS}
+        self._dims = {part: [] for part in self.PARTS}
+        return out

@@ -32,7 +32,16 @@ without an explicit state scaling, and the checks here
 ``D^-1/2 P D^-1/2`` rather than on ``P`` itself.
 
 The normalised innovation squared ``NIS = nu^T S^-1 nu`` is chi-square with
-``p`` (number of flow meters) degrees of freedom when the model is right.
+``p`` (number of measurements used) degrees of freedom when the model is right.
+
+Measured regulator pressures.  The measured output ``H_m`` may carry more rows
+than the controlled flows (``DiscreteModel.h_meas`` vs ``h_ctrl``):
+:func:`measured_model` appends one row per line selecting ``P_i^reg`` (the
+regulators' pressure read-back, ``flow_rates.effort``), with its own noise
+(:func:`measurement_noise`).  Those rows are *optional outputs*: a ``NaN`` in
+them means "not measured this sample" and the update uses the other rows only
+(the same arithmetic, to the last bit, as a filter without those rows).  The
+controlled output ``h_ctrl`` is never changed.
 """
 
 from __future__ import annotations
@@ -228,6 +237,35 @@ def initial_covariance(model: SimplifiedModel,
     return np.diag(d)
 
 
+def measured_model(model: SimplifiedModel, dt: float, pressures: bool) -> DiscreteModel:
+    """The ZOH model at ``dt`` whose measured output is the flow meters and,
+    if ``pressures``, the regulator pressures ``P_i^reg`` (one row per line,
+    after the flows); ``h_ctrl`` stays the line flows."""
+    d = model.discretize(dt)
+    if not pressures:
+        return d
+    e = np.zeros((model.n_inputs, model.n_states))
+    e[np.arange(model.n_inputs), model.regulator_pressure_indices] = 1.0
+    return DiscreteModel(f=d.f, g=d.g, h_ctrl=d.h_ctrl, dt=d.dt, state_names=d.state_names,
+                         h_meas=np.vstack((d.h_meas, e)))
+
+
+def measurement_noise(model: SimplifiedModel, r_flow: np.ndarray,
+                      r_pressure_pa2: Sequence[float] | None) -> np.ndarray:
+    """``blkdiag(R_flow, diag(r_pressure_pa2))``: the flow meters' noise
+    ((m^3/s)^2) and, unless None, the pressure read-backs' (Pa^2, > 0, one per
+    line), in the row order of :func:`measured_model`."""
+    if r_pressure_pa2 is None:
+        return r_flow
+    rp = _diagonal(r_pressure_pa2, model.n_inputs,
+                   "r_pressure_diag_pa2 (pressure read-back noise variances, Pa^2)", positive=True)
+    p = r_flow.shape[0]
+    r = np.zeros((p + rp.size, p + rp.size))
+    r[:p, :p] = r_flow
+    r[p:, p:] = np.diag(rp)
+    return r
+
+
 # ----------------------------------------------------------------- filter
 class KalmanFilter:
     """Discrete Kalman filter ``x(k+1) = F x + G u + w``, ``y = H x + v``
@@ -246,6 +284,9 @@ class KalmanFilter:
         pressure).
     p0 : ndarray, optional
         Prior covariance ``(n, n)`` or diagonal (default ``q``).
+    optional_outputs : sequence of int, optional
+        Rows of ``y`` that may be ``NaN`` (not measured this sample: the
+        update uses the other rows); every other row must be finite.
 
     Attributes
     ----------
@@ -257,15 +298,20 @@ class KalmanFilter:
     gain : (n, p) ndarray or None
         Kalman gain of the last update.
     last_innovation : (p,) ndarray or None
-        ``y - H x'`` of the last update; None after a predict-only step.
+        ``y - H x'`` of the last update (NaN in the rows not measured); None
+        after a predict-only step.
     last_nis : float
-        ``nu^T S^-1 nu`` of the last update; NaN after a predict-only step.
+        ``nu^T S^-1 nu`` of the last update (over the rows used); NaN after a
+        predict-only step.
+    last_rows : (k,) ndarray of int
+        The output rows the last update used (empty after a predict-only step).
     steps : int
         Predictions made since the last reset.
     """
 
     def __init__(self, model: DiscreteModel, q: np.ndarray, r: np.ndarray,
-                 x0: np.ndarray | None = None, p0: np.ndarray | None = None):
+                 x0: np.ndarray | None = None, p0: np.ndarray | None = None,
+                 optional_outputs: Sequence[int] = ()):
         f, g, h = check_discrete_model(model, "h_meas")   # the measured output
         n = f.shape[0]
         self.model = model
@@ -273,6 +319,10 @@ class KalmanFilter:
         self._f, self._g, self._h = f, g, h
         self._ft, self._ht = f.T.copy(), h.T.copy()
         self._eye = np.eye(n)
+        opt = np.zeros(h.shape[0], dtype=bool)
+        opt[np.asarray(optional_outputs, dtype=int)] = True
+        self._optional = opt
+        self._all_rows = np.arange(h.shape[0])
         self.set_noise(q, r)
         self.reset(x0, p0)
 
@@ -311,13 +361,38 @@ class KalmanFilter:
         self.gain: np.ndarray | None = None
         self.last_innovation: np.ndarray | None = None
         self.last_nis = float("nan")
+        self.last_rows = self._all_rows[:0]
+        self._last_s: np.ndarray | None = None
         self.steps = 0
 
     def _check_u(self, u: np.ndarray) -> np.ndarray:
         return finite_vector(u, self.n_inputs, "u", "pressure references, Pa")
 
     def _check_y(self, y: np.ndarray) -> np.ndarray:
-        return finite_vector(y, self.n_outputs, "y", "measured output, m^3/s")
+        """``y`` as an array; NaN allowed in the optional rows only."""
+        y = np.asarray(y, dtype=float)
+        if not self._optional.any():
+            return finite_vector(y, self.n_outputs, "y", "measured output, m^3/s")
+        missing = np.isnan(y) if y.shape == (self.n_outputs,) else None
+        if missing is None or np.any(missing & ~self._optional) or \
+                not np.all(np.isfinite(y[~missing])):
+            return finite_vector(y, self.n_outputs, "y", "measured output, m^3/s; NaN only "
+                                 f"in the optional rows {self._all_rows[self._optional].tolist()}")
+        return y
+
+    def _rows(self, y: np.ndarray) -> np.ndarray | None:
+        """The measured rows of a checked ``y`` (None: all of them)."""
+        if not self._optional.any():
+            return None
+        rows = self._all_rows[~np.isnan(y)]
+        return None if rows.size == self.n_outputs else rows
+
+    def _measurement(self, rows: np.ndarray | None):
+        """``H``, ``H^T`` (contiguous, as the full-row case) and ``R`` of ``rows``."""
+        if rows is None:
+            return self._h, self._ht, self._r
+        h = self._h[rows]
+        return h, np.ascontiguousarray(h.T), self._r[np.ix_(rows, rows)]
 
     # ------------------------------------------------------------ the filter
     def predict(self, u_prev: np.ndarray) -> np.ndarray:
@@ -329,17 +404,22 @@ class KalmanFilter:
         self.p = 0.5 * (p + p.T)
         self.last_innovation = None
         self.last_nis = float("nan")
+        self.last_rows = self._all_rows[:0]
+        self._last_s = None
         self.steps += 1
         return self.x.copy()
 
     def update(self, y: np.ndarray) -> np.ndarray:
-        """Measurement update (Joseph form) with ``y``; returns ``x_hat``."""
+        """Measurement update (Joseph form) with ``y`` (NaN in an optional row:
+        that row is not used); returns ``x_hat``."""
         y = self._check_y(y)
-        h, p, r = self._h, self.p, self._r
-        pht = p @ self._ht
+        rows = self._rows(y)
+        h, ht, r = self._measurement(rows)
+        p = self.p
+        pht = p @ ht
         s = h @ pht + r
         s = 0.5 * (s + s.T)
-        nu = y - h @ self.x
+        nu = (y if rows is None else y[rows]) - h @ self.x
         # one solve gives S^-1 H P' (-> K^T) and S^-1 nu (-> NIS)
         sol = np.linalg.solve(s, np.column_stack((pht.T, nu)))
         k = sol[:, :-1].T
@@ -348,9 +428,27 @@ class KalmanFilter:
         self.p = 0.5 * (p + p.T)
         self.x = self.x + k @ nu
         self.gain = k
-        self.last_innovation = nu
+        self.last_rows = self._all_rows if rows is None else rows
+        self.last_innovation = nu if rows is None else np.full(self.n_outputs, np.nan)
+        if rows is not None:
+            self.last_innovation[rows] = nu
+        self._last_s = s
         self.last_nis = float(nu @ sol[:, -1])
         return self.x.copy()
+
+    def nis_of(self, rows: Sequence[int]) -> tuple[float, int]:
+        """``(NIS, dimension)`` of the last update's innovation restricted to
+        the output ``rows`` it used (``nu_r^T S_rr^-1 nu_r``, chi-square with
+        that dimension for a consistent filter); ``(NaN, 0)`` if it used none
+        of them (or after a predict-only step)."""
+        if self._last_s is None or self.last_innovation is None:
+            return float("nan"), 0
+        pos = np.flatnonzero(np.isin(self.last_rows, np.asarray(rows, dtype=int)))
+        if pos.size == 0:
+            return float("nan"), 0
+        nu = self.last_innovation[self.last_rows[pos]]
+        s = self._last_s[np.ix_(pos, pos)]
+        return float(nu @ np.linalg.solve(s, nu)), int(pos.size)
 
     def step(self, u_prev: np.ndarray, y: np.ndarray | None) -> np.ndarray:
         """One sample: predict with ``u(k-1)``, then update with ``y(k)``.
@@ -365,13 +463,23 @@ class KalmanFilter:
             return self.x.copy()
         return self.update(y)
 
-    def innovation_nis(self, y: np.ndarray) -> float:
+    def innovation_nis(self, y: np.ndarray, rows: Sequence[int] | None = None) -> float:
         """The NIS ``nu^T S^-1 nu`` that :meth:`update` with ``y`` would give
         (``nu = y - H x``, ``S = H P H^T + R`` of the current, predicted
-        state), without changing anything."""
+        state), without changing anything.  ``rows``: only those output rows
+        (the measured ones among them); NaN if none of them is measured."""
         y = self._check_y(y)
-        s = self._h @ self.p @ self._ht + self._r
-        nu = y - self._h @ self.x
+        measured = ~np.isnan(y)
+        if rows is not None:
+            keep = np.zeros(self.n_outputs, dtype=bool)
+            keep[np.asarray(rows, dtype=int)] = True
+            measured &= keep
+        if not measured.any():
+            return float("nan")
+        sel = None if measured.all() else self._all_rows[measured]
+        h, ht, r = self._measurement(sel)
+        s = h @ self.p @ ht + r
+        nu = (y if sel is None else y[sel]) - h @ self.x
         return float(nu @ np.linalg.solve(0.5 * (s + s.T), nu))
 
     def widen(self, p_add: np.ndarray) -> None:

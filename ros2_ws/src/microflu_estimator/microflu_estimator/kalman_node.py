@@ -1,47 +1,49 @@
 """``kalman_node`` (node name ``kalman``): the paper's Kalman filter on the
-bench's flow meters.
+bench's flow meters and, where read back, the regulators' pressures.
 
-Subscribes ``flow_rates`` (sensor-data QoS; ``velocity`` = measured line
-flows, m^3/s) and ``pressure_commands`` (reliable; ``effort`` = pressure
-references, Pa gauge).  Publishes, reliable, stamped with the measurement's
-stamp: ``state_estimate`` (``name`` = the simplified model's state names,
-``position`` = estimate in SI, ``velocity`` = ``sqrt(diag P)``) and
-``flow_estimate`` (``name`` = line names, ``velocity`` = estimated flows,
-``effort`` = estimated regulator pressures); ``header.frame_id`` is
-:data:`~microflu_estimator.gate.REJECTED_FRAME_ID` when the sample was
-rejected.  ``/diagnostics`` (~1 Hz on the wall clock, at once on a new
-rejection or ERROR): NIS (last, mean; expected = number of meters), trace(P),
-measurement and command ages, skipped / duplicate / missing / rejected
-counts, resets.
+Subscribes ``flow_rates`` (sensor-data QoS; ``velocity`` = line flows, m^3/s;
+``effort`` = regulator pressure read-back, Pa gauge, a measurement where
+finite while ``use_pressure_measurements``), ``pressure_commands`` (reliable;
+``effort`` = references, Pa gauge) and ``regulator_model`` (latched; adopted
+while ``adopt_regulator_models``: :mod:`microflu_estimator.adoption`).
+Publishes, reliable, with the measurement's stamp: ``state_estimate``
+(``name`` = the model's state names, ``position`` = estimate in SI,
+``velocity`` = ``sqrt(diag P)``) and ``flow_estimate`` (line names,
+``velocity`` = flows, ``effort`` = regulator pressures); ``header.frame_id``
+is :data:`~microflu_estimator.gate.REJECTED_FRAME_ID` for a rejected sample.
+``/diagnostics`` (~1 Hz wall, at once on a new rejection or ERROR): NIS
+(whole, flows, pressures), trace(P), ages, counts, adoptions and refusals.
 
-One filter step per measurement, predicted with ``u(k-1)``.  Which command
-applies to which measurement is decided by :mod:`microflu_estimator.timeline`;
-which measurements are used by :mod:`microflu_estimator.gate` (bounds, stamp,
-NIS; a rejected sample is predicted over; after ``rejection_error_count`` in a
-row the node is in ERROR and publishes no estimate, so the MPC's staleness
-supervisor holds, then ramps down).  Parameters:
+One filter step per measurement, predicted with ``u(k-1)``: which command
+goes with which measurement is :mod:`microflu_estimator.timeline`'s call,
+which measurements are used :mod:`microflu_estimator.gate`'s (a rejected
+sample is predicted over; after ``rejection_error_count`` in a row the node
+is in ERROR and publishes nothing, so the MPC's staleness supervisor holds);
+the level :mod:`microflu_estimator.status`'s.  Parameters:
 :data:`microflu_estimator.kalman_params.TABLE`.
 """
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
 from microflu_common import ros_edge as rc
+from microflu_common.topics import REGULATOR_MODEL
 from microflu_common.units import ns_to_s, s_to_ns
 from microflu_plant.bench import load_bench
 from microflu_plant.simplified_model import SimplifiedModel
 
 from . import gate as gt
+from . import status as st
 from . import timeline as tl
-from .kalman import KalmanFilter
-from .kalman_params import TABLE, TUNING_PARAMETERS, KalmanTuning, tuning
+from .adoption import ModelAdopter
+from .kalman_params import TABLE, TUNING_PARAMETERS, KalmanTuning, build_filter, tuning
 
 
 class KalmanNode(Node):
@@ -53,26 +55,26 @@ class KalmanNode(Node):
         values = rc.declare_table(self, TABLE, bench=bench)   # ValueError on a bad file
         self.sample_time_s, self.command_wait_s = values["sample_time_s"], values["command_wait_s"]
         cfg = tuning(m, values)
-        self.kf = KalmanFilter(m.discretize(self.sample_time_s), cfg.q, cfg.r, p0=cfg.p0)
+        self.pressures, self.kf = cfg.pressures, build_filter(m, cfg, self.sample_time_s)
         self.timeline = tl.FilterTimeline(s_to_ns(self.sample_time_s), cfg.initial_command,
                                           self.command_wait_s)
         self.gate = gt.MeasurementGate(cfg.gate)
         self._apply_tuning(cfg)
-        self._flow_idx, self._reg_idx = m.flow_indices[:self.n_lines], m.regulator_pressure_indices
-        self.rejected_commands = self._skips_at_report = 0
-        self._nis_window: list[float] = []
-        self._start_wall, self._last_receipt_wall = time.monotonic(), None
-        self._last_log = 0.0
+        self.adopter = ModelAdopter(bench)
+        self.last_pressures = np.full(self.n_lines, np.nan)
+        self.rejected_commands = self._skips_at_report = self.pressure_incomplete = 0
+        self._nis_window = gt.NisWindow()
+        self._start_wall, self._last_receipt_wall, self._last_log = time.monotonic(), None, 0.0
         self.add_on_set_parameters_callback(rc.parameter_validator(
             self, TABLE, self.n_lines, lambda values, changes: tuning(self.model, values)))
         self.add_post_set_parameters_callback(self._apply_parameters)
 
         self.state_pub = self.create_publisher(JointState, rc.STATE_ESTIMATE, rc.COMMAND_QOS)
         self.flow_pub = self.create_publisher(JointState, rc.FLOW_ESTIMATE, rc.COMMAND_QOS)
-        self.create_subscription(JointState, rc.PRESSURE_COMMANDS, self._on_command,
-                                 rc.COMMAND_QOS)
-        self.create_subscription(JointState, rc.FLOW_RATES, self._on_measurement,
-                                 rc.SENSOR_QOS)
+        self.create_subscription(JointState, rc.PRESSURE_COMMANDS, self._on_command, rc.COMMAND_QOS)
+        self.create_subscription(JointState, rc.FLOW_RATES, self._on_measurement, rc.SENSOR_QOS)
+        self.create_subscription(Float64MultiArray, REGULATOR_MODEL,
+                                 self._on_regulator_model, rc.LATCHED_QOS)
         self.diagnostics = rc.Diagnostics(self, self._diagnostic_status, "kalman filter")
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0, self.diagnostics.update, clock=wall)
@@ -80,23 +82,22 @@ class KalmanNode(Node):
                                              self._on_wait_timeout, clock=wall, autostart=False)
         self.get_logger().info(
             f"Kalman filter on {self.n_lines} lines {self.line_names}: {m.n_states} states, "
-            f"T = {self.sample_time_s:g} s, beta = {values['beta']:g}")
-
-    def _tuning(self, changes=()) -> KalmanTuning:
-        """The tuning of the current parameters with ``changes`` applied;
-        ValueError naming the key and the expected value if invalid."""
-        return tuning(self.model, rc.table_values(self, TABLE, changes, self.n_lines))
+            f"T = {self.sample_time_s:g} s, beta = {values['beta']:g}, pressure read-backs "
+            f"{'used' if self.pressures else 'not used'}")
 
     def _apply_tuning(self, cfg: KalmanTuning) -> None:
+        m = self.model
+        self._flow_idx, self._reg_idx = m.flow_indices[:self.n_lines], m.regulator_pressure_indices
         self.p0 = cfg.p0
         self.gate.settings = cfg.gate
         self.timeout_warn_s, self.timeout_error_s = cfg.timeout_warn_s, cfg.timeout_error_s
+        self.startup_grace_s = cfg.startup_grace_s
         self.timeline.initial_command = cfg.initial_command    # from the next reset on
 
     def _apply_parameters(self, params) -> None:
         if not any(prm.name in TUNING_PARAMETERS for prm in params):
             return
-        cfg = self._tuning()
+        cfg = tuning(self.model, rc.table_values(self, TABLE, (), self.n_lines))
         self.kf.set_noise(cfg.q, cfg.r)     # used from the next step on
         self._apply_tuning(cfg)
         self.get_logger().info("tuning updated: " + ", ".join(
@@ -112,6 +113,23 @@ class KalmanNode(Node):
             return
         self._run(self.timeline.command(rc.stamp_to_ns(msg.header.stamp), u))
 
+    def _on_regulator_model(self, msg: Float64MultiArray) -> None:
+        """Adopt published regulator models (:class:`ModelAdopter`); a bad
+        message is refused with a WARN and the filter keeps its model."""
+        values = rc.table_values(self, TABLE, (), self.n_lines)
+        try:
+            a = self.adopter.propose(
+                self.kf, self.model, lambda: rc.regulator_model_from_msg(msg, self.line_names),
+                values, self.last_pressures, self.timeline.last_stamp_ns is not None)
+        except ValueError as exc:
+            self.get_logger().warning(f"regulator_model refused, the filter keeps its model: {exc}")
+            self.diagnostics.update()
+            return
+        if a is not None:
+            self.model, self.kf = a.model, a.kf
+            self._apply_tuning(a.tuning)
+        self.get_logger().info(self.adopter.last_event)
+
     def _on_measurement(self, msg: JointState) -> None:
         """Read and screen a sample (:meth:`MeasurementGate.screen`); a
         rejected one goes on with ``y = None`` (predicted over)."""
@@ -120,6 +138,12 @@ class KalmanNode(Node):
             y, reason = rc.joint_state_field(msg, "velocity", self.line_names), ""
         except ValueError as exc:
             y, reason = None, str(exc)
+        if self.pressures and y is not None:
+            p, bad = gt.read_back(msg.effort, msg.name, self.line_names)
+            if bad:
+                self.gate.reject_pressures(gt.UNREADABLE, bad)
+            self.last_pressures, y = p, np.concatenate((y, p))
+            self.pressure_incomplete += int(np.isnan(p).any())
         t = self.timeline
         y, stamp_ns, kind, why = self.gate.screen(
             y, rc.stamp_to_ns(msg.header.stamp), self.get_clock().now().nanoseconds,
@@ -160,7 +184,7 @@ class KalmanNode(Node):
         stamp, kind, reason = ev.tag
         kind = self.gate.settle(kind, reason)
         if not kind and ev.y is not None:
-            self._nis_window.append(self.kf.last_nis)
+            self._nis_window.add(self.kf, self.n_lines)
         elif kind == gt.NIS:
             self._log_throttled(f"measurement rejected (predicted over): "
                                 f"{self.gate.last_reason}")
@@ -188,55 +212,31 @@ class KalmanNode(Node):
     # ------------------------------------------------------------ diagnostics
     def measurement_gap_s(self) -> float:
         """Wall seconds since the last measurement (since start if none yet)."""
-        since = self._last_receipt_wall if self._last_receipt_wall is not None \
-            else self._start_wall
-        return time.monotonic() - since
-
-    def _health(self, gap: float) -> tuple[int, str]:
-        t = self.timeline
-        level, message = rc.OK, "estimating"
-        if t.last_stamp_ns is None and t.measurements == 0:
-            level, message = rc.OK, "waiting for flow_rates"
-        new_skips = t.skipped_measurements - self._skips_at_report
-        self._skips_at_report = t.skipped_measurements
-        if new_skips:
-            level = rc.WARN
-            message = f"{new_skips} measurements skipped (predict only): {t.last_skip_reason}"
-        gated = self.gate.health()
-        if gated is not None and (gated[0] == 2 or level == rc.OK):   # skips say why
-            level, message = (rc.WARN, rc.ERROR)[gated[0] - 1], gated[1]
-        if gap > self.timeout_error_s:
-            level, message = rc.ERROR, f"no measurement for {gap:.1f} s"
-        elif gap > self.timeout_warn_s:
-            level, message = rc.WARN, f"no measurement for {gap:.1f} s"
-        return level, message
+        return time.monotonic() - (self._last_receipt_wall or self._start_wall)
 
     def _diagnostic_status(self):
         t, kf = self.timeline, self.kf
         gap = self.measurement_gap_s()
-        level, message = self._health(gap)
-        nis, self._nis_window = self._nis_window, []
+        new_skips, self._skips_at_report = (t.skipped_measurements - self._skips_at_report,
+                                            t.skipped_measurements)
+        level, message = st.health(gap, self._last_receipt_wall is not None, new_skips,
+                                   t.last_skip_reason, (self.gate.health(), self.adopter.health()),
+                                   self.timeout_warn_s, self.timeout_error_s, self.startup_grace_s)
         ages = t.take_command_ages()
-        age = float("nan")
-        if t.last_stamp_ns is not None:
-            age = ns_to_s(self.get_clock().now().nanoseconds - t.last_stamp_ns)
-        counters = ("measurements", "skipped_measurements", "duplicate_measurements",
-                    "missing_samples", "resets")
-        return level, message, {
-            "nis_last": kf.last_nis if math.isfinite(kf.last_nis) else
-            (nis[-1] if nis else float("nan")),
-            "nis_mean": float(np.mean(nis)) if nis else float("nan"),
-            "nis_expected": kf.n_outputs,
+        age = float("nan") if t.last_stamp_ns is None else \
+            ns_to_s(self.get_clock().now().nanoseconds - t.last_stamp_ns)
+        return (rc.OK, rc.WARN, rc.ERROR)[level], message, {
+            "nis_last": kf.last_nis,
+            **self._nis_window.take(),
+            "pressure_measurements": self.pressures,
+            "pressure_incomplete_samples": self.pressure_incomplete,
+            **self.adopter.values(),
             "trace_p": float(np.trace(kf.p)),
             "flow_std_m3_s": kf.std()[self._flow_idx].tolist(),
             "measurement_age_s": age,
             "command_age_max_s": max(ages) if ages else float("nan"),
             "measurement_gap_wall_s": gap,
-            **{name: getattr(t, name) for name in counters},
-            "commands": t.commands_received,
-            "rejected_commands": self.rejected_commands,
-            "command_waits": t.command_waits,
-            "late_commands": t.late_commands,
+            **t.values(), "rejected_commands": self.rejected_commands,
             **self.gate.values(),
         }
 

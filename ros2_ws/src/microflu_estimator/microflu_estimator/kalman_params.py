@@ -14,17 +14,34 @@ from typing import Mapping
 
 import numpy as np
 
-from microflu_common.params import Param, ParamTable, PerLine
+from microflu_common.params import FromBench, Param, ParamTable, PerLine
 from microflu_common.units import s_to_ns, ul_s_to_m3_s
 
 from .kalman import (DEFAULT_INITIAL_FLOW_VARIANCE_M6_S2, DEFAULT_INITIAL_PRESSURE_VARIANCE,
-                     PAPER_BETA, PAPER_R_M6_S2, initial_covariance, paper_measurement_noise,
+                     PAPER_BETA, PAPER_R_M6_S2, KalmanFilter, initial_covariance,
+                     measured_model, measurement_noise, paper_measurement_noise,
                      paper_process_noise)
 from .gate import GateSettings, nis_threshold
 
 #: Fluigent Flow Unit L (the meter that covers the paper's 1-3 uL/s with
 #: margin): +-1000 uL/min = +-16.7 uL/s
 FLOW_RANGE_UL_S = 16.7
+
+#: smallest pressure read-back noise std the filter assumes, Pa: a bench
+#: without a ``pressure_sensor`` section (or with noise_std 0: an exact
+#: simulated read-back) still gets a finite R, or the regulator states' variance
+#: would collapse to rounding; 10 Pa = 0.1 mbar, about an MFCS read-back's
+#: resolution
+PRESSURE_NOISE_FLOOR_PA = 10.0
+#: default margin of the pressure gate beyond the bench's limits, Pa
+PRESSURE_MARGIN_PA = 30000.0
+
+
+def _bench_pressure_variance(bench) -> list[float]:
+    """The bench's read-back noise variance (Pa^2) per line, floored."""
+    std = max(float(bench.pressure_noise_std_pa), PRESSURE_NOISE_FLOOR_PA)
+    return [std ** 2] * bench.n_lines
+
 
 #: the paper's real-rig Q_KF (three lines), as the params file's header shows it
 REAL_RIG_TUNING = (
@@ -47,6 +64,22 @@ TABLE = ParamTable("kalman", (
     Param("r_diag_m6_s2", "floats", PerLine(PAPER_R_M6_S2), "(m^3/s)^2",
           "R_KF diagonal: flow-meter noise variances, > 0, in line order", per_line=True,
           yaml_comment="(m^3/s)^2, R_KF = I*1e-20 (+-0.3 uL/s at 3 sigma)"),
+    Param("use_pressure_measurements", "bool", True, "-",
+          "Use the regulators' pressure read-back (flow_rates.effort, where finite) as "
+          "measurements besides the flows; false = the paper's filter on the flow meters only; "
+          "structural", read_only=True,
+          yaml_comment="flow_rates.effort as measurements (false: the paper's flows only)"),
+    Param("r_pressure_diag_pa2", "floats",
+          FromBench(_bench_pressure_variance, "pressure_sensor.noise_std squared, "
+                    f"at least ({PRESSURE_NOISE_FLOOR_PA:g} Pa)^2"), "Pa^2",
+          "Measurement noise variances of the regulator pressure read-backs, in line order "
+          f"(>= ({PRESSURE_NOISE_FLOOR_PA:g} Pa)^2: a floor for a bench without read-back noise)",
+          range=(PRESSURE_NOISE_FLOOR_PA ** 2, 1.0e12), per_line=True,
+          yaml_comment="Pa^2, read-back noise (bench pressure_sensor.noise_std^2)"),
+    Param("adopt_regulator_models", "bool", True, "-",
+          "Rebuild the filter's model with the regulator models published on regulator_model "
+          "(the adaptive controller); false = ignore them and keep the model in use",
+          yaml_comment="adopt models from regulator_model"),
     Param("q_flow_diag_m6_s2", "floats", [], "(m^3/s)^2",
           "Explicit Q_KF flow-block diagonal: N + 1 values >= 0 (the line flows, then q_out); "
           "empty = the paper's beta form (paper real rig: [50, 1, 10, 100]*1e-20)",
@@ -70,6 +103,11 @@ TABLE = ParamTable("kalman", (
           "Wall seconds without a measurement before diagnostics go ERROR "
           "(>= measurement_timeout_warn_s)",
           range=(1.0e-3, 3600.0), yaml_comment="s wall without flow_rates -> ERROR"),
+    Param("startup_grace_s", "float", 10.0, "s",
+          "Wall seconds after the start during which no measurement yet is not an error: "
+          "OK 'waiting for first measurement' until measurement_timeout_warn_s, then WARN, "
+          "ERROR after this (>= measurement_timeout_warn_s)",
+          range=(1.0e-3, 3600.0), yaml_comment="s wall, start-up without flow_rates -> ERROR"),
     Param("command_wait_s", "float", 0.05, "s",
           "Wall seconds a measurement may wait for the command answering the previous one "
           "once a controller has answered every sample (lockstep simulation, see "
@@ -89,9 +127,15 @@ TABLE = ParamTable("kalman", (
           "bench's flows go forward but for transient backflow: -1.3 uL/s after random "
           "0-12 kPa steps on the reference bench; +20 sigma of meter noise)",
           range=(0.0, 1.0e6), yaml_comment="uL/s, most negative plausible reading"),
+    Param("pressure_margin_pa", "float", PRESSURE_MARGIN_PA, "Pa",
+          "Measurement gate: a pressure read-back outside the bench's limits "
+          "[pressure_min - margin, pressure_max + margin] is rejected (the pressure part only: "
+          "the flows of the sample are still used)", range=(0.0, 1.0e7),
+          yaml_comment="Pa beyond the bench's limits -> read-back rejected"),
     Param("nis_gate_quantile", "float", 0.999999, "-",
-          "Measurement gate: chi-square quantile (degrees of freedom = flow meters) of the "
-          "NIS above which a sample is rejected; 1 = no innovation test",
+          "Measurement gate: chi-square quantile of the NIS above which a sample is rejected "
+          "(flows: degrees of freedom = flow meters, the whole sample; pressures: = read-backs "
+          "of the sample, the pressure part only); 1 = no innovation test",
           range=(0.5, 1.0), yaml_comment="chi-square quantile of the NIS gate (1 = off)"),
     Param("stamp_tolerance_s", "float", 1.0, "s",
           "Measurement gate: a sample stamped further than this in the future or the past "
@@ -114,9 +158,14 @@ class KalmanTuning:
     Attributes
     ----------
     q, r, p0 : ndarray
-        ``Q_KF`` (n, n), ``R_KF`` (p, p), ``P0`` (n, n).
+        ``Q_KF`` (n, n), ``R_KF`` (p, p), ``P0`` (n, n); ``R_KF`` covers the
+        flow meters, then (``pressures``) the pressure read-backs.
+    pressures : bool
+        Whether the read-backs are measurements (``use_pressure_measurements``).
     timeout_warn_s, timeout_error_s : float
         Wall seconds without a measurement before WARN / ERROR.
+    startup_grace_s : float
+        Wall seconds after the start before no measurement yet is ERROR.
     gate : GateSettings
         The measurement gate's limits (SI).
     initial_command : (m,) ndarray
@@ -129,6 +178,8 @@ class KalmanTuning:
     timeout_error_s: float
     initial_command: np.ndarray
     gate: GateSettings
+    pressures: bool = False
+    startup_grace_s: float = 10.0
 
 
 def tuning(model, values: Mapping) -> KalmanTuning:
@@ -152,7 +203,9 @@ def tuning(model, values: Mapping) -> KalmanTuning:
     """
     q = paper_process_noise(model, values["beta"], values["q_flow_diag_m6_s2"],
                             values["q_pressure_diag"])
-    r = paper_measurement_noise(model, values["r_diag_m6_s2"])
+    pressures = bool(values["use_pressure_measurements"])
+    r = measurement_noise(model, paper_measurement_noise(model, values["r_diag_m6_s2"]),
+                          values["r_pressure_diag_pa2"] if pressures else None)
     p0 = initial_covariance(model, float(values["initial_flow_variance_m6_s2"]),
                             float(values["initial_pressure_variance"]))
     warn = float(values["measurement_timeout_warn_s"])
@@ -160,18 +213,39 @@ def tuning(model, values: Mapping) -> KalmanTuning:
     if not (warn > 0 and error >= warn):
         raise ValueError(f"need 0 < measurement_timeout_warn_s ({warn}) <= "
                          f"measurement_timeout_error_s ({error})")
+    grace = float(values["startup_grace_s"])
+    if not grace >= warn:
+        raise ValueError(f"need measurement_timeout_warn_s ({warn}) <= startup_grace_s ({grace})")
     u0 = np.asarray(values["initial_command_pa"], dtype=float)
     if u0.shape != (model.n_inputs,) or not np.all(np.isfinite(u0)):
         raise ValueError(f"initial_command_pa must be {model.n_inputs} finite pressures "
                          f"(Pa gauge), one per line, got {u0.tolist()}")
-    return KalmanTuning(q, r, p0, warn, error, u0, gate_settings(model, values))
+    return KalmanTuning(q, r, p0, warn, error, u0, gate_settings(model, values), pressures,
+                        grace)
 
 
 def gate_settings(model, values: Mapping) -> GateSettings:
     """The measurement gate's limits (SI) from the checked ``values``."""
+    limits, margin = model.bench.limits, float(values["pressure_margin_pa"])
     return GateSettings(
         flow_range_m3_s=ul_s_to_m3_s(float(values["flow_range_ul_s"])),
         flow_tolerance_m3_s=ul_s_to_m3_s(float(values["flow_tolerance_ul_s"])),
         nis_max=nis_threshold(float(values["nis_gate_quantile"]), model.n_outputs),
         stamp_tolerance_ns=s_to_ns(float(values["stamp_tolerance_s"])),
-        error_run=int(values["rejection_error_count"]))
+        error_run=int(values["rejection_error_count"]),
+        n_flows=model.n_outputs,
+        pressure_range_pa=(limits.pressure_min_pa - margin, limits.pressure_max_pa + margin),
+        nis_quantile=float(values["nis_gate_quantile"]))
+
+
+def build_filter(model, cfg: KalmanTuning, dt: float, x0: np.ndarray | None = None,
+                 p0: np.ndarray | None = None) -> KalmanFilter:
+    """The filter of ``cfg`` on ``model`` at sample time ``dt``: measured
+    output the flows, then (``cfg.pressures``) the regulator pressures; with
+    read-backs every row is optional (NaN = not measured this sample: a
+    read-back missing, or the flows rejected by the gate while the read-backs
+    are used); prior ``x0`` (zeros) and ``p0`` (``cfg.p0``)."""
+    n = model.n_outputs
+    return KalmanFilter(measured_model(model, dt, cfg.pressures), cfg.q, cfg.r, x0=x0,
+                        p0=cfg.p0 if p0 is None else p0,
+                        optional_outputs=range(2 * n) if cfg.pressures else ())

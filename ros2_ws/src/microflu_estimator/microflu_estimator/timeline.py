@@ -157,6 +157,12 @@ class FilterTimeline:
         self._newest_command_ns: int | None = None
         self._expect_answer = False
 
+    def values(self) -> dict:
+        """The counters for the diagnostics' key/values."""
+        names = ("measurements", "skipped_measurements", "duplicate_measurements",
+                 "missing_samples", "resets", "command_waits", "late_commands")
+        return {**{n: getattr(self, n) for n in names}, "commands": self.commands_received}
+
     def take_command_ages(self) -> list[float]:
         """The command ages (s) since the last call, and forget them."""
         ages, self.command_ages_s = self.command_ages_s, []

@@ -200,9 +200,12 @@ def test_bad_settings_are_rejected(kw, match):
 def test_parameters_convert_to_si():
     values = TABLE.defaults(BENCH)
     values.update(flow_range_ul_s=20.0, flow_tolerance_ul_s=0.5, nis_gate_quantile=0.999,
-                  stamp_tolerance_s=0.25, rejection_error_count=7)
+                  stamp_tolerance_s=0.25, rejection_error_count=7, pressure_margin_pa=5000.0)
     s = gate_settings(MODEL, values)
-    assert s == GateSettings(20.0 * UL, 0.5 * UL, nis_threshold(0.999, 3), S // 4, 7)
+    lim = BENCH.limits
+    assert s == GateSettings(20.0 * UL, 0.5 * UL, nis_threshold(0.999, 3), S // 4, 7, 3,
+                             (lim.pressure_min_pa - 5000.0, lim.pressure_max_pa + 5000.0), 0.999)
+    assert s.pressure_nis_max(2) == pytest.approx(nis_threshold(0.999, 2))
 
 
 # ----------------------------------------------------------------- false rejections

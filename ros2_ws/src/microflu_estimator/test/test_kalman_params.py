@@ -2,15 +2,16 @@
 the defaults are the paper's simulation tuning, the per-value checks name the
 key, and tuning() builds exactly what the kalman core builds by hand."""
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
-from microflu_estimator.kalman import (initial_covariance, paper_measurement_noise,
-                                       paper_process_noise)
-from microflu_estimator.kalman_params import (REAL_RIG_TUNING, TABLE, TUNING_PARAMETERS,
-                                              tuning)
+from microflu_estimator.kalman import (initial_covariance, measurement_noise,
+                                       paper_measurement_noise, paper_process_noise)
+from microflu_estimator.kalman_params import (PRESSURE_NOISE_FLOOR_PA, REAL_RIG_TUNING, TABLE,
+                                              TUNING_PARAMETERS, tuning)
 from microflu_plant.bench import load_bench
 from microflu_plant.simplified_model import SimplifiedModel
 
@@ -31,7 +32,7 @@ def test_defaults_are_the_papers_simulation_tuning():
     assert d["r_diag_m6_s2"] == [1.0e-20] * N
     assert d["q_flow_diag_m6_s2"] == [] and d["q_pressure_diag"] == []
     assert d["initial_command_pa"] == [0.0] * N and d["command_wait_s"] == 0.05
-    cfg = tuning(MODEL, _values())
+    cfg = tuning(MODEL, _values(use_pressure_measurements=False))
     np.testing.assert_array_equal(cfg.q, paper_process_noise(MODEL, 1.0e-4))
     np.testing.assert_array_equal(cfg.r, np.eye(N) * 1.0e-20)
     np.testing.assert_array_equal(cfg.p0, initial_covariance(MODEL, 1.0e-18, 1.0e8))
@@ -39,9 +40,28 @@ def test_defaults_are_the_papers_simulation_tuning():
     np.testing.assert_array_equal(cfg.initial_command, np.zeros(N))
 
 
+def test_pressure_measurements_are_on_with_the_benchs_sensor_noise():
+    """Default: read-backs used, R_p = (bench pressure_sensor.noise_std)^2 = (50 Pa)^2
+    after the flow block; a bench without read-back noise gets the 10 Pa floor."""
+    d = TABLE.defaults(BENCH)
+    assert d["use_pressure_measurements"] is True and d["adopt_regulator_models"] is True
+    assert BENCH.pressure_noise_std_pa == 50.0
+    assert d["r_pressure_diag_pa2"] == [2500.0] * N
+    cfg = tuning(MODEL, _values())
+    assert cfg.pressures and cfg.r.shape == (2 * N, 2 * N)
+    np.testing.assert_array_equal(cfg.r[:N, :N], np.eye(N) * 1.0e-20)
+    np.testing.assert_array_equal(cfg.r[N:, N:], np.eye(N) * 2500.0)
+    assert not cfg.r[:N, N:].any() and not cfg.r[N:, :N].any()
+    exact = dataclasses.replace(BENCH, pressure_noise_std_pa=0.0)
+    assert TABLE.defaults(exact)["r_pressure_diag_pa2"] == [PRESSURE_NOISE_FLOOR_PA ** 2] * N
+    with pytest.raises(ValueError, match=r"r_pressure_diag_pa2.* entry"):
+        _values(r_pressure_diag_pa2=[1.0] * N)          # below the floor
+
+
 def test_structural_parameters_are_read_only_and_not_tuning():
-    assert {p.name for p in TABLE if p.read_only} == {"sample_time_s", "command_wait_s"}
-    assert set(TUNING_PARAMETERS) == set(TABLE.names) - {"sample_time_s", "command_wait_s"}
+    structural = {"sample_time_s", "command_wait_s", "use_pressure_measurements"}
+    assert {p.name for p in TABLE if p.read_only} == structural
+    assert set(TUNING_PARAMETERS) == set(TABLE.names) - structural
     assert all(p.unit and p.description for p in TABLE)
 
 
@@ -60,7 +80,8 @@ def test_tuning_equals_the_core_built_by_hand():
                      initial_pressure_variance=4.0e7, initial_command_pa=[1.0e3] * N)
     cfg = tuning(MODEL, values)
     np.testing.assert_array_equal(cfg.q, paper_process_noise(MODEL, 3.0e-3))
-    np.testing.assert_array_equal(cfg.r, paper_measurement_noise(MODEL, r))
+    np.testing.assert_array_equal(cfg.r, measurement_noise(
+        MODEL, paper_measurement_noise(MODEL, r), values["r_pressure_diag_pa2"]))
     np.testing.assert_array_equal(cfg.p0, initial_covariance(MODEL, 2.0e-18, 4.0e7))
 
 

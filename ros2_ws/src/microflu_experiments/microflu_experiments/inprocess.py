@@ -49,8 +49,7 @@ from microflu_common.topics import (FLOW_ESTIMATE, FLOW_RATES, FLOW_SETPOINTS, J
                                     PLANT_STATE, PRESSURE_COMMANDS, STATE_ESTIMATE)
 from microflu_estimator import gate as gt
 from microflu_estimator import timeline as tl
-from microflu_estimator.kalman import KalmanFilter
-from microflu_estimator.kalman_params import tuning
+from microflu_estimator.kalman_params import build_filter, tuning
 from microflu_mpc.controller_config import config_from_values
 from microflu_mpc.controller_params import FLOW_SETPOINTS_PARAM, PRESSURE_MAX_PARAM
 from microflu_mpc.mpc import MPCController, MPCSettings
@@ -250,7 +249,8 @@ class _Estimator:
         self.model = m = SimplifiedModel(bench)
         cfg = tuning(m, values)
         period_s = values["sample_time_s"]
-        self.kf = KalmanFilter(m.discretize(period_s), cfg.q, cfg.r, p0=cfg.p0)
+        self.kf, self.pressures = build_filter(m, cfg, period_s), cfg.pressures
+        self.line_names = bench.line_names
         self.gate = gt.MeasurementGate(cfg.gate)
         self.rejected = False        # the last estimate's measurement was rejected
         self.p0 = cfg.p0
@@ -259,8 +259,9 @@ class _Estimator:
         self.flow_idx = m.flow_indices[:bench.n_lines]
         self.reg_idx = m.regulator_pressure_indices
 
-    def measurement(self, t_ns: int, y: np.ndarray) -> bool:
-        """Screen and filter the measurement of ``t_ns`` (read at node-clock
+    def measurement(self, t_ns: int, y: np.ndarray, p_reg: np.ndarray) -> bool:
+        """Screen and filter the measurement of ``t_ns`` (flows ``y``,
+        read-backs ``p_reg``, used as the node does; read at node-clock
         ``t_ns``: lockstep); whether an estimate is out.
 
         Raises
@@ -271,6 +272,8 @@ class _Estimator:
             loop does not reproduce.
         """
         t = self.timeline
+        if self.pressures:
+            y = np.concatenate((y, gt.read_back(p_reg, (), self.line_names)[0]))
         y, stamp_ns, kind, why = self.gate.screen(y, t_ns, t_ns, t.last_stamp_ns, t.period_ns)
         return self._run(t.measurement(tl.Measurement(stamp_ns, y, why, (kind, why))))
 
@@ -450,7 +453,7 @@ class Loop:
         inp = q
         est = self.estimator
         if est is not None:
-            if not est.measurement(t_ns, q):
+            if not est.measurement(t_ns, q, p_reg):
                 raise RuntimeError(f"in-process loop: no estimate for t = {t_ns} ns")
             inp = est.kf.x.copy()
             frame = gt.REJECTED_FRAME_ID if est.rejected else ""
