@@ -12,7 +12,11 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from microflu_estimator.kalman import (KalmanFilter, initial_covariance,
                                        paper_measurement_noise, paper_process_noise)
+from microflu_common.regulator_model import RegulatorModel
+from microflu_common.topics import REGULATOR_MODEL
+from microflu_estimator.adoption import bench_regulator_models
 from microflu_estimator.kalman_node import KalmanNode
+from microflu_estimator.kalman_params import TABLE, build_filter, tuning
 from microflu_common import ros_edge as rc
 from microflu_plant.bench import load_bench
 from microflu_plant.plant_node import PlantNode
@@ -21,6 +25,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from ros_harness import CONFIG, RosHarness, start_node, stop_node
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
 BENCH_FILE = str(CONFIG / "bench.yaml")
 BENCH = load_bench(BENCH_FILE)
@@ -207,12 +212,14 @@ class Feeder:
                                             effort=u))
         self.harness.spin_until(lambda: received() > before, what="command received")
 
-    def measure(self, t: float, q, names=LINES) -> None:
-        """Publish one measurement and wait until the node has processed it
-        (re-sent if the best-effort sample was lost)."""
+    def measure(self, t: float, q, names=LINES, effort=()) -> None:
+        """Publish one measurement (``effort``: pressure read-backs) and wait
+        until the node has processed it (re-sent if the best-effort sample
+        was lost)."""
         timeline = self.kalman.timeline
         seen = timeline.measurements + timeline.duplicate_measurements
-        msg = rc.joint_state(rc.ns_to_stamp(int(round(t * 1e9))), names, velocity=q)
+        msg = rc.joint_state(rc.ns_to_stamp(int(round(t * 1e9))), names, velocity=q,
+                             effort=effort)
         for _ in range(5):
             self.flow_pub.publish(msg)
             try:
@@ -477,7 +484,8 @@ def test_params_file_tuning_is_the_papers(harness):
     params = yaml.safe_load((CONFIG / "kalman.yaml").read_text())["/**"]["ros__parameters"]
     kalman = harness.add(KalmanNode, parameters={"bench_file": BENCH_FILE, **params})
     np.testing.assert_array_equal(kalman.kf.q, paper_process_noise(MODEL, 1e-4))
-    np.testing.assert_array_equal(kalman.kf.r, np.eye(3) * 1e-20)
+    np.testing.assert_array_equal(kalman.kf.r[:3, :3], np.eye(3) * 1e-20)
+    np.testing.assert_array_equal(kalman.kf.r[3:, 3:], np.eye(3) * 50.0 ** 2)  # bench sensor
     assert kalman.sample_time_s == T
 
 
@@ -485,3 +493,128 @@ def test_bad_startup_parameters_fail_with_a_reason(harness):
     with pytest.raises(ValueError, match=r"'r_diag_m6_s2' has 2 values, expected 3"):
         harness.add(KalmanNode, parameters={"bench_file": BENCH_FILE,
                                             "r_diag_m6_s2": [1e-20, 1e-20]})
+
+
+# ----------------------------------------------------------------- read-backs, models
+def _values(**changes):
+    v = TABLE.defaults(BENCH)
+    v.update(SYNTHETIC, **changes)
+    return TABLE.check({k: v[k] for k in TABLE.names}, len(LINES))
+
+
+def test_read_backs_in_flow_rates_effort_are_measurements(harness):
+    """The node is the core with read-backs on the same data: effort in line
+    order, in another name order, with a NaN line, and empty (flows only);
+    an absurd read-back is dropped and counted; NIS split in the diagnostics."""
+    kalman = harness.add(KalmanNode, parameters={"bench_file": BENCH_FILE, **SYNTHETIC})
+    feed = Feeder(harness, kalman)
+    core = build_filter(MODEL, tuning(MODEL, _values()), T)
+    rng = np.random.default_rng(4)
+    p = np.array([5.0e3, 4.0e3, 3.0e3])
+    feed.measure(0.0, y := _flows(rng, 0), effort=p)
+    core.update(np.r_[y, p])
+    for k, (names, effort, seen) in enumerate([
+            (LINES, p + 10.0, p + 10.0),
+            (LINES[::-1], (p + 20.0)[::-1], p + 20.0),
+            (LINES, [p[0], float("nan"), p[2]], [p[0], np.nan, p[2]]),
+            (LINES, [], [np.nan] * 3),
+            (LINES, [p[0], 1.0e7, p[2]], [p[0], np.nan, p[2]])], start=1):
+        y = _flows(rng, k)
+        feed.measure(0.1 * k, y if names == LINES else y[::-1], names=names, effort=effort)
+        core.step(np.zeros(3), np.r_[y, seen])
+        np.testing.assert_allclose(kalman.kf.x, core.x, rtol=1e-12, atol=1e-300)
+        np.testing.assert_allclose(kalman.kf.p, core.p, rtol=1e-12, atol=1e-300)
+    values = {kv.key: kv.value for kv in kalman.diagnostics.update().values}
+    assert values["pressure_rejected_bounds"] == "1" and float(values["nis_flow_expected"]) == 3
+    assert values["pressure_incomplete_samples"] == "2" and values["nis_pressure_samples"] == "5"
+
+
+def test_read_backs_off_is_the_papers_filter(harness):
+    kalman = harness.add(KalmanNode, parameters={"bench_file": BENCH_FILE, **SYNTHETIC,
+                                                 "use_pressure_measurements": False})
+    feed = Feeder(harness, kalman)
+    core = _core()
+    y = _flows(np.random.default_rng(5), 0)
+    feed.measure(0.0, y, effort=[5.0e3, 4.0e3, 3.0e3])
+    core.update(y)
+    np.testing.assert_array_equal(kalman.kf.x, core.x)
+    assert kalman.kf.n_outputs == 3
+
+
+def _publish_model(harness, kalman, msg) -> None:
+    node = harness.node(f"model_pub_{id(msg)}")
+    pub = node.create_publisher(Float64MultiArray, REGULATOR_MODEL, rc.LATCHED_QOS)
+    ad = kalman.adopter
+    before = ad.adoptions + ad.refusals + ad.unchanged + ad.ignored
+    pub.publish(msg)
+    harness.spin_until(lambda: ad.adoptions + ad.refusals + ad.unchanged + ad.ignored > before,
+                       what="regulator_model handled")
+
+
+def test_regulator_model_is_adopted_with_an_order_change(harness):
+    kalman = harness.add(KalmanNode, parameters={"bench_file": BENCH_FILE, **SYNTHETIC})
+    feed = Feeder(harness, kalman)
+    rng = np.random.default_rng(6)
+    p = np.array([5.0e3, 4.0e3, 3.0e3])
+    for k in range(5):
+        feed.measure(0.1 * k, _flows(rng, k), effort=p)
+    flows_before = kalman.kf.x[:4].copy()
+    models = bench_regulator_models(BENCH)
+    models[0] = RegulatorModel(1.0, (0.3, 0.02))                      # 3rd -> 2nd order
+    _publish_model(harness, kalman, rc.regulator_model_msg(LINES, models))
+    assert kalman.adopter.adoptions == 1 and kalman.kf.n_states == MODEL.n_states - 1
+    assert kalman.model.bench.regulator_orders == [2, 2, 3]
+    np.testing.assert_array_equal(kalman.kf.x[:4], flows_before)
+    assert kalman.kf.x[kalman.model.regulator_pressure_indices[0]] == p[0]   # from read-back
+    feed.measure(0.5, _flows(rng, 5), effort=p)
+    estimates = feed.rec.data[rc.STATE_ESTIMATE]
+    harness.spin_until(lambda: int(0.5e9) in estimates, what="the estimate of 0.5 s")
+    est = estimates[int(0.5e9)]
+    assert list(est.name) == list(kalman.model.state_names) and len(est.position) == 12
+    values = {kv.key: kv.value for kv in kalman.diagnostics.update().values}
+    assert values["regulator_model_adoptions"] == "1" and values["regulator_orders"] == "[2, 2, 3]"
+    _publish_model(harness, kalman, rc.regulator_model_msg(LINES, models))   # the same again
+    assert kalman.adopter.unchanged == 1 and kalman.adopter.adoptions == 1
+
+
+def test_a_bad_regulator_model_is_refused_with_a_warning(harness):
+    kalman = harness.add(KalmanNode, parameters={"bench_file": BENCH_FILE, **SYNTHETIC})
+    feed = Feeder(harness, kalman)
+    feed.measure(0.0, _flows(np.random.default_rng(7), 0))
+    kalman.diagnostics.update()
+    reports = []
+    probe = harness.node("diag_probe")
+    probe.create_subscription(DiagnosticArray, rc.DIAGNOSTICS, lambda m: reports.extend(
+        s for s in m.status if s.name == kalman.get_fully_qualified_name()), 10)
+    harness.spin_until(lambda: probe.count_publishers(rc.DIAGNOSTICS) > 0, what="diagnostics")
+    f = kalman.kf
+    msg = rc.regulator_model_msg(LINES, bench_regulator_models(BENCH))
+    data = list(msg.data)
+    data[1:4] = [0.1, 0.001, 1.0]                                        # unstable
+    msg.data = data
+    _publish_model(harness, kalman, msg)
+    assert kalman.adopter.refusals == 1 and kalman.kf is f
+    harness.spin_until(lambda: any(r.level == rc.WARN and "not a stable regulator" in r.message
+                                   for r in reports), what="the refusal's WARN at once")
+    other = rc.regulator_model_msg(["a", "b", "c"], bench_regulator_models(BENCH))
+    _publish_model(harness, kalman, other)
+    assert kalman.adopter.refusals == 2 and "this bench has" in kalman.adopter.last_refusal
+    assert kalman.set_parameters([Parameter("adopt_regulator_models", value=False)])[0].successful
+    _publish_model(harness, kalman, rc.regulator_model_msg(LINES, [
+        RegulatorModel(1.0, (0.1,))] * 3))
+    assert kalman.adopter.ignored == 1 and kalman.kf is f
+
+
+def test_start_up_without_measurements_is_waiting_not_error(harness):
+    kalman = harness.add(KalmanNode, parameters={"bench_file": BENCH_FILE,
+                                                 "measurement_timeout_warn_s": 0.2,
+                                                 "measurement_timeout_error_s": 0.3,
+                                                 "startup_grace_s": 0.6})
+    status = kalman.diagnostics.update()
+    assert status.level == rc.OK and status.message == "waiting for first measurement"
+    harness.spin_for(0.35)
+    status = kalman.diagnostics.update()
+    assert status.level == rc.WARN and "waiting for first measurement" in status.message
+    harness.spin_for(0.4)
+    status = kalman.diagnostics.update()
+    assert status.level == rc.ERROR and "no measurement since start" in status.message
