@@ -92,17 +92,8 @@ class Filter:
         self._run(self.timeline.command(t_ns, u))
 
     def _run(self, events) -> None:
-        tl, kf = self.tl, self.kf
         for ev in events:
-            if ev.kind == tl.STEP:
-                self.gate.step(kf, ev.u, ev.y, self.p0)
-            elif ev.kind == tl.PREDICT:
-                kf.predict(ev.u)
-            elif ev.kind == tl.UPDATE:
-                kf.update(ev.y)
-            elif ev.kind == tl.RESET:
-                kf.reset(p0=self.p0)
-            elif ev.kind == tl.ESTIMATE:
+            if not self.gate.carry_out(self.kf, ev, self.p0) and ev.kind == self.tl.ESTIMATE:
                 self.gate.settle(*ev.tag)
                 self.estimates_withheld += int(self.gate.in_error)
 

@@ -74,6 +74,8 @@ from scipy.stats import chi2
 
 from microflu_common.units import UL_S_PER_M3_S, ns_to_s
 
+from . import timeline as tl
+
 from microflu_common.topics import REJECTED_FRAME_ID  # noqa: E402,F401 (the contract's marker)
 
 BOUNDS, STAMP, NIS, UNREADABLE = "bounds", "stamp", "nis", "unreadable"
@@ -390,6 +392,23 @@ class MeasurementGate:
 
     def _has_pressures(self, y: np.ndarray) -> bool:
         return bool(np.any(~np.isnan(y[self.pressure_rows(y)])))
+
+    def carry_out(self, kf, ev, p0: np.ndarray) -> bool:
+        """Carry out a :class:`~microflu_estimator.timeline.Event` that is the
+        filter's (step through the gate, predict, update, reset to ``p0``);
+        whether it was one (the others are the node's)."""
+        if ev.kind == tl.STEP:
+            self.step(kf, ev.u, ev.y, p0)
+        elif ev.kind == tl.PREDICT:
+            kf.predict(ev.u)
+        elif ev.kind == tl.UPDATE:
+            kf.update(ev.y)
+        elif ev.kind == tl.RESET:
+            kf.reset(p0=p0)
+            self.forget_time_base()
+        else:
+            return False
+        return True
 
     def _pressure_innovation(self, kf, y: np.ndarray) -> np.ndarray:
         """``y`` without its pressure part if that part fails its own

@@ -156,20 +156,13 @@ class KalmanNode(Node):
 
     def _run(self, events: list[tl.Event]) -> None:
         """Carry out the timeline's events, in order."""
-        kf = self.kf
         for ev in events:
-            if ev.kind == tl.STEP:
-                self.gate.step(kf, ev.u, ev.y, self.p0)
-            elif ev.kind == tl.PREDICT:
-                kf.predict(ev.u)
-            elif ev.kind == tl.UPDATE:
-                kf.update(ev.y)
-            elif ev.kind == tl.ESTIMATE:
-                self._estimate(ev)
-            elif ev.kind == tl.RESET:
+            if ev.kind == tl.RESET:
                 self.get_logger().warning(ev.text)
-                kf.reset(p0=self.p0)
-                self.gate.forget_time_base()
+            if self.gate.carry_out(self.kf, ev, self.p0):
+                continue
+            if ev.kind == tl.ESTIMATE:
+                self._estimate(ev)
             elif ev.kind == tl.WARN:
                 self._log_throttled(ev.text)
             elif ev.kind == tl.WAIT:
