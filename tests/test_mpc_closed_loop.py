@@ -52,7 +52,7 @@ class Loop:
     """One closed-loop run; arrays are in uL/s, Pa and s (sim time)."""
 
     def __init__(self, harness: RosHarness, *, duration_s: float, noise: float = 0.0,
-                 seed: int = 0, mpc: dict | None = None, kalman: dict | None = None):
+                 seed: int = 0, mpc: dict | None = None):
         self.h = harness
         self.duration_s = duration_s
         self.plant = harness.add(PlantNode, parameters={
@@ -60,7 +60,7 @@ class Loop:
             "noise_std_m3_s": noise, "seed": seed, "start_wait_s": 0.2,
             "sim_duration_s": duration_s})
         self.kalman = harness.add(KalmanNode, parameters={"bench_file": BENCH_FILE,
-                                                          "use_sim_time": True, **(kalman or {})})
+                                                          "use_sim_time": True})
         params = {"bench_file": BENCH_FILE, "use_sim_time": True,
                   "flow_setpoints_ul_s": STEP.tolist()}
         params.update(mpc or {})
@@ -153,10 +153,7 @@ def _settling(loop: Loop, targets=STEP, true=False):
 
 # ------------------------------------------------------------------ steps
 def test_steps_settle_within_1_5_s_with_overshoot_below_10_percent(harness):
-    # noise-free: the paper's filter on the (noise-free) flow meters only; the
-    # regulators' read-back carries the bench's 50 Pa noise, which would move
-    # the smallest line by ~1.5 % and hide the MPC's own settling
-    loop = Loop(harness, duration_s=6.0, kalman={"use_pressure_measurements": False})
+    loop = Loop(harness, duration_s=6.0)
     loop.run_until(6.0)
     loop.check_commands()
     settle, overshoot = _settling(loop)
