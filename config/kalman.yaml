@@ -8,7 +8,7 @@
     sample_time_s: 0.1                   # s, = flow-meter period (plant sensor_rate_hz 10)
     beta: 1.0e-4                         # Q_Q = beta*diag(1,..,1,N^2)*1e-18, Q_P = beta*I*1e8
     r_diag_m6_s2: [1.0e-20, 1.0e-20, 1.0e-20] # (m^3/s)^2, R_KF = I*1e-20 (+-0.3 uL/s at 3 sigma)
-    use_pressure_measurements: true      # flow_rates.effort as measurements (false: the paper's flows only)
+    use_pressure_measurements: false     # flow_rates.effort as measurements (false: the paper's flows only)
     r_pressure_diag_pa2: [2500.0, 2500.0, 2500.0] # Pa^2, read-back noise (bench pressure_sensor.noise_std^2)
     adopt_regulator_models: true         # adopt models from regulator_model
     # q_flow_diag_m6_s2: []              # (m^3/s)^2, empty = beta form

@@ -484,8 +484,7 @@ def test_params_file_tuning_is_the_papers(harness):
     params = yaml.safe_load((CONFIG / "kalman.yaml").read_text())["/**"]["ros__parameters"]
     kalman = harness.add(KalmanNode, parameters={"bench_file": BENCH_FILE, **params})
     np.testing.assert_array_equal(kalman.kf.q, paper_process_noise(MODEL, 1e-4))
-    np.testing.assert_array_equal(kalman.kf.r[:3, :3], np.eye(3) * 1e-20)
-    np.testing.assert_array_equal(kalman.kf.r[3:, 3:], np.eye(3) * 50.0 ** 2)  # bench sensor
+    np.testing.assert_array_equal(kalman.kf.r, np.eye(3) * 1e-20)     # flows only
     assert kalman.sample_time_s == T
 
 
@@ -496,9 +495,13 @@ def test_bad_startup_parameters_fail_with_a_reason(harness):
 
 
 # ----------------------------------------------------------------- read-backs, models
+#: the read-backs are off by default (the paper's filter)
+READ_BACKS = {**SYNTHETIC, "use_pressure_measurements": True}
+
+
 def _values(**changes):
     v = TABLE.defaults(BENCH)
-    v.update(SYNTHETIC, **changes)
+    v.update(READ_BACKS, **changes)
     return TABLE.check({k: v[k] for k in TABLE.names}, len(LINES))
 
 
@@ -506,7 +509,7 @@ def test_read_backs_in_flow_rates_effort_are_measurements(harness):
     """The node is the core with read-backs on the same data: effort in line
     order, in another name order, with a NaN line, and empty (flows only);
     an absurd read-back is dropped and counted; NIS split in the diagnostics."""
-    kalman = harness.add(KalmanNode, parameters={"bench_file": BENCH_FILE, **SYNTHETIC})
+    kalman = harness.add(KalmanNode, parameters={"bench_file": BENCH_FILE, **READ_BACKS})
     feed = Feeder(harness, kalman)
     core = build_filter(MODEL, tuning(MODEL, _values()), T)
     rng = np.random.default_rng(4)
@@ -530,8 +533,7 @@ def test_read_backs_in_flow_rates_effort_are_measurements(harness):
 
 
 def test_read_backs_off_is_the_papers_filter(harness):
-    kalman = harness.add(KalmanNode, parameters={"bench_file": BENCH_FILE, **SYNTHETIC,
-                                                 "use_pressure_measurements": False})
+    kalman = harness.add(KalmanNode, parameters={"bench_file": BENCH_FILE, **SYNTHETIC})
     feed = Feeder(harness, kalman)
     core = _core()
     y = _flows(np.random.default_rng(5), 0)
@@ -552,7 +554,7 @@ def _publish_model(harness, kalman, msg) -> None:
 
 
 def test_regulator_model_is_adopted_with_an_order_change(harness):
-    kalman = harness.add(KalmanNode, parameters={"bench_file": BENCH_FILE, **SYNTHETIC})
+    kalman = harness.add(KalmanNode, parameters={"bench_file": BENCH_FILE, **READ_BACKS})
     feed = Feeder(harness, kalman)
     rng = np.random.default_rng(6)
     p = np.array([5.0e3, 4.0e3, 3.0e3])

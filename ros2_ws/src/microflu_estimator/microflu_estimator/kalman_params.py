@@ -64,10 +64,10 @@ TABLE = ParamTable("kalman", (
     Param("r_diag_m6_s2", "floats", PerLine(PAPER_R_M6_S2), "(m^3/s)^2",
           "R_KF diagonal: flow-meter noise variances, > 0, in line order", per_line=True,
           yaml_comment="(m^3/s)^2, R_KF = I*1e-20 (+-0.3 uL/s at 3 sigma)"),
-    Param("use_pressure_measurements", "bool", True, "-",
+    Param("use_pressure_measurements", "bool", False, "-",
           "Use the regulators' pressure read-back (flow_rates.effort, where finite) as "
-          "measurements besides the flows; false = the paper's filter on the flow meters only; "
-          "structural", read_only=True,
+          "measurements besides the flows (the adaptive setup); false = the paper's filter on "
+          "the flow meters only; structural", read_only=True,
           yaml_comment="flow_rates.effort as measurements (false: the paper's flows only)"),
     Param("r_pressure_diag_pa2", "floats",
           FromBench(_bench_pressure_variance, "pressure_sensor.noise_std squared, "

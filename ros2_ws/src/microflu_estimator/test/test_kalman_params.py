@@ -32,7 +32,8 @@ def test_defaults_are_the_papers_simulation_tuning():
     assert d["r_diag_m6_s2"] == [1.0e-20] * N
     assert d["q_flow_diag_m6_s2"] == [] and d["q_pressure_diag"] == []
     assert d["initial_command_pa"] == [0.0] * N and d["command_wait_s"] == 0.05
-    cfg = tuning(MODEL, _values(use_pressure_measurements=False))
+    cfg = tuning(MODEL, _values())
+    assert not cfg.pressures                              # the paper's flows-only filter
     np.testing.assert_array_equal(cfg.q, paper_process_noise(MODEL, 1.0e-4))
     np.testing.assert_array_equal(cfg.r, np.eye(N) * 1.0e-20)
     np.testing.assert_array_equal(cfg.p0, initial_covariance(MODEL, 1.0e-18, 1.0e8))
@@ -40,14 +41,14 @@ def test_defaults_are_the_papers_simulation_tuning():
     np.testing.assert_array_equal(cfg.initial_command, np.zeros(N))
 
 
-def test_pressure_measurements_are_on_with_the_benchs_sensor_noise():
-    """Default: read-backs used, R_p = (bench pressure_sensor.noise_std)^2 = (50 Pa)^2
-    after the flow block; a bench without read-back noise gets the 10 Pa floor."""
+def test_pressure_measurements_use_the_benchs_sensor_noise():
+    """Read-backs on: R_p = (bench pressure_sensor.noise_std)^2 = (50 Pa)^2 after
+    the flow block; a bench without read-back noise gets the 10 Pa floor."""
     d = TABLE.defaults(BENCH)
-    assert d["use_pressure_measurements"] is True and d["adopt_regulator_models"] is True
+    assert d["use_pressure_measurements"] is False and d["adopt_regulator_models"] is True
     assert BENCH.pressure_noise_std_pa == 50.0
     assert d["r_pressure_diag_pa2"] == [2500.0] * N
-    cfg = tuning(MODEL, _values())
+    cfg = tuning(MODEL, _values(use_pressure_measurements=True))
     assert cfg.pressures and cfg.r.shape == (2 * N, 2 * N)
     np.testing.assert_array_equal(cfg.r[:N, :N], np.eye(N) * 1.0e-20)
     np.testing.assert_array_equal(cfg.r[N:, N:], np.eye(N) * 2500.0)
@@ -77,7 +78,8 @@ def test_tuning_equals_the_core_built_by_hand():
     rng = np.random.default_rng(3)
     r = list(rng.uniform(1e-21, 1e-19, N))
     values = _values(beta=3.0e-3, r_diag_m6_s2=r, initial_flow_variance_m6_s2=2.0e-18,
-                     initial_pressure_variance=4.0e7, initial_command_pa=[1.0e3] * N)
+                     initial_pressure_variance=4.0e7, initial_command_pa=[1.0e3] * N,
+                     use_pressure_measurements=True)
     cfg = tuning(MODEL, values)
     np.testing.assert_array_equal(cfg.q, paper_process_noise(MODEL, 3.0e-3))
     np.testing.assert_array_equal(cfg.r, measurement_noise(

@@ -30,7 +30,7 @@ def _values(**changes):
 def _filters(**changes):
     """(flows-only, with read-backs) filters of the same tuning."""
     off = build_filter(MODEL, tuning(MODEL, _values(use_pressure_measurements=False, **changes)), T)
-    on = build_filter(MODEL, tuning(MODEL, _values(**changes)), T)
+    on = build_filter(MODEL, tuning(MODEL, _values(use_pressure_measurements=True, **changes)), T)
     return off, on
 
 
@@ -106,7 +106,7 @@ def test_nan_in_a_required_row_and_inf_anywhere_are_refused():
 
 # ----------------------------------------------------------------- the gate
 def _gate(values=None):
-    return gt.MeasurementGate(tuning(MODEL, values or _values()).gate)
+    return gt.MeasurementGate(tuning(MODEL, values or _values(use_pressure_measurements=True)).gate)
 
 
 def test_absurd_read_backs_are_dropped_the_flows_kept():
@@ -174,8 +174,8 @@ def test_adoption_with_an_order_change_maps_the_states():
     models = bench_regulator_models(BENCH)
     new_models = [RegulatorModel(1.0, (0.3, 0.02)), RegulatorModel(1.0, (0.28, 0.023, 5e-4)),
                   models[2]]
-    a = rebuild(on, MODEL, models, new_models, _values(), np.array([4800.0, np.nan, 5100.0]),
-                started=True)
+    a = rebuild(on, MODEL, models, new_models, _values(use_pressure_measurements=True),
+                np.array([4800.0, np.nan, 5100.0]), started=True)
     old_b, new_b = regulator_blocks(MODEL), regulator_blocks(a.model)
     assert [b.size for b in new_b] == [2, 3, 3] and a.kf.n_states == N + 2 + 8
     x, p = a.kf.x, a.kf.p
