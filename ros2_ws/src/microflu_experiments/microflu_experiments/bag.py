@@ -10,7 +10,7 @@ In the MCAP file every message type is a ``ros2msg`` schema holding the full
 concatenated definition text (:mod:`.msgdefs`), every topic a ``cdr``
 channel whose metadata holds ``offered_qos_profiles`` (YAML) and
 ``topic_type_hash`` (``RIHS01_...``); messages carry log time = receive time
-and publish time = the header stamp where the message has one.  Data are
+and publish time = the send time (see :mod:`.recording`).  Data are
 chunked; at :meth:`BagWriter.close` a ``rosbag2`` metadata record (the
 serialized bag metadata), the summary (schemas, channels, statistics, chunk
 and metadata indexes) and the footer are written, so the lone ``.mcap`` also

@@ -83,7 +83,7 @@ def weaker(current: Request, wanted: Request) -> bool:
 class Subscribed(NamedTuple):
     request: Request
     msg_cls: Any            # the generated message class
-    stamped: bool           # the CDR starts with a stamp: publish time = that stamp
+    stamped: bool           # the CDR starts with a stamp (counted for gaps)
 
 
 class Subscribe(NamedTuple):

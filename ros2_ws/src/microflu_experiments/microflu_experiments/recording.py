@@ -18,7 +18,15 @@ when its periodic work is due, and what it reports on ``/diagnostics``.
   run logged 200-350 messages per topic up to 2.3 s late (the "gap" of 16-28
   messages near t = 1615 s; every message was there).  Sender and recorder
   must share a wall clock (one host, or hosts synchronised by NTP/PTP).
-  Publish time = the header stamp of messages that start with one.
+* **Publish time** = when the message was sent: the DDS source timestamp
+  (``MessageInfo.source_timestamp``, wall ns), as ``ros2 bag record`` writes
+  it; the log time when the middleware gives none.  With ``use_sim_time``
+  the source timestamp is mapped to the simulated clock like the log time
+  (rosbag2 would keep the wall stamp, so a sim-time bag would mix
+  1.7e18 ns wall times into a 0..1800 s timeline; ``/rosout`` and
+  ``/diagnostics``, whose header stamps are wall times, are the topics a
+  user saw it on).  Every time in a sim-time bag is simulated time, and the
+  header stamps keep whatever the publisher wrote.
 * **Before the first /clock** (``use_sim_time``; a recorder joining a running
   simulation may get latched ``/rosout`` first) messages are held, at most
   :data:`HELD_BEFORE_CLOCK_MAX` (the oldest are dropped and counted), and
@@ -229,6 +237,15 @@ class Recording:
             return self.receipts.sim_ns_at(sent_ns(info))
         return received if received > 0 else self._now_ns()
 
+    def publish_time_ns(self, info, log_time_ns: int) -> int:
+        """Publish time of a message whose middleware info is ``info``: its
+        source timestamp (on the simulated clock with ``use_sim_time``), else
+        ``log_time_ns``."""
+        source = info.get("source_timestamp", 0) if info else 0
+        if source <= 0:
+            return log_time_ns
+        return self.receipts.sim_ns_at(source) if self.sim_time else source
+
     def record(self, topic: str, data: bytes, info) -> None:
         if self.writer is None:
             if not self.closed:
@@ -236,8 +253,9 @@ class Recording:
             return
         stamp = cdr_stamp_ns(data) if topic in self._stamped else None
         self.loss.stamp(topic, stamp)
+        log_ns = self.log_time_ns(info)
         try:
-            self.writer.write(topic, data, self.log_time_ns(info), stamp)
+            self.writer.write(topic, data, log_ns, self.publish_time_ns(info, log_ns))
         except BagError as exc:
             self.dropped += 1
             self.fail(str(exc))

@@ -112,13 +112,34 @@ def read(rec):
             for m in BagReader(rec.bag_path).messages()]
 
 
-def test_wall_time_logs_reception_and_publishes_the_header_stamp(tmp_path):
+def test_wall_time_logs_reception_and_publishes_the_source_timestamp(tmp_path):
+    """rosbag2's times: log = the reception stamp, publish = the DDS source
+    timestamp (not the header stamp, 5 s here); the node clock, and then
+    the log time, for what the middleware did not stamp."""
     rec, _ = make(tmp_path)
-    rec.batch([("/js", js_bytes(5 * S), {"received_timestamp": 6 * S}),
+    rec.batch([("/js", js_bytes(5 * S), {"source_timestamp": 6 * S - 40,
+                                         "received_timestamp": 6 * S}),
                ("/raw", js_bytes(5 * S), {"received_timestamp": 7 * S}),
                ("/js", js_bytes(8 * S), {})])                   # no stamp: the node clock
     assert rec.batches == 1
-    assert read(rec) == [("/js", 777, 8 * S), ("/js", 6 * S, 5 * S), ("/raw", 7 * S, 7 * S)]
+    assert read(rec) == [("/js", 777, 777), ("/js", 6 * S, 6 * S - 40),
+                         ("/raw", 7 * S, 7 * S)]
+
+
+def test_sim_time_publish_times_are_simulated_too(tmp_path):
+    """A /rosout line or a diagnostic sent between /clock 10 s and 10.1 s is
+    published at 10 s in the bag (the simulated clock), whatever wall time its
+    header or its source timestamp holds."""
+    rec, _ = make(tmp_path)
+    rec.sim_time = True
+    rec.clock_received(1000 * S, 10 * S)
+    rec.clock_received(1000 * S + S // 10, 10 * S + S // 10)
+    wall_header = js_bytes(1_766_000_000 * S)
+    rec.batch([("/raw", wall_header, {"source_timestamp": 1000 * S + 5,
+                                      "received_timestamp": 1000 * S + S // 10 + 7}),
+               ("/js", js_bytes(10 * S), {"source_timestamp": 1000 * S + 9,
+                                          "received_timestamp": 1000 * S + 20})])
+    assert read(rec) == [("/raw", 10 * S, 10 * S), ("/js", 10 * S, 10 * S)]
 
 
 def test_sim_time_maps_receptions_through_the_clock_received_before(tmp_path):
@@ -164,7 +185,7 @@ def test_messages_before_the_first_clock_wait_for_it(tmp_path):
     assert vals["held_before_clock"] == 1
     rec.clock_received(6 * S, 42 * S)
     rec.batch([("/js", js_bytes(43 * S), {"received_timestamp": 7 * S})])
-    assert rec.held == [] and read(rec) == [("/js", 42 * S, 42 * S), ("/js", 42 * S, 43 * S)]
+    assert rec.held == [] and read(rec) == [("/js", 42 * S, 42 * S), ("/js", 42 * S, 42 * S)]
 
 
 def test_held_messages_are_bounded_and_the_oldest_dropped(tmp_path, monkeypatch):
