@@ -1,8 +1,10 @@
 """The main job end to end: run_experiments starts the real node processes in
 simulated time, records, analyses and reports (short profiles here)."""
 
+import hashlib
 import json
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -33,6 +35,14 @@ def test_short_runner_both_controllers_end_to_end(tmp_path):
     assert set(runs) == {"mpc", "pi"} and all(r["ok"] for r in runs.values())
     for r in runs.values():
         assert r["violations"] == 0
+        # the bag says what made it (the recorder's custom_data, from the runner)
+        custom = r["analysis"]["custom_data"]
+        assert (custom["profile"], custom["controller"], custom["seed"]) == \
+            ("different_steps", r["controller"], "0")
+        assert custom["bench_sha256"] == hashlib.sha256(
+            Path(custom["bench_file"]).read_bytes()).hexdigest()
+        assert "--profiles different_steps --duration 12" in custom["command_line"]
+        assert custom["runner"] == "graph" and custom["microflu_git_revision"]
         figure = results / "different_steps_{}".format(r["controller"]) / "figure.png"
         assert figure.stat().st_size > 20_000
         lines = r["analysis"]["lines"]

@@ -778,6 +778,7 @@ class BagReader:
             lines.append(f"file:      {r.path.name}: {r.size} bytes, {state}")
         for t in sorted(self.topics.values(), key=lambda x: x.name):
             lines.append(f"topic:     {t.name} | {t.type} | {t.message_count} msgs")
+        lines += [f"custom:    {k} = {v}" for k, v in self.custom_data.items()]
         return "\n".join(lines)
 
 

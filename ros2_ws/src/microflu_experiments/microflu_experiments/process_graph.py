@@ -25,6 +25,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import yaml
+
 from microflu_common.graph import GRAPH, NodeEntry
 
 
@@ -120,8 +122,22 @@ def format_parameter(value) -> str:
         mantissa = mantissa + "0" if mantissa.endswith(".") else mantissa
         return f"{mantissa}e{int(exponent):+03d}"
     if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(format_parameter(v) for v in value) + "]"
+        return "[" + ", ".join(_list_item(v) for v in value) + "]"
     return str(value)
+
+
+def _list_item(value) -> str:
+    """An item of a flow sequence: a string that YAML would not read back as
+    itself there (commas, brackets, ': ', quotes, 'true', '1') is double-quoted."""
+    text = format_parameter(value)
+    if isinstance(value, str):
+        try:
+            plain = yaml.safe_load(f"[{text}]") == [value]
+        except yaml.YAMLError:
+            plain = False
+        if not plain:
+            return json.dumps(value)
+    return text
 
 
 def parse_override(text: str) -> tuple[str, str, object]:

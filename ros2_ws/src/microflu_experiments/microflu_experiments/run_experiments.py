@@ -41,6 +41,7 @@ from microflu_common.graph import GRAPH, Composition, Graph
 from microflu_common.topics import FLOW_RATES
 
 from .process_graph import HostPool, NodeSpec, ProcessGraph, choose_domain_id, parse_override
+from .run_metadata import run_metadata
 from .sim_graph import SimRun, loop_listeners, node_specs, recorded_first
 
 CONTROLLERS = GRAPH.controllers()
@@ -150,13 +151,17 @@ def _params_file(config_dir: Path | None):
     return find
 
 
-def _sim_run(args, profile, duration: float, bag: Path) -> SimRun:
+def _sim_run(args, profile, controller: str, duration: float, bag: Path) -> SimRun:
     cfg = args.config_dir
     nominal = _config_file(cfg, "microflu_plant", "bench.yaml")
+    profiles = _config_file(cfg, "microflu_mpc", "profiles.yaml")
+    meta = run_metadata(profile=profile.name, controller=controller, seed=args.seed,
+                        bench_file=nominal, profiles_file=profiles,
+                        plant_bench=args.plant_bench,
+                        runner="in_process" if args.in_process else "graph")
     return SimRun(bag=bag, duration_s=duration, seed=args.seed, nominal_bench=nominal,
-                  plant_bench=args.plant_bench or nominal,
-                  profile_file=_config_file(cfg, "microflu_mpc", "profiles.yaml"),
-                  profile_name=profile.name)
+                  plant_bench=args.plant_bench or nominal, profile_file=profiles,
+                  profile_name=profile.name, metadata=meta)
 
 
 def _run_one(args, watcher, profile, controller: str, run_dir: Path, overrides: dict,
@@ -171,7 +176,7 @@ def _run_one(args, watcher, profile, controller: str, run_dir: Path, overrides: 
     result = RunResult(profile=profile.name, controller=controller, bag=run_dir / "bag",
                        sim_s=duration, kind=profile.kind)
     comp = graph.sim(controller)
-    specs = node_specs(comp, _sim_run(args, profile, duration, result.bag),
+    specs = node_specs(comp, _sim_run(args, profile, controller, duration, result.bag),
                        _params_file(args.config_dir), overrides)
     procs = ProcessGraph(run_dir / "logs", hosts=hosts)
     watcher.sim_time_s = -1.0
@@ -455,8 +460,8 @@ def _run_in_process(args, profile, controller: str, run_dir: Path, overrides: di
     t_start = time.monotonic()
     label = f"[{index}/{total}] {profile.name} / {controller}"
     try:
-        loop = Loop(graph.sim(controller), _sim_run(args, profile, duration, result.bag),
-                    _params_file(args.config_dir), overrides)
+        run = _sim_run(args, profile, controller, duration, result.bag)
+        loop = Loop(graph.sim(controller), run, _params_file(args.config_dir), overrides)
         result.startup_s = time.monotonic() - t_start
         done = loop.execute()
         result.loop_s = done.wall_s

@@ -7,7 +7,8 @@ the plant publishes ``/clock`` in lockstep on the plant bench (the nominal
 one, or a perturbed one for a robustness study).  The parameters depend on a
 node's role, never on which controller it is:
 
-* recorder: ``bag_path``;
+* recorder: ``bag_path``, and the run's metadata as ``custom_data``
+  (:mod:`.run_metadata`);
 * estimator: ``command_wait_s`` = 1 s (in lockstep a measurement may overtake
   the command that produced it: the filter waits for it as long as it takes,
   and never waits when the command is in);
@@ -23,7 +24,7 @@ No rclpy here.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -31,6 +32,7 @@ from microflu_common.graph import Composition, NodeEntry
 from microflu_common.topics import FLOW_RATES, JOINT_TOPICS, PLANT_STATE
 
 from .process_graph import NodeSpec
+from .run_metadata import custom_data_entries
 
 #: wall seconds the plant waits, once the loop and the recorder listen, before
 #: time starts, so that the new subscriptions are matched
@@ -42,7 +44,8 @@ ESTIMATOR_COMMAND_WAIT_S = 1.0
 @dataclass(frozen=True)
 class SimRun:
     """What one run is, besides its graph: bag, duration (simulated s), plant
-    noise seed, bench files and the profile to play."""
+    noise seed, bench files, the profile to play, and what the bag's
+    ``custom_data`` says about it (:func:`.run_metadata.run_metadata`)."""
 
     bag: Path
     duration_s: float
@@ -51,6 +54,7 @@ class SimRun:
     plant_bench: Path
     profile_file: Path
     profile_name: str
+    metadata: dict = field(default_factory=dict, compare=False)
 
 
 def role_parameters(entry: NodeEntry, comp: Composition, run: SimRun) -> dict:
@@ -65,7 +69,8 @@ def role_parameters(entry: NodeEntry, comp: Composition, run: SimRun) -> dict:
     sim = {"use_sim_time": True}
     bench = {"bench_file": str(run.nominal_bench)}
     if entry.role == "recorder":
-        return {"bag_path": str(run.bag), **sim}
+        meta = {"custom_data": custom_data_entries(run.metadata)} if run.metadata else {}
+        return {"bag_path": str(run.bag), **meta, **sim}
     if entry.role == "estimator":
         return {**bench, "command_wait_s": ESTIMATOR_COMMAND_WAIT_S, **sim}
     if entry.role == "controller":

@@ -43,6 +43,8 @@ def _wait_for_line(path, text, timeout_s=10.0):
     (True, "true"), (3, "3"), (1.0e-7, "1.0e-07"), (0.5, "0.5"), (2.0, "2.0"),
     (5.0e11, "5.0e+11"), (0.0, "0.0"), ([1.0, 2, False], "[1.0, 2, false]"),
     (["reference_ack"], "[reference_ack]"), ("sim", "sim"),
+    (["seed=0", "command_line=run --profiles a,b --set mpc.alpha=1.0e-6", "x=true", "true"],
+     '[seed=0, "command_line=run --profiles a,b --set mpc.alpha=1.0e-6", x=true, "true"]'),
 ])
 def test_parameters_render_as_yaml_that_keeps_their_type(value, text):
     assert format_parameter(value) == text
