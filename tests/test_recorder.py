@@ -90,8 +90,14 @@ def test_times_and_qos_follow_the_publishers(loop_bag):
     store = get_typestore(Stores.ROS2_JAZZY)
     for m in flows[:50]:
         st = store.deserialize_cdr(m.data, "sensor_msgs/msg/JointState").header.stamp
-        assert m.publish_time_ns == st.sec * 10**9 + st.nanosec    # publish = header stamp
+        # publish = when sent, on the simulated clock: the plant sends sample t at t
+        assert m.publish_time_ns == st.sec * 10**9 + st.nanosec
         assert m.log_time_ns >= m.publish_time_ns                 # log = receipt, sim time
+    # /rosout and /diagnostics carry wall-clock header stamps: their publish
+    # times stay on the simulated timeline all the same
+    for topic in ("/rosout", "/diagnostics"):
+        pub = [m.publish_time_ns for m in r.messages([topic])]
+        assert pub and r.start_ns <= min(pub) and max(pub) <= r.end_ns, topic
     stamps = np.array([m.publish_time_ns for m in flows]) * 1e-9
     np.testing.assert_allclose(np.diff(stamps), 0.1, atol=1e-9)   # none lost, sim time
     qos = {n: t.offered_qos_profiles for n, t in r.topics.items()}
@@ -157,6 +163,36 @@ def test_messages_wait_for_a_batch_and_keep_their_reception_time(tmp_path):
     assert np.all(delay_s >= 0)
     # reception, not the batch (which comes up to 0.3 s later)
     assert np.median(delay_s) < 0.05
+
+
+def test_wall_time_publish_times_are_the_dds_source_timestamps(tmp_path):
+    """rosbag2's publish time: the writer's source timestamp, the same for
+    every reader of a sample (a second subscriber here sees it in MessageInfo,
+    rclpy's two-argument callback), not the header stamp (set 1 h back)."""
+    with RosHarness() as h:
+        rec = h.add(RecorderNode, parameters={"bag_path": str(tmp_path / "b")})
+        probe = h.node("probe")
+        pub = probe.create_publisher(JointState, rc.PRESSURE_COMMANDS, rc.COMMAND_QOS)
+        seen = {}
+        probe.create_subscription(
+            JointState, rc.PRESSURE_COMMANDS,
+            lambda msg, info: seen.__setitem__(msg.effort[0], info["source_timestamp"]),
+            rc.COMMAND_QOS)
+        h.spin_until(lambda: "/pressure_commands" in rec.subs and
+                     pub.get_subscription_count() > 1, what="both subscribed")
+        stamp = rc.ns_to_stamp(probe.get_clock().now().nanoseconds - 3600 * 10**9)
+        for k in range(5):
+            pub.publish(rc.joint_state(stamp, ["a"], effort=[float(k)]))
+        h.spin_until(lambda: len(seen) == 5 and
+                     rec.recording.writer.counts.get("/pressure_commands", 0) == 5,
+                     what="5 commands seen and recorded")
+        rec.close()
+    store = get_typestore(Stores.ROS2_JAZZY)
+    msgs = list(BagReader(tmp_path / "b").messages(["/pressure_commands"]))
+    got = {store.deserialize_cdr(m.data, "sensor_msgs/msg/JointState").effort[0]:
+           m.publish_time_ns for m in msgs}
+    assert got == seen and all(t > 0 for t in seen.values())
+    assert all(m.log_time_ns >= m.publish_time_ns for m in msgs)   # received after sent
 
 
 def test_sim_time_messages_before_the_first_clock_wait_for_it(tmp_path):

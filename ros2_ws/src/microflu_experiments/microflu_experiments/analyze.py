@@ -8,7 +8,8 @@
     analyze BAG --info              # what is in the bag (like ros2 bag info)
     analyze BAG --repair DST        # rewrite a crashed recording as a complete bag
 
-BAG is a bag directory, a directory left by a killed recorder, or a lone
+BAG is a bag directory (MCAP; sqlite3 and ROS 1 ``.bag`` with rosbags installed),
+a directory left by a killed recorder, or a lone
 ``.mcap``.  The figure goes to ``--png`` (default ``<BAG>.png`` next to the
 bag).  Progress is printed on stderr for long bags.  Exit status: 0, or 2
 with one clear line on stderr when the bag cannot be analysed.
@@ -25,7 +26,8 @@ from pathlib import Path
 from microflu_common.topics import FLOW_RATES
 
 from .analysis import SOURCES, UL, Limits, analyze_bag
-from .bag import BagError, BagReader, Progress, repair_bag
+from .anybag import open_bag
+from .bag import BagError, Progress, repair_bag
 
 
 def strip_ros_args(argv: list[str]) -> list[str]:
@@ -79,7 +81,7 @@ def run(argv: list[str]) -> int:
     args = build_parser().parse_args(strip_ros_args(argv))
     try:
         if args.info:
-            print(BagReader(args.bag).describe())
+            print(open_bag(args.bag).describe())
             return 0
         if args.repair:
             r = repair_bag(args.bag, args.repair)

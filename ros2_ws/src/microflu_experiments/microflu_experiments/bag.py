@@ -629,8 +629,8 @@ class BagReader:
     Raises
     ------
     BagError
-        The path does not exist, is not MCAP (sqlite3 bags are not supported:
-        ``ros2 bag convert`` them), or a listed file is missing.
+        The path does not exist, is not MCAP (:func:`.anybag.open_bag` reads
+        sqlite3 and ROS 1 bags too), or a listed file is missing.
     """
 
     def __init__(self, path):
@@ -648,7 +648,7 @@ class BagReader:
                 storage = self.metadata.get("storage_identifier", "")
                 if storage != STORAGE_ID:
                     raise BagError(f"bag '{self.path}' uses storage '{storage}'; only mcap "
-                                   "is read here (convert with `ros2 bag convert`)")
+                                   "is read here (anybag.open_bag reads the others)")
                 files = [self.path / Path(p).name for p in rel]
                 missing = [str(p) for p in files if not p.exists()]
                 if missing:
@@ -770,16 +770,42 @@ class BagReader:
 
     def describe(self) -> str:
         """A ``ros2 bag info``-like summary."""
-        lines = [f"bag:       {self.path}",
-                 f"duration:  {self.duration_s:.3f} s",
-                 f"messages:  {self.message_count}"]
-        for r in self.recovery:
-            state = "complete" if r.complete else f"RECOVERED ({r.problem})"
-            lines.append(f"file:      {r.path.name}: {r.size} bytes, {state}")
-        for t in sorted(self.topics.values(), key=lambda x: x.name):
-            lines.append(f"topic:     {t.name} | {t.type} | {t.message_count} msgs")
-        lines += [f"custom:    {k} = {v}" for k, v in self.custom_data.items()]
-        return "\n".join(lines)
+        return describe_bag(self, "MCAP")
+
+    def decoder(self, topic: str) -> Callable[[bytes], object]:
+        """CDR bytes of ``topic`` -> message object, decoded with the bag's own
+        ``ros2msg`` schema (mcap-ros2-support), so no message package is needed.
+
+        Raises
+        ------
+        BagError
+            The topic has no ros2msg schema in the bag.
+        """
+        from mcap_ros2.decoder import DecoderFactory
+        info = self.topics[topic]
+        dec = None
+        if info.definition_encoding == "ros2msg" and info.definition:
+            dec = DecoderFactory().decoder_for("cdr", Schema(
+                id=1, name=info.type, encoding="ros2msg", data=info.definition.encode("utf-8")))
+        if dec is None:
+            raise BagError(f"topic {topic} ({info.type}) has no ros2msg schema in the bag "
+                           f"(encoding '{info.definition_encoding}'): cannot decode it")
+        return dec
+
+
+def describe_bag(reader, kind: str) -> str:
+    """A ``ros2 bag info``-like summary of a reader (:class:`BagReader` or
+    :class:`~.anybag.RosbagsBag`), its custom_data included."""
+    lines = [f"bag:       {reader.path} ({kind})",
+             f"duration:  {reader.duration_s:.3f} s",
+             f"messages:  {reader.message_count}"]
+    for r in reader.recovery:
+        state = "complete" if r.complete else f"RECOVERED ({r.problem})"
+        lines.append(f"file:      {r.path.name}: {r.size} bytes, {state}")
+    for t in sorted(reader.topics.values(), key=lambda x: x.name):
+        lines.append(f"topic:     {t.name} | {t.type} | {t.message_count} msgs")
+    lines += [f"custom:    {k} = {v}" for k, v in reader.custom_data.items()]
+    return "\n".join(lines)
 
 
 def repair_bag(src, dst, *, compression: str = "none") -> BagReader:

@@ -3,7 +3,8 @@
 Messages are decoded with the bag's own ``ros2msg`` schemas
 (mcap-ros2-support's dynamic decoder), so a bag opens on a machine without
 the message packages and bags written by any rosbag2 writer are read the
-same way.  No rclpy here.
+same way; sqlite3 and ROS 1 bags are read through rosbags (:mod:`.anybag`).
+No rclpy here.
 
 * JointState topics of the contract (``flow_rates``, ``pressure_commands``,
   ``plant_state``, ``state_estimate``, ``flow_estimate``, ``flow_setpoints``)
@@ -22,12 +23,11 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
-from mcap.records import Schema
-from mcap_ros2.decoder import DecoderFactory
 
 from microflu_common.topics import DIAGNOSTICS, JOINT_TOPICS, PARAMETER_EVENTS
 from microflu_common.units import ns_to_s
 
+from .anybag import open_bag
 from .bag import BagError, BagReader
 
 _FIELDS = ("position", "velocity", "effort")
@@ -208,21 +208,9 @@ def load_bag(path, *, namespace: str | None = None,
     BagError
         The bag cannot be opened, or a topic has no ``ros2msg`` schema.
     """
-    reader = BagReader(path)
+    reader = open_bag(path)
     topics = match_topics(reader, namespace)
-    factory = DecoderFactory()
-    decoders = {}
-    for i, name in enumerate(topics.values()):
-        info = reader.topics[name]
-        dec = None
-        if info.definition_encoding == "ros2msg" and info.definition:
-            dec = factory.decoder_for("cdr", Schema(id=i + 1, name=info.type,
-                                                    encoding="ros2msg",
-                                                    data=info.definition.encode("utf-8")))
-        if dec is None:
-            raise BagError(f"topic {name} ({info.type}) has no ros2msg schema in the bag "
-                           f"(encoding '{info.definition_encoding}'): cannot decode it")
-        decoders[name] = dec
+    decoders = {name: reader.decoder(name) for name in topics.values()}
     base_of = {v: k for k, v in topics.items()}
     builders = {name: _JointBuilder(name) for base, name in topics.items()
                 if base in JOINT_TOPICS}

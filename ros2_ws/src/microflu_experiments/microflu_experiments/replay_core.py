@@ -23,6 +23,7 @@ from typing import Callable, Mapping, Sequence
 
 from microflu_common.topics import CLOCK
 
+from .anybag import open_bag
 from .bag import BagError, BagMessage, BagReader
 from .discovery import Request
 from .msgdefs import DefinitionError, message_class
@@ -61,7 +62,7 @@ def open_player(values: Mapping, clock: Callable[[], float] = time.monotonic) ->
     if not values["bag_path"]:
         raise ValueError("parameter 'bag_path' is empty: pass -p bag_path:=/path/to/bag")
     try:
-        reader = BagReader(values["bag_path"])
+        reader = open_bag(values["bag_path"])
         selected = [t for t in (values["topics"] or sorted(reader.topics))
                     if not (values["publish_clock"] and t == CLOCK)]
         return Player(reader, selected, rate=values["rate"],
