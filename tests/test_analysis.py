@@ -199,6 +199,36 @@ def test_analyze_command(step_run, tmp_path):
     assert no_truth.returncode == 2 and "empty analysis window" in no_truth.stderr
 
 
+def test_analyze_csv_of_a_recorded_run_matches_its_report(step_run, tmp_path):
+    """The CSV of a bag recorded by the node graph (no estimator: its column is
+    empty) reloads with the csv module (no pandas here) and gives the JSON
+    report's RMSE to 1e-9 uL/s; bag2csv writes the same files."""
+    import csv
+    bag, _, cmd = step_run
+    out = subprocess.run([str(executable("microflu_experiments", "analyze")), str(bag),
+                          "--csv", str(tmp_path / "run"), "--json", str(tmp_path / "a.json"),
+                          "--no-png"], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    doc = json.loads((tmp_path / "a.json").read_text())
+    with open(tmp_path / "run_timeseries.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0]) == ["time_s", "stamp_s", "line", "setpoint_ul_s", "flow_ul_s",
+                             "estimate_ul_s", "true_flow_ul_s", "command_kpa",
+                             "regulator_pressure_kpa"]
+    assert {r["estimate_ul_s"] for r in rows} == {""}
+    for name in cmd.line_names:
+        e = np.array([float(r["flow_ul_s"]) - float(r["setpoint_ul_s"]) for r in rows
+                      if r["line"] == name and r["setpoint_ul_s"]])
+        assert abs(np.sqrt(np.mean(e**2)) - doc["lines"][name]["rmse_ul_s"]) < 1e-9
+        assert max(float(r["command_kpa"]) for r in rows if r["line"] == name) < 30.0  # kPa
+    again = subprocess.run([str(executable("microflu_experiments", "bag2csv")), str(bag),
+                            "--out-dir", str(tmp_path / "b")], capture_output=True,
+                           text=True, timeout=120)
+    assert again.returncode == 0, again.stderr
+    assert (tmp_path / "b" / f"{bag.name}_timeseries.csv").read_text() == \
+        (tmp_path / "run_timeseries.csv").read_text()
+
+
 def test_missing_topics_are_clear_errors(tmp_path):
     from microflu_experiments.bag import BagError, BagWriter
     with BagWriter(tmp_path / "empty"):

@@ -29,6 +29,7 @@ setup(
             "recorder = microflu_experiments.recorder_node:main",
             "replay = microflu_experiments.replay:main",
             "analyze = microflu_experiments.analyze:main",
+            "bag2csv = microflu_experiments.bag2csv:main",
             "run_experiments = microflu_experiments.run_experiments:main",
             "identify_fit = microflu_experiments.identification.cli:main",
             "excitation = microflu_experiments.excitation_node:main",

@@ -4,14 +4,16 @@
                 [--json FILE] [--start S] [--end S] [--settling-band 0.02]
                 [--settling-tol-ul-s 0] [--min-hold 1.0] [--limits-node /mpc]
                 [--bench-file FILE] [--pressure-min-pa P --pressure-max-pa P
-                --rate-max-pa-s R] [--namespace NS] [--quiet]
+                --rate-max-pa-s R] [--namespace NS] [--csv [PREFIX]] [--quiet]
     analyze BAG --info              # what is in the bag (like ros2 bag info)
     analyze BAG --repair DST        # rewrite a crashed recording as a complete bag
 
 BAG is a bag directory (MCAP; sqlite3 and ROS 1 ``.bag`` with rosbags installed),
 a directory left by a killed recorder, or a lone
 ``.mcap``.  The figure goes to ``--png`` (default ``<BAG>.png`` next to the
-bag).  Progress is printed on stderr for long bags.  Exit status: 0, or 2
+bag).  ``--csv`` also writes ``<PREFIX>_timeseries.csv``, ``_metrics.csv`` and
+``_steps.csv`` (default PREFIX: the bag path; :mod:`.csv_export`; ``bag2csv``
+does it for several bags).  Progress is printed on stderr for long bags.  Exit status: 0, or 2
 with one clear line on stderr when the bag cannot be analysed.
 See :mod:`microflu_experiments.analysis` for the definitions.
 """
@@ -53,6 +55,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--png", help="figure file (default: <bag>.png)")
     ap.add_argument("--no-png", action="store_true", help="do not write the figure")
     ap.add_argument("--json", help="also write the metrics as JSON to this file")
+    ap.add_argument("--csv", nargs="?", const="", metavar="PREFIX",
+                    help="also write PREFIX_timeseries.csv (per sample and line, uL/s and "
+                         "kPa), PREFIX_metrics.csv and PREFIX_steps.csv (default PREFIX: "
+                         "the bag path)")
     ap.add_argument("--start", type=float, help="window start, bag time (s)")
     ap.add_argument("--end", type=float, help="window end, bag time (s)")
     ap.add_argument("--settling-band", type=float, default=0.02,
@@ -116,6 +122,11 @@ def run(argv: list[str]) -> int:
             Path(args.json).write_text(json.dumps(a.to_dict(), indent=2))
             if not args.quiet:
                 print(f"metrics  {args.json}")
+        if args.csv is not None:
+            from .csv_export import write_csv
+            files = write_csv(a, args.csv or str(Path(args.bag)).rstrip("/"))
+            if not args.quiet:
+                print("csv      " + "\n         ".join(str(f) for f in files))
         return 0
     except (BagError, ValueError, OSError) as exc:
         print(f"[analyze] {exc}", file=sys.stderr, flush=True)
