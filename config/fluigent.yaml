@@ -10,6 +10,7 @@
     sensor_channels: [0, 1, 2]           # SDK flow-unit channel per line (read-only)
     # instrument_serials: []             # e.g. [1234]: initialise only these, in this order
     # simulated_instruments: []          # e.g. ['LineUP:1001:0:c1,c2'] (config ints: vendor manual)
+    regulation: pressure                 # pressure | vendor_flow (Fluigent's own loop, rig only)
     sensor_rate_hz: 10.0                 # Hz, read / publish / set-point rate (read-only)
     pressure_max_pa: 150000.0            # Pa gauge, hard maximum, also fgt_set_pressureLimit (read-only)
     pressure_min_pa: 0.0                 # Pa gauge, hard minimum (read-only)

@@ -15,7 +15,7 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config",
          [os.path.join(config_dir, f)
-          for f in ("recorder.yaml", "replay.yaml", "excitation.yaml")]),
+          for f in ("recorder.yaml", "replay.yaml", "excitation.yaml", "live.yaml")]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -30,6 +30,7 @@ setup(
             "replay = microflu_experiments.replay:main",
             "analyze = microflu_experiments.analyze:main",
             "bag2csv = microflu_experiments.bag2csv:main",
+            "live = microflu_experiments.live_node:main",
             "run_experiments = microflu_experiments.run_experiments:main",
             "identify_fit = microflu_experiments.identification.cli:main",
             "excitation = microflu_experiments.excitation_node:main",

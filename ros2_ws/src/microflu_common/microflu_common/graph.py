@@ -66,7 +66,7 @@ from .topics import (CLOCK, DIAGNOSTICS, FLOW_ESTIMATE, FLOW_RATES, FLOW_SETPOIN
 
 #: what a node is for; a composition picks nodes by role
 ROLES = ("plant", "driver", "estimator", "controller", "reference", "recorder", "replay",
-         "excitation")
+         "excitation", "viewer")
 #: topic names an entry may list: the contract's and the parameter events
 KNOWN_TOPICS = tuple(t.name for t in TOPICS) + (PARAMETER_EVENTS,)
 
@@ -388,6 +388,12 @@ def _entries() -> tuple[NodeEntry, ...]:
                   "microflu_experiments.replay_params:TABLE",
                   publishes=JOINT_TOPICS + (DIAGNOSTICS, CLOCK),
                   description="republishes a bag with its original timing"),
+        NodeEntry("live", "viewer", "microflu_experiments", "live", "live.yaml",
+                  "microflu_experiments.live_params:TABLE",
+                  subscribes=(FLOW_RATES, FLOW_SETPOINTS, PRESSURE_COMMANDS),
+                  publishes=(DIAGNOSTICS,),
+                  description="live view: flows vs setpoints, commands vs regulator "
+                              "pressures"),
     )
 
 

@@ -11,7 +11,10 @@ Same topic contract as the simulated bench (see ``microflu_common.topics``):
   ``effort`` = measured regulator pressure (Pa gauge; left empty when a
   pressure reading is missing), host time stamps (the node clock at the read);
 * subscribes ``pressure_commands`` (reliable): ``effort`` = pressure
-  references (Pa gauge) per line, validated with ``joint_state_field``;
+  references (Pa gauge) per line, validated with ``joint_state_field``; with
+  ``regulation:=vendor_flow`` (rig only) ``flow_setpoints`` instead
+  (``velocity`` = m^3/s per line), followed by the instruments' own flow loop
+  (:mod:`.vendor`: the vendor baseline);
 * ``/diagnostics`` at 1 Hz: envelope counters, SDK error codes by name,
   connection state, hardware counters (:mod:`.status`).
 
@@ -50,6 +53,7 @@ from .config import DriverConfig
 from .driver import FluigentDriver
 from .fluigent_params import TABLE
 from .sdk_adapter import FluigentAdapter
+from .vendor import VendorDriver
 
 #: nodes holding an SDK session, closed by main() whatever happens
 _LIVE: "weakref.WeakSet[FluigentNode]" = weakref.WeakSet()
@@ -73,10 +77,12 @@ class FluigentNode(Node):
         self._lock = threading.RLock()               # the driver core, one caller at a time
         bench = load_bench(rc.declare_bench_file(self))
         self.line_names = bench.line_names
-        self.config = DriverConfig.from_values(rc.declare_table(self, TABLE, bench=bench),
-                                               self.line_names)
+        values = rc.declare_table(self, TABLE, bench=bench)
+        self.config = DriverConfig.from_values(values, self.line_names)
+        self.vendor = values["regulation"] == "vendor_flow"
         adapter = FluigentAdapter(sdk)
-        self.driver = FluigentDriver(adapter, self.config, log=self._log)
+        self.driver = (VendorDriver if self.vendor else FluigentDriver)(
+            adapter, self.config, log=self._log)
         _LIVE.add(self)
         try:
             self._start_ros()
@@ -90,8 +96,12 @@ class FluigentNode(Node):
             lambda values, changes: self.driver.check_tuning({p.name: p.value for p in changes})))
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.flow_pub = self.create_publisher(JointState, rc.FLOW_RATES, rc.SENSOR_QOS)
-        self.create_subscription(JointState, rc.PRESSURE_COMMANDS, self._on_command,
-                                 rc.COMMAND_QOS)
+        if self.vendor:       # the instruments' flow loop follows the setpoints
+            self.create_subscription(JointState, rc.FLOW_SETPOINTS, self._on_setpoint,
+                                     rc.COMMAND_QOS)
+        else:
+            self.create_subscription(JointState, rc.PRESSURE_COMMANDS, self._on_command,
+                                     rc.COMMAND_QOS)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.diagnostics = rc.Diagnostics(self, self._diagnostic_status, "Fluigent SDK")
         self.create_timer(1.0, self.diagnostics.update, clock=steady)
@@ -131,6 +141,15 @@ class FluigentNode(Node):
             return
         with self._lock:
             self.driver.command(values)
+
+    def _on_setpoint(self, msg: JointState) -> None:
+        try:
+            values = rc.joint_state_field(msg, "velocity", self.line_names)
+            with self._lock:
+                self.driver.setpoint(values)
+        except ValueError as exc:
+            with self._lock:
+                self.driver.reject(str(exc))
 
     def _tick(self) -> None:
         with self._lock:

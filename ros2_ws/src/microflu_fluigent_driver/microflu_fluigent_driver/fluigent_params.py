@@ -16,6 +16,10 @@ def _line_order(bench) -> list[int]:
     return list(range(bench.n_lines))
 
 
+#: who closes the flow loop: the graph's controller (pressure commands) or the
+#: instrument's firmware (flow setpoints, fgt_set_sensorRegulation; rig only)
+REGULATIONS = ("pressure", "vendor_flow")
+
 TABLE = ParamTable("fluigent", (
     "fluigent_node parameters (scripts/fluigent.sh; ros2 run microflu_fluigent_driver "
     "fluigent_node\n"
@@ -42,6 +46,11 @@ TABLE = ParamTable("fluigent", (
           "'TYPE:SERIAL:VERSION:c1,c2,...' passed to fgt_create_simulated_instr; empty: real "
           "instruments only", read_only=True, in_yaml=False,
           yaml_comment="e.g. ['LineUP:1001:0:c1,c2'] (config ints: vendor manual)"),
+    Param("regulation", "str", "pressure", "-",
+          "pressure: follow pressure_commands (MPC, PI); vendor_flow: the instrument's own "
+          "flow loop (fgt_set_sensorRegulation) follows flow_setpoints -- the vendor "
+          "baseline, rig only; structural", read_only=True, choices=REGULATIONS,
+          yaml_comment="pressure | vendor_flow (Fluigent's own loop, rig only)"),
     Param("sensor_rate_hz", "float", 10.0, "Hz",
           "Read/publish/set-point rate; the MFCS refreshes its data about every 100 ms",
           range=(0.1, 1000.0), read_only=True,

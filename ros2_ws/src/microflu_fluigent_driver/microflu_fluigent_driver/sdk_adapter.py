@@ -10,7 +10,11 @@ signatures by putting it first on ``sys.path``.
 Real wrapper used as reference: GitHub Fluigent/fgt-SDK, ``Python/Fluigent/SDK``
 (version 23.0.0): ``fgt_get_pressure(i, include_timestamp, get_error)`` and
 ``fgt_get_sensorValue(...)`` return ``(error, value, timestamp)`` with
-``get_error=True, include_timestamp=True``; setters return an ``fgt_ERROR``.
+``get_error=True, include_timestamp=True``; setters return an ``fgt_ERROR``;
+``fgt_set_sensorRegulation(sensor_index, pressure_index, setpoint)`` starts
+(or retargets) the instrument's own flow loop, setpoint in the sensor's unit
+(ul/min), within the programmed ``fgt_set_pressureLimit``; an
+``fgt_set_pressure`` on that pressure channel stops it.
 """
 
 from __future__ import annotations
@@ -240,3 +244,16 @@ class FluigentAdapter:
         code = int(code)
         v = ul_min_to_m3_s(self._finite(value)) if code == OK else math.nan
         return Reading(code, v, int(stamp))
+
+
+    def sensor_range_m3_s(self, index: int) -> tuple[int, float, float]:
+        """``fgt_get_sensorRange``: (code, lowest, highest) flow the unit measures."""
+        code, lo, hi = self.sdk.fgt_get_sensorRange(int(index), get_error=True)
+        return int(code), ul_min_to_m3_s(self._finite(lo)), ul_min_to_m3_s(self._finite(hi))
+
+    def set_flow_regulation_m3_s(self, sensor_index: int, pressure_index: int,
+                                 q_m3_s: float) -> int:
+        """``fgt_set_sensorRegulation``: the instrument regulates pressure channel
+        ``pressure_index`` so that sensor ``sensor_index`` reads ``q_m3_s``."""
+        return int(self.sdk.fgt_set_sensorRegulation(int(sensor_index), int(pressure_index),
+                                                     m3_s_to_ul_min(float(q_m3_s))))

@@ -279,6 +279,7 @@ def fgt_set_pressure(pressure_index, pressure):
         code = fault.code
     if code == _rig.OK:
         fake_rig.before_set()
+        ch.regulation = None            # a pressure order stops the flow loop
         mbar = value / _p_per_mbar(ch)
         instr = ch.instrument
         if not (instr.pressure_min_mbar <= mbar <= instr.pressure_max_mbar) or math.isnan(mbar):
@@ -365,3 +366,24 @@ def fgt_get_sensorRange(sensor_index, get_error=_get_error):
     return _range("fgt_get_sensorRange", "sensor channel", sensor_index, fake_rig.sensor,
                   lambda ch: (-1000.0 * _q_per_ul_min(ch), 1000.0 * _q_per_ul_min(ch)),
                   get_error)  # a Flow Unit L: +-1 ml/min
+
+
+def fgt_set_sensorRegulation(sensor_index, pressure_index, setpoint):
+    """Start (or retarget) the instrument's flow loop: pressure channel
+    ``pressure_index`` regulated so that sensor ``sensor_index`` reads
+    ``setpoint`` (sensor unit); fgt_set_pressure on that channel stops it."""
+    fault = _fault("fgt_set_sensorRegulation", sensor_index)
+    sensor, code = fake_rig.sensor(sensor_index)
+    if code == _rig.OK:
+        ch, code = fake_rig.pressure(pressure_index)
+    value = _rig._f32(setpoint)
+    if code == _rig.OK and fault is not None:
+        code = fault.code
+    if code == _rig.OK and not math.isfinite(value):
+        code = _rig.WRONG_PARAMETER
+    if code == _rig.OK:
+        fake_rig.before_set()
+        ch.regulation = (int(sensor_index), value / _q_per_ul_min(sensor))
+    fake_rig.log_event("fgt_set_sensorRegulation", index=int(pressure_index),
+                       sensor=int(sensor_index), value=value, code=code)
+    return _code("fgt_set_sensorRegulation", "sensor channel", sensor_index, code)

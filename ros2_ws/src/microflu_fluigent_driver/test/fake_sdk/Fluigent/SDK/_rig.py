@@ -39,6 +39,9 @@ UL_MIN_PER_M3_S = 6.0e10
 #: plant integration step of the fake (s); set points act on this grid
 PLANT_STEP_S = 0.01
 PA_PER_MBAR = 100.0
+#: integral gain of the fake's flow loop (mbar/s per ul/min of error): settles
+#: the reference bench in about a second, as a Flow EZ does
+REGULATION_GAIN = 0.5
 
 
 def _norm_unit(unit: str) -> str:
@@ -73,6 +76,8 @@ class PressureChannel:
     set_mbar: float = 0.0
     limit_lo_mbar: float = -math.inf
     limit_hi_mbar: float = math.inf
+    #: the instrument's own flow loop: (sensor index, setpoint ul/min), or None
+    regulation: tuple[int, float] | None = None
 
 
 @dataclass
@@ -362,7 +367,29 @@ class Rig:
             u = self._plant_input_pa()
             for _ in range(steps):
                 self.plant.advance(u, PLANT_STEP_S)
+                if self._regulate(PLANT_STEP_S):
+                    u = self._plant_input_pa()
             self.plant_t += steps * PLANT_STEP_S
+
+    def _regulate(self, dt: float) -> bool:
+        """The firmware's flow loop (fgt_set_sensorRegulation), a stand-in: an
+        integral law of REGULATION_GAIN on the sensor's true flow, inside the
+        instrument range and the programmed limits.  True if a set point moved."""
+        moved = False
+        q = None
+        for ch in self.pressure_channels:
+            if ch.regulation is None:
+                continue
+            if q is None:
+                q = self.plant.measure()[0]
+            sensor, target = ch.regulation
+            flow = q[self.sensor_wiring[sensor]] * UL_MIN_PER_M3_S
+            instr = ch.instrument
+            ch.set_mbar = min(max(ch.set_mbar + REGULATION_GAIN * (target - flow) * dt,
+                                  instr.pressure_min_mbar, ch.limit_lo_mbar),
+                              instr.pressure_max_mbar, ch.limit_hi_mbar)
+            moved = True
+        return moved
 
     def current_sample(self) -> Sample:
         """The latest data refresh (every ``refresh_s``; 0: always fresh)."""
