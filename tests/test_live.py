@@ -2,8 +2,6 @@
 and renders what a replayed bag publishes into a PNG (no display here: the
 Agg output) that shows both panels' lines in the lines' colours."""
 
-from pathlib import Path
-
 import matplotlib.image as mpimg
 import numpy as np
 import pytest

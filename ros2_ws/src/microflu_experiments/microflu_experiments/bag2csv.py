@@ -37,8 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="bag2csv", description=__doc__.split("\n\n")[0],
         epilog="other options go to analyze (see analyze --help)")
     ap.add_argument("bags", nargs="+", help="bag directories or files")
-    ap.add_argument("--out-dir", type=Path, help="write DIR/<run>_*.csv instead of next "
-                                                  "to each bag")
+    ap.add_argument("--out-dir", type=Path,
+                    help="write DIR/<run>_*.csv instead of next to each bag")
     return ap
 
 

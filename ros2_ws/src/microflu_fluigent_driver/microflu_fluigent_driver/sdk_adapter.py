@@ -245,7 +245,6 @@ class FluigentAdapter:
         v = ul_min_to_m3_s(self._finite(value)) if code == OK else math.nan
         return Reading(code, v, int(stamp))
 
-
     def sensor_range_m3_s(self, index: int) -> tuple[int, float, float]:
         """``fgt_get_sensorRange``: (code, lowest, highest) flow the unit measures."""
         code, lo, hi = self.sdk.fgt_get_sensorRange(int(index), get_error=True)

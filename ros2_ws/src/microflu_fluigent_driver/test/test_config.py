@@ -18,11 +18,13 @@ LINES = BENCH.line_names
 
 #: the node's parameters before the table (fluigent_node.py at 9532118): name ->
 #: (default on the reference bench, range, read-only); the independent record
+#: (plus ``regulation``, added since with its default keeping the old behaviour)
 BEFORE = {
     "pressure_channels": ([0, 1, 2], None, True),
     "sensor_channels": ([0, 1, 2], None, True),
     "instrument_serials": ([], None, True),
     "simulated_instruments": ([], None, True),
+    "regulation": ("pressure", None, True),       # added with the vendor baseline
     "sensor_rate_hz": (10.0, (0.1, 1000.0), True),
     "pressure_max_pa": (150000.0, (0.0, 1.0e6), True),
     "pressure_min_pa": (0.0, (-1.0e5, 1.0e6), True),

@@ -6,7 +6,6 @@ programmed pressure limits; setpoints are checked and clamped to the flow
 units' ranges; the setpoint watchdog stops the loop and ramps to the safe
 pressure; a USB loss holds safe and the loop resumes with the next setpoint."""
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -24,28 +23,6 @@ LINES = BENCH.line_names
 DT = 0.1
 UL_MIN = 1e-9 / 60.0          # m^3/s in one ul/min
 UL_S = 1e-9
-
-
-class Clock:
-    def __init__(self, t=100.0):
-        self.t = t
-
-    def __call__(self):
-        return self.t
-
-    def advance(self, dt):
-        self.t = round(self.t + dt, 9)
-
-
-@pytest.fixture
-def clock():
-    c = Clock()
-    rig.clock = c
-    rig.reset()
-    rig.refresh_s = 0.0
-    yield c
-    rig.clock = time.monotonic
-    rig.reset()
 
 
 def _driver(clock, **params):
