@@ -34,6 +34,7 @@ import numpy as np
 import yaml
 from microflu_common.topics import JOINT_TOPICS
 from microflu_experiments.bag import BagReader
+from microflu_experiments.msgdefs import cdr_stamp_ns
 
 ROOT = Path(__file__).resolve().parents[1]
 PROFILE = "soak_steps"
@@ -98,16 +99,18 @@ def sample_memory(proc: subprocess.Popen, samples: list, period_s: float = 2.0) 
 
 
 def grid_table(bag: Path, duration_s: float, dt_s: float) -> tuple[list, int, BagReader]:
-    """Per topic: (topic, published, recorded, missing, duplicates, log time off)."""
+    """Per topic: (topic, published, recorded, missing, duplicates, log time off);
+    the grid is the header stamps (the publish time is the send time)."""
     reader = BagReader(bag)
     n = int(round(duration_s / dt_s)) + 1
     rows, bad = [], 0
     for topic in sorted(reader.topics):
         stamps, logs = [], []
+        joint = topic.lstrip("/") in JOINT_TOPICS
         for m in reader.messages([topic]):
-            stamps.append(m.publish_time_ns)
+            stamps.append(cdr_stamp_ns(m.data) if joint else m.publish_time_ns)
             logs.append(m.log_time_ns)
-        if topic.lstrip("/") not in JOINT_TOPICS:
+        if not joint:
             rows.append((topic, "-", len(stamps), "-", "-", "-"))
             continue
         k = np.rint(np.array(stamps) / (dt_s * 1e9)).astype(np.int64)

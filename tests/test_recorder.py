@@ -25,6 +25,7 @@ from sensor_msgs.msg import JointState
 from microflu_common import ros_edge as rc
 from microflu_plant.plant_node import PlantNode
 from microflu_experiments.bag import BagReader
+from microflu_experiments.msgdefs import cdr_stamp_ns
 from microflu_experiments.recorder_node import RecorderNode
 from ros_harness import CONFIG, RosHarness, executable, start_node, stop_node
 
@@ -276,7 +277,8 @@ def test_kill_minus_9_loses_at_most_one_second(tmp_path):
     assert not (bag / "metadata.yaml").exists()      # really killed, nothing finished
     r = BagReader(bag)
     assert not r.complete
-    recovered = [m.publish_time_ns * 1e-9 for m in r.messages(["/pressure_commands"])]
+    # the commands' header stamps (what the test's commander recorded as sent)
+    recovered = [cdr_stamp_ns(m.data) * 1e-9 for m in r.messages(["/pressure_commands"])]
     assert recovered, r.describe()
     lost_s = sent[-1][0] - recovered[-1]
     print(f"kill -9: last command sent t={sent[-1][0]:.2f} s, last recovered "
