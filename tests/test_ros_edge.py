@@ -41,9 +41,68 @@ def test_declares_every_entry_with_its_descriptor(context):
     d = node.describe_parameter("gain")
     assert d.description == "Gain [Pa/s]" and d.floating_point_range[0].to_value == 10.0
     assert node.describe_parameter("bench_file").read_only
-    # empty lists are dynamically typed: any list type may replace them
-    assert node.describe_parameter("topics").dynamic_typing
-    assert not node.describe_parameter("bench_file").dynamic_typing
+    # every parameter is statically typed, empty lists included
+    types = {name: node.describe_parameter(name).type for name in TABLE.names}
+    assert types == {"topics": Parameter.Type.STRING_ARRAY.value,
+                     "gain": Parameter.Type.DOUBLE.value,
+                     "flows_ul_s": Parameter.Type.DOUBLE_ARRAY.value,
+                     "diag": Parameter.Type.DOUBLE_ARRAY.value,
+                     "bench_file": Parameter.Type.STRING.value}
+    assert not any(node.describe_parameter(name).dynamic_typing for name in TABLE.names)
+    assert node.get_parameter("diag").type_ == Parameter.Type.DOUBLE_ARRAY
+    node.destroy_node()
+
+
+def test_integers_for_doubles_are_converted_then_range_checked(context):
+    node = _node(context)
+    rc.declare_table(node, TABLE, n_lines=2)
+    node.add_on_set_parameters_callback(rc.parameter_validator(node, TABLE, 2))
+    assert node.set_parameters([Parameter("gain", value=5)])[0].successful
+    assert node.get_parameter("gain").type_ == Parameter.Type.DOUBLE
+    assert node.get_parameter("gain").value == 5.0
+    refused = node.set_parameters([Parameter("gain", value=99999999)])[0]
+    assert not refused.successful and "out of range" in refused.reason
+    assert node.get_parameter("gain").value == 5.0
+    wrong = node.set_parameters([Parameter("gain", value="fast")])[0]
+    assert not wrong.successful and "type" in wrong.reason
+    assert node.set_parameters([Parameter("flows_ul_s", value=[1, 2])])[0].successful
+    assert list(node.get_parameter("flows_ul_s").value) == [1.0, 2.0]
+    node.destroy_node()
+
+
+def test_numbers_that_ros2_param_load_turned_into_strings_are_read(context):
+    """``ros2 param load`` re-parses ``str(value)``: 2.0e-07 arrives as '2e-07'."""
+    node = _node(context)
+    rc.declare_table(node, TABLE, n_lines=2)
+    res = node.set_parameters_atomically([Parameter("gain", value="2e-07"),
+                                          Parameter("flows_ul_s", value="[inf, 1e-20]"),
+                                          Parameter("diag", value="[]")])
+    assert res.successful, res.reason
+    assert node.get_parameter("gain").value == 2.0e-7
+    assert list(node.get_parameter("flows_ul_s").value) == [math.inf, 1.0e-20]
+    assert node.get_parameter("diag").type_ == Parameter.Type.DOUBLE_ARRAY
+    node.destroy_node()
+
+
+def test_a_read_only_empty_list_stays_read_only(context):
+    table = ParamTable("demo", "A demo node.", [
+        Param("serials", "ints", [], "-", "Serial numbers", read_only=True)])
+    node = _node(context)
+    assert rc.declare_table(node, table) == {"serials": []}
+    assert node.describe_parameter("serials").read_only
+    assert node.get_parameter("serials").type_ == Parameter.Type.INTEGER_ARRAY
+    assert not node.set_parameters([Parameter("serials", value=[1])])[0].successful
+    node.destroy_node()
+
+
+def test_an_unset_override_of_a_list_is_its_empty_list(context):
+    """The ROS params parser reads ``diag: []`` as an unset value."""
+    node = Node("demo", context=context,
+                parameter_overrides=[Parameter("diag", Parameter.Type.NOT_SET, None),
+                                     Parameter("gain", value=7)])
+    values = rc.declare_table(node, TABLE, n_lines=2)
+    assert values["diag"] == [] and values["gain"] == 7.0
+    assert node.get_parameter("diag").type_ == Parameter.Type.DOUBLE_ARRAY
     node.destroy_node()
 
 
@@ -104,7 +163,7 @@ def test_ros_own_and_qos_overrides_are_not_unknown(context):
     (["-p", "presure_max_pa:=1.0"], r"has no parameter 'presure_max_pa' \(did you mean "
                                     r"'pressure_max_pa'"),
     (["-p", "alpha:=-1.0"], r"parameter 'alpha'.* out of range"),
-    (["-p", "horizon:=ten"], r"parameter 'horizon'.*expecting type 'INTEGER'"),
+    (["-p", "horizon:=ten"], r"'horizon' must be an integer in steps in \[1, 200\], got 'ten'"),
     (["--params-file", "/nonexistent/mpc.yaml"], r"Couldn't parse params file"),
 ])
 def test_a_node_with_bad_start_values_exits_2_with_one_line(args, message):

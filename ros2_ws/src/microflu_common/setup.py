@@ -17,4 +17,9 @@ setup(
     description="Shared, rclpy-free microflu code and the one rclpy edge module.",
     license="Apache-2.0",
     tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [
+            "param_load = microflu_common.param_load_node:main",
+        ],
+    },
 )

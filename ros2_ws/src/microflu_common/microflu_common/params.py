@@ -120,6 +120,41 @@ class Param:
             return out
         return self._scalar(value, f"'{self.name}'")
 
+    def coerce(self, value):
+        """``value`` converted to this parameter's type without judging it
+        (range, length and finiteness are :meth:`check`'s job), or ``value``
+        unchanged when no conversion applies.
+
+        What a ROS client may send for a number is converted: an integer for
+        a float (``ros2 param set /mpc alpha 5``), an integral float for an
+        integer, a string that spells a number for either (``ros2 param
+        load`` turns ``2.0e-07``, ``1.0e-20`` and ``.inf`` into the strings
+        ``'2e-07'``, ``'1e-20'`` and ``'inf'``: an upstream bug), and any
+        empty list, or an unset value (the ROS params parser reads ``[]`` as
+        unset), for a list.  Booleans and strings are never converted.
+        """
+        if self.is_list:
+            if value is None:
+                return []
+            if self.type != "strs" and isinstance(value, str):
+                value = _list_from_text(value)
+            if isinstance(value, (list, tuple)):
+                return [self._coerce_scalar(v) for v in value]
+            return value
+        return self._coerce_scalar(value)
+
+    def _coerce_scalar(self, v):
+        base = self.type.rstrip("s") if self.is_list else self.type
+        if base not in ("float", "int") or isinstance(v, bool):
+            return v
+        if isinstance(v, str):
+            v = _number_from_text(v)
+        if base == "float" and isinstance(v, int) and not isinstance(v, bool):
+            return float(v)
+        if base == "int" and isinstance(v, float) and v.is_integer():
+            return int(v)
+        return v
+
     def _expected(self, entry: bool = False) -> str:
         kind = {"float": "number", "floats": "number", "int": "integer", "ints": "integer",
                 "bool": "true/false", "str": "string", "strs": "string"}[self.type]
@@ -257,6 +292,35 @@ class ParamTable:
             text = f"    {'' if active else '# '}{entry}"
             lines.append(f"{text:<40} # {comment}".rstrip() if comment else text)
         return "\n".join(lines) + "\n"
+
+
+#: how YAML and Python spell the non-finite floats
+_NONFINITE = {".inf": math.inf, "+.inf": math.inf, "-.inf": -math.inf, ".nan": math.nan,
+              "inf": math.inf, "+inf": math.inf, "-inf": -math.inf, "nan": math.nan}
+
+
+def _number_from_text(text: str):
+    """The int or float a string spells (Python or YAML 1.1 spellings), or
+    the string itself."""
+    t = text.strip()
+    if t.lower() in _NONFINITE:
+        return _NONFINITE[t.lower()]
+    for kind in (int, float):
+        try:
+            return kind(t)
+        except ValueError:
+            continue
+    return text
+
+
+def _list_from_text(text: str):
+    """``'[2e-07, 1.0]'`` as a list of numbers, or the string itself."""
+    t = text.strip()
+    if not (t.startswith("[") and t.endswith("]")):
+        return text
+    body = t[1:-1].strip()
+    items = [_number_from_text(x) for x in body.split(",")] if body else []
+    return text if any(isinstance(x, str) for x in items) else items
 
 
 def resolve_default(p: Param, bench, n_lines):

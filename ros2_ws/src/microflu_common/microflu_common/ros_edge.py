@@ -13,6 +13,7 @@ import difflib
 import math
 import os
 import signal
+import threading
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
@@ -21,14 +22,19 @@ import rclpy
 import rclpy.exceptions
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile,
                        QoSReliabilityPolicy, qos_profile_sensor_data)
 from sensor_msgs.msg import JointState
 
+from . import diagnostics as diag
+from .param_file import Spec, plan_load, read_params_file
 from .params import Param, ParamTable
 from .topics import (CLOCK, DIAGNOSTICS, FLOW_ESTIMATE, FLOW_RATES,  # noqa: F401 (re-export)
                      FLOW_SETPOINTS, PLANT_STATE, PRESSURE_COMMANDS, REFERENCE_ACK,
@@ -132,10 +138,18 @@ def describe(description: str, *, read_only: bool = False,
     return d
 
 
+#: the ROS parameter type of each table type
+ROS_TYPES = {"float": Parameter.Type.DOUBLE, "int": Parameter.Type.INTEGER,
+             "bool": Parameter.Type.BOOL, "str": Parameter.Type.STRING,
+             "floats": Parameter.Type.DOUBLE_ARRAY, "ints": Parameter.Type.INTEGER_ARRAY,
+             "strs": Parameter.Type.STRING_ARRAY}
+
+
 def describe_param(p: Param) -> ParameterDescriptor:
     """The descriptor of a table entry: description with the unit, range,
-    read-only; numbers are dynamically typed (``ros2 param set /mpc
-    pressure_max_pa 9500`` is accepted) and checked by :meth:`Param.check`."""
+    read-only, and the table's type, statically (``ros2 param describe``
+    shows it; a value of another type is converted by :func:`typed_parameter`
+    or refused)."""
     extra = []
     if p.per_line:
         extra.append("one value per bench line")
@@ -143,20 +157,39 @@ def describe_param(p: Param) -> ParameterDescriptor:
         extra.append(".inf allowed")
     if p.choices:
         extra.append("one of " + ", ".join(p.choices))
+    if p.type in ("float", "floats"):
+        extra.append("integers accepted")
     rng = p.range
     d = describe(p.summary(), read_only=p.read_only,
                  float_range=rng if rng is not None and p.type in ("float", "floats")
                  and all(math.isfinite(x) for x in rng) else None,
                  int_range=rng if rng is not None and p.type in ("int", "ints") else None,
                  additional_constraints="; ".join(extra))
-    d.dynamic_typing = p.type in ("float", "floats")
+    d.type = ROS_TYPES[p.type].value
+    d.dynamic_typing = False
     return d
+
+
+def typed_parameter(p: Param, param: Parameter) -> Parameter:
+    """``param`` with its value converted to the table's type
+    (:meth:`Param.coerce`: an integer for a double, ``[]`` of any type, a
+    number that ``ros2 param load`` turned into a string), or ``param`` as it
+    is when no conversion applies: its descriptor or the table refuses it."""
+    want = ROS_TYPES[p.type]
+    if param.type_ == want:
+        return param
+    value = p.coerce(param.value)
+    return Parameter(param.name, want, value) if want.check(value) else param
 
 
 def declare_table(node: Node, table: ParamTable, *, bench=None,
                   n_lines: int | None = None) -> dict:
     """Declare every parameter of ``table`` on ``node`` and return the checked
     values (overrides from the command line or a params file included).
+
+    Every parameter is statically typed; integers for doubles, empty lists
+    and numbers written as strings are converted at start-up and in every
+    later set (a pre-set callback), then checked against the range.
 
     Raises
     ------
@@ -170,10 +203,28 @@ def declare_table(node: Node, table: ParamTable, *, bench=None,
             _declare(node, p, defaults[p.name])
         except rclpy.exceptions.ParameterException as exc:
             raise ValueError(f"parameter '{p.name}': {exc}") from None
+    _convert_on_set(node, table)
     check_overrides(node)
     return table.check({p.name: node.get_parameter(p.name).value for p in table},
                        n_lines if n_lines is not None else
                        (bench.n_lines if bench is not None else None))
+
+
+def _convert_on_set(node: Node, table: ParamTable) -> None:
+    """Register (once per node) the pre-set callback that converts what
+    clients send to the declared types, for every table declared on it."""
+    tables = getattr(node, "_microflu_tables", None)
+    if tables is None:
+        tables = node._microflu_tables = []
+
+        def convert(params: list[Parameter]) -> list[Parameter]:
+            out = []
+            for param in params:
+                entry = next((t[param.name] for t in tables if param.name in t), None)
+                out.append(param if entry is None else typed_parameter(entry, param))
+            return out
+        node.add_pre_set_parameters_callback(convert)
+    tables.append(table)
 
 
 #: parameters every rclpy node has, or that rclpy reads itself
@@ -206,14 +257,27 @@ def check_overrides(node: Node) -> None:
 
 
 def _declare(node: Node, p: Param, default) -> None:
-    """Declare one entry.  An empty list has no type of its own (rclpy takes
-    it for a byte array and would refuse ``-p topics:=[a, b]``, and ``ros2
-    param set ... "[]"`` sends a bool array): it is dynamically typed, and
-    :meth:`Param.check` enforces the table's type."""
+    """Declare one entry, statically typed, on its override (converted) or
+    its default.  An empty list has no type of its own in rclpy (it would be
+    taken for a byte array, and the ROS params parser reads ``[]`` as unset):
+    it is declared by type, then given its typed empty value, and made
+    read-only afterwards if it is."""
     descriptor = describe_param(p)
-    if p.is_list and default == []:
-        descriptor.dynamic_typing = True
-    node.declare_parameter(p.name, default, descriptor)
+    override = node._parameter_overrides.get(p.name)
+    value = p.coerce(override.value if override is not None else default)
+    want = ROS_TYPES[p.type]
+    if not want.check(value):
+        p.check(value)          # raises the clear message
+        raise ValueError(f"parameter '{p.name}' must be {want.name.lower()}, got {value!r}")
+    if value != [] or not p.is_list:
+        node.declare_parameter(p.name, value, descriptor, ignore_override=True)
+        return
+    writable = describe_param(p)
+    writable.read_only = False
+    node.declare_parameter(p.name, want, writable, ignore_override=True)
+    node.set_parameters([Parameter(p.name, want, [])])
+    if p.read_only:
+        node.set_descriptor(p.name, descriptor)
 
 
 def table_values(node: Node, table: ParamTable, changes=(), n_lines: int | None = None) -> dict:
@@ -250,6 +314,47 @@ def parameter_validator(node: Node, table: ParamTable, n_lines: int | None = Non
     return validate
 
 
+def load_params_file(node: Node, target: str, path: str, timeout_s: float = 10.0) -> int:
+    """Set the parameters ``path`` gives node ``target``, all or nothing:
+    every value is checked against ``target``'s descriptors first
+    (:func:`microflu_common.param_file.plan_load`), then all are sent in one
+    ``set_parameters_atomically`` call.  Returns how many were set.
+
+    Raises
+    ------
+    ValueError
+        An unreadable file, no such node, or refused values (every problem
+        listed); nothing has changed on ``target``.
+    """
+    values = read_params_file(path, target)
+    client = AsyncParameterClient(node, target)
+    if not client.wait_for_services(timeout_sec=timeout_s):
+        raise ValueError(f"no parameter services for {target} within {timeout_s:g} s "
+                         f"(is the node running, in this namespace and ROS domain?)")
+
+    def call(future):
+        rclpy.spin_until_future_complete(node, future, timeout_sec=timeout_s)
+        if not future.done() or future.result() is None:
+            raise ValueError(f"{target} did not answer within {timeout_s:g} s")
+        return future.result()
+    names = list(call(client.list_parameters()).result.names)
+    specs = {}
+    for d in call(client.describe_parameters(names)).descriptors:
+        fr, ir = d.floating_point_range, d.integer_range
+        specs[d.name] = Spec(d.type, d.read_only,
+                             (fr[0].from_value, fr[0].to_value) if fr else None,
+                             (ir[0].from_value, ir[0].to_value) if ir else None)
+    plan, problems = plan_load(values, specs)
+    if problems:
+        raise ValueError(f"{path}: nothing set on {target}: " + "; ".join(problems))
+    msgs = [ParameterMsg(name=name, value=Parameter(name, Parameter.Type(kind), value)
+                         .get_parameter_value()) for name, kind, value in plan]
+    result = call(client.set_parameters_atomically(msgs)).result
+    if not result.successful:
+        raise ValueError(f"{path}: {target} refused the set, nothing changed: {result.reason}")
+    return len(msgs)
+
+
 def default_config_file(package: str, filename: str) -> str:
     """``share/<package>/config/<filename>``, or '' if the package is not installed."""
     try:
@@ -275,31 +380,136 @@ def declare_bench_file(node: Node) -> str:
 
 # ----------------------------------------------------------------- diagnostics
 class Diagnostics:
-    """A minimal diagnostic_updater: one status per node on ``/diagnostics``.
+    """diagnostic_updater for a microflu node: the node's own status and its
+    topic checks on ``/diagnostics``.
 
-    ``update()`` (called by the node from its own ~1 Hz timer) publishes the
-    level, message and key-values returned by ``producer``.
+    Parameters
+    ----------
+    node : Node
+    producer : callable
+        ``() -> (level, message, key-values)``: the node's own status.
+    task : str
+        What the node does (``"flow controller"``); the status is named
+        ``"<node name>: <task>"`` as diagnostic_updater names it.
+    hardware_id : str
+        The device's id (serial numbers, the bench file); ``"none"`` for a
+        node that drives no device, as diagnostic_updater asks.
+    now_ns : callable, optional
+        The time of the statuses and of the topic checks, in ns (default: the
+        node's clock; the plant in sim mode passes its simulation time).
+    topics : dict, optional
+        ``{topic: rate}`` of topics the node publishes or subscribes to, with
+        ``rate`` the expected Hz (``(min_hz, max_hz)``, ``max_hz`` may be
+        None): each gets diagnostic_updater's frequency and time-stamp checks
+        (:class:`microflu_common.diagnostics.TopicStatus`).  The node's
+        publishers and subscriptions on those topics (created before) count
+        every message: the subscription's callback and the publisher's
+        ``publish`` are wrapped, so the node code does not change.
+
+    ``update()`` (from the node's own ~1 Hz timer) publishes one
+    DiagnosticArray: the node's status, then one ``"<topic> topic status"``
+    per checked topic.
     """
 
     def __init__(self, node: Node, producer: Callable[[], tuple[int, str, dict]],
-                 hardware_id: str = ""):
+                 task: str, hardware_id: str = "none", *,
+                 now_ns: Callable[[], int] | None = None, topics: dict | None = None):
         self._node = node
         self._producer = producer
-        self._hardware_id = hardware_id
+        self.name = diag.status_name(node.get_name(), task)
+        self.hardware_id = hardware_id or "none"
+        self._now_ns = now_ns or (lambda: node.get_clock().now().nanoseconds)
         self._pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
+        self.topics: dict[str, diag.TopicStatus] = {}
         self.last_level: int | None = None
+        self._lock = threading.Lock()
+        for topic, rate in (topics or {}).items():
+            lo, hi = rate if isinstance(rate, tuple) else (rate, rate)
+            self.watch(topic, lo, hi)
+
+    def watch(self, topic: str, min_hz: float, max_hz: float | None = None, **kwargs) -> int:
+        """Check ``topic`` (see ``topics``); returns how many of the node's
+        publishers and subscriptions were found on it.
+
+        Raises
+        ------
+        ValueError
+            The node neither publishes nor subscribes to ``topic``.
+        """
+        name = self._node.resolve_topic_name(topic)
+        found = 0
+        for sub in self._node.subscriptions:
+            if sub.topic_name == name:
+                sub.callback = self._counting(name, sub.callback, sub._callback_type)
+                found += 1
+        for pub in self._node.publishers:
+            if pub.topic_name == name:
+                pub.publish = self._counting(name, pub.publish)
+                found += 1
+        if not found:
+            raise ValueError(f"{self._node.get_name()} has no publisher or subscription on "
+                             f"'{name}' to check")
+        self.topic(name, min_hz, max_hz, **kwargs)
+        return found
+
+    def _counting(self, topic: str, fn, callback_type=None):
+        if callback_type is not None and callback_type.name == "WithMessageInfo":
+            def with_info(msg, info):
+                self.tick(topic, msg)
+                return fn(msg, info)
+            return with_info
+
+        def counted(msg):
+            self.tick(topic, msg)
+            return fn(msg)
+        return counted
+
+    def now_s(self) -> float:
+        return self._now_ns() * 1e-9
+
+    def topic(self, topic: str, min_hz: float, max_hz: float | None = None, *,
+              stamped: bool = True, **kwargs) -> diag.TopicStatus:
+        """Check the rate (and, if ``stamped``, the header stamps) of a topic
+        the node publishes or consumes: call :meth:`tick` for each message.
+        ``kwargs`` go to :class:`microflu_common.diagnostics.TopicStatus`."""
+        self.topics[topic] = diag.TopicStatus(topic, min_hz, max_hz, stamped=stamped,
+                                              now_s=self.now_s(), **kwargs)
+        return self.topics[topic]
+
+    def tick(self, topic: str, msg=None) -> None:
+        """One message on ``topic`` (its ``header.stamp`` is checked)."""
+        stamp = getattr(getattr(msg, "header", None), "stamp", None)
+        with self._lock:        # publishers may run in a thread of their own (the plant's)
+            self.topics[topic].tick(self.now_s(),
+                                    stamp_to_seconds(stamp) if stamp is not None else None)
 
     def update(self) -> DiagnosticStatus:
         level, message, values = self._producer()
-        status = DiagnosticStatus(level=level, name=self._node.get_fully_qualified_name(),
-                                  message=message, hardware_id=self._hardware_id,
-                                  values=[KeyValue(key=str(k), value=_kv(v))
-                                          for k, v in values.items()])
-        arr = DiagnosticArray(status=[status])
-        arr.header.stamp = self._node.get_clock().now().to_msg()
+        status = self._status(self.name, level, message, values)
+        now_s = self.now_s()
+        with self._lock:
+            checks = [(t.task, t.run(now_s)) for t in self.topics.values()]
+        statuses = [status] + [
+            self._status(diag.status_name(self._node.get_name(), task), s.level, s.message,
+                         s.values) for task, s in checks]
+        arr = DiagnosticArray(status=statuses)
+        arr.header.stamp = ns_to_stamp(self._now_ns())
         self._pub.publish(arr)
         self.last_level = int.from_bytes(level, "little") if isinstance(level, bytes) else level
         return status
+
+    def _status(self, name, level, message, values) -> DiagnosticStatus:
+        return DiagnosticStatus(level=level if isinstance(level, bytes) else bytes([level]),
+                                name=name, message=message, hardware_id=self.hardware_id,
+                                values=[KeyValue(key=str(k), value=_kv(v))
+                                        for k, v in values.items()])
+
+
+def startup_status(waited_s: float, what: str, grace_s: float = diag.STARTUP_GRACE_S
+                   ) -> tuple[bytes, str]:
+    """:func:`microflu_common.diagnostics.startup_status` with a message level."""
+    level, message = diag.startup_status(waited_s, what, grace_s)
+    return bytes([level]), message
 
 
 def _kv(v) -> str:
