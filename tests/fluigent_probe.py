@@ -28,7 +28,7 @@ class Probe:
 
     def _on_diag(self, msg):
         for s in msg.status:
-            if s.name.endswith("fluigent"):
+            if s.name == "fluigent: Fluigent instruments":
                 level = int.from_bytes(s.level, "little") if isinstance(s.level, bytes) \
                     else int(s.level)
                 self.diags.append((level, s.message, {kv.key: kv.value for kv in s.values}))

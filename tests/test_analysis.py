@@ -161,8 +161,9 @@ def test_mpc_loop_solve_times_and_limits(tmp_path):
         run_mpc_loop(h, BENCH, str(bag), 12.0,
                      setpoints=((0.0, [1.0, 2.0, 3.0]), (6.0, [2.0, 2.0, 2.0])))
     a = analyze_bag(bag, source="plant_state")
-    st = [s for s in a.solve_times if s.status == "/mpc"]
-    assert st and st[0].n >= 1 and 0 < st[0].mean_ms < 1000
+    st = [s for s in a.solve_times if s.status == "mpc: flow controller"]
+    # every solve of the 12 s at 10 Hz, not the ~12 one-second diagnostics snapshots
+    assert st and st[0].n > 60 and 0 < st[0].mean_ms <= st[0].p99_ms <= st[0].max_ms < 1000
     assert "parameter events of /mpc" in a.limits.source
     assert all(m.violations.total == 0 for m in a.lines.values())
     assert [s.t_change_s for s in a.lines["line_1"].steps] == pytest.approx([0.0, 6.0],

@@ -146,7 +146,7 @@ def test_installed_executable_with_the_params_file(harness, tmp_path):
         diagnostics = []
         ctrl.create_subscription(DiagnosticArray, rc.DIAGNOSTICS,
                                  lambda m: diagnostics.extend(
-                                     s for s in m.status if s.name == "/kalman"), 10)
+                                     s for s in m.status if s.name == "kalman: kalman filter"), 10)
         # the plant starts time once it sees a commander: discover everything first,
         # or the first estimates and commands are lost between the processes
         harness.spin_until(lambda: all(ctrl.count_publishers(t) > 0 for t in rec.data)
@@ -383,7 +383,7 @@ def test_measurement_gap_goes_warn_then_error_then_recovers(harness):
     reports = []
     probe = harness.node("diag_probe")
     probe.create_subscription(DiagnosticArray, rc.DIAGNOSTICS, lambda m: reports.extend(
-        s for s in m.status if s.name == kalman.get_fully_qualified_name()), 10)
+        s for s in m.status if s.name == kalman.diagnostics.name), 10)
     harness.spin_until(lambda: probe.count_publishers(rc.DIAGNOSTICS) > 0, what="diagnostics")
     harness.spin_for(0.2)
 
@@ -416,7 +416,7 @@ def test_measurement_gap_goes_warn_then_error_then_recovers(harness):
     ("q_pressure_diag", [-1.0] * 9, "must be >= 0"),
     # refused by the table, or by rclpy's type check when the list is declared typed
     ("q_pressure_diag", "paper", "'q_pressure_diag' must be a list of numbers|Wrong parameter"),
-    ("measurement_timeout_warn_s", "0.5", "'measurement_timeout_warn_s' must be a number"),
+    ("measurement_timeout_warn_s", "soon", "expected 'Type.DOUBLE' got 'Type.STRING'"),
     ("initial_flow_variance_m6_s2", -1e-18, "initial flow_variance must be finite and > 0"),
     ("measurement_timeout_error_s", 0.1, "measurement_timeout_warn_s .* <= "),
     ("initial_command_pa", [1.0, 2.0], "'initial_command_pa' has 2 values, expected 3"),

@@ -60,7 +60,7 @@ class Rig:
             self.setpoints.append((rc.stamp_to_ns(m.header.stamp), np.array(m.velocity),
                                    list(m.name)))), rc.COMMAND_QOS)
         self.probe.create_subscription(DiagnosticArray, rc.DIAGNOSTICS, lambda m: (
-            self.diagnostics.extend(s for s in m.status if s.name == "/mpc")), 10)
+            self.diagnostics.extend(s for s in m.status if s.name == "mpc: flow controller")), 10)
         self.clock_pub.publish(ClockMsg(clock=rc.ns_to_stamp(0)))
         self.mpc = harness.add(MPCNode, parameters=base)
         harness.spin_until(lambda: self.est_pub.get_subscription_count() > 0
@@ -269,7 +269,9 @@ def test_installed_executable_via_script_runs_and_serves_parameters(tmp_path):
 @pytest.mark.parametrize("name, value, ok", [
     ("pressure_max_pa", 9500, True),                       # an integer, as typed by hand
     ("flow_setpoints_ul_s", [1, 2, 3], True),
-    ("pressure_max_pa", "9.5e3", False),                   # YAML 1.1 reads 9.5e3 as a string
+    # YAML 1.1 reads 9.5e3 as a string (ros2 param set): a number for a number parameter
+    ("pressure_max_pa", "9.5e3", True),
+    ("pressure_max_pa", "high", False),
     ("flow_setpoints_ul_s", [True, False, True], False),
     ("pressure_rate_max_pa_s", -5.0, False),
 ])
@@ -284,6 +286,24 @@ def test_parameter_types_through_the_service(rig, name, value, ok):
     if ok:
         got = getattr(rig.mpc.config, name if name != "flow_setpoints_ul_s" else "setpoints_m3_s")
         expected = np.asarray(value, float) * (1e-9 if name == "flow_setpoints_ul_s" else 1)
+        assert rig.mpc.get_parameter(name).type_ in (Parameter.Type.DOUBLE,
+                                                     Parameter.Type.DOUBLE_ARRAY)
         np.testing.assert_allclose(got, expected)
     else:
         assert result.reason and rig.mpc.config is before
+
+
+def test_debug_logging_shows_each_step(rig, capfd):
+    """``--log-level mpc:=debug`` (here: the same logger level) logs every step."""
+    import rclpy.logging
+    rig.mpc.get_logger().set_level(rclpy.logging.LoggingSeverity.DEBUG)
+    try:
+        rig.clock(NS)
+        rig.estimate()
+        rig.wait_commands(1)
+    finally:
+        rig.mpc.get_logger().set_level(rclpy.logging.LoggingSeverity.INFO)
+    err = capfd.readouterr().err
+    steps = [ln for ln in err.splitlines() if "[DEBUG]" in ln and "[mpc]: step at" in ln]
+    assert steps, err
+    assert "uL/s" in steps[0] and " Pa (was " in steps[0] and " ms, " in steps[0]

@@ -264,7 +264,7 @@ def _listen(h):
     diags, logs = [], []
     probe.create_subscription(DiagnosticArray, "/diagnostics",
                               lambda m: diags.extend(s for s in m.status
-                                                     if s.name == "/recorder"), 10)
+                                                     if s.name == "recorder: bag recorder"), 10)
     probe.create_subscription(Log, "/rosout", lambda m: logs.append(m) if m.name ==
                               "recorder" else None, QoSProfile(
                                   depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL))

@@ -160,7 +160,7 @@ def test_waits_for_the_service_then_starts_the_profile(harness, profile_file):
     diagnostics = []
     harness.node("diag").create_subscription(
         DiagnosticArray, "/diagnostics",
-        lambda m: diagnostics.extend(s for s in m.status if s.name == "/reference"), 10)
+        lambda m: diagnostics.extend(s for s in m.status if s.name == "reference: setpoint profile"), 10)
     for k in range(4):                       # 0.3 s of simulated time, no controller
         clock.set(k * 100_000_000)
         harness.spin_for(0.05)
@@ -216,7 +216,7 @@ def test_refusals_are_logged_counted_and_on_diagnostics(harness, profile_file, t
     diagnostics = []
     harness.node("diag").create_subscription(
         DiagnosticArray, "/diagnostics",
-        lambda m: diagnostics.extend(s for s in m.status if s.name == "/reference"), 10)
+        lambda m: diagnostics.extend(s for s in m.status if s.name == "reference: setpoint profile"), 10)
     harness.spin_until(lambda: reference.state == "playing", what="service found")
     harness.spin_until(lambda: reference.pending == 0, what="answers")
     assert reference.failures == 2           # the cap and the t = 0 setpoints

@@ -66,7 +66,7 @@ def test_round_trip_through_a_fresh_kalman_node_at_10x(tmp_path):
             kalman_diag = {}
             probe.create_subscription(DiagnosticArray, "/diagnostics", lambda m: [
                 kalman_diag.update({kv.key: kv.value for kv in st.values})
-                for st in m.status if st.name == "/kalman"], 10)
+                for st in m.status if st.name == "kalman: kalman filter"], 10)
             h.spin_until(lambda: all(probe.count_publishers(t) for t in replayed),
                          timeout_s=30, what="the fresh kalman_node")
             replay = start_node("microflu_experiments", "replay", "-p", f"bag_path:={bag}",

@@ -138,8 +138,8 @@ class Param:
                 return []
             if self.type != "strs" and isinstance(value, str):
                 value = _list_from_text(value)
-            if isinstance(value, (list, tuple)):
-                return [self._coerce_scalar(v) for v in value]
+            if not isinstance(value, (str, bytes)) and isinstance(value, Iterable):
+                return [self._coerce_scalar(v) for v in value]    # list, array.array
             return value
         return self._coerce_scalar(value)
 

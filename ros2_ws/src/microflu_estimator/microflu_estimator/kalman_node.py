@@ -62,7 +62,6 @@ class KalmanNode(Node):
         self.rejected_commands = self._skips_at_report = 0
         self._nis_window: list[float] = []
         self._start_wall, self._last_receipt_wall = time.monotonic(), None
-        self._last_log = 0.0
         self.add_on_set_parameters_callback(rc.parameter_validator(
             self, TABLE, self.n_lines, lambda values, changes: tuning(self.model, values)))
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -73,7 +72,8 @@ class KalmanNode(Node):
                                  rc.COMMAND_QOS)
         self.create_subscription(JointState, rc.FLOW_RATES, self._on_measurement,
                                  rc.SENSOR_QOS)
-        self.diagnostics = rc.Diagnostics(self, self._diagnostic_status, "kalman filter")
+        self.diagnostics = rc.Diagnostics(self, self._diagnostic_status, "kalman filter", topics={
+            rc.FLOW_RATES: 1.0 / self.sample_time_s, rc.STATE_ESTIMATE: 1.0 / self.sample_time_s})
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0, self.diagnostics.update, clock=wall)
         self._wait_timer = self.create_timer(max(self.command_wait_s, 1.0e-3),
@@ -161,6 +161,10 @@ class KalmanNode(Node):
         kind = self.gate.settle(kind, reason)
         if not kind and ev.y is not None:
             self._nis_window.append(self.kf.last_nis)
+        flows = (self.kf.x[self._flow_idx] * rc.UL_S_PER_M3_S).round(3)
+        self.get_logger().debug(   # --log-level kalman:=debug: every sample
+            f"sample {rc.stamp_to_ns(stamp)} ns: {kind or 'used'} {reason or ''} NIS "
+            f"{self.kf.last_nis:.3g}, flows {flows.tolist()} uL/s")
         elif kind == gt.NIS:
             self._log_throttled(f"measurement rejected (predicted over): "
                                 f"{self.gate.last_reason}")
@@ -180,10 +184,7 @@ class KalmanNode(Node):
         self.flow_pub.publish(flow)
 
     def _log_throttled(self, text: str) -> None:
-        now = time.monotonic()
-        if now - self._last_log > 1.0:
-            self._last_log = now
-            self.get_logger().warning(text)
+        self.get_logger().warning(text, throttle_duration_sec=1.0)
 
     # ------------------------------------------------------------ diagnostics
     def measurement_gap_s(self) -> float:
@@ -194,9 +195,9 @@ class KalmanNode(Node):
 
     def _health(self, gap: float) -> tuple[int, str]:
         t = self.timeline
+        if t.last_stamp_ns is None and t.measurements == 0:   # start-up: no ERROR
+            return rc.startup_status(gap, f"measurement on {rc.FLOW_RATES}")
         level, message = rc.OK, "estimating"
-        if t.last_stamp_ns is None and t.measurements == 0:
-            level, message = rc.OK, "waiting for flow_rates"
         new_skips = t.skipped_measurements - self._skips_at_report
         self._skips_at_report = t.skipped_measurements
         if new_skips:

@@ -535,7 +535,8 @@ def analyze_bag(path, *, source: str = FLOW_RATES, t_start_s: float | None = Non
         source=source, source_description=f"{SOURCES[source]} on "
         f"{data.topics.get(source, source)}", line_names=line_names, t_start=t0, t_end=t1,
         lines=lines, limits=limits, limits_note=limits_note,
-        solve_times=solve_time_stats(_solve_samples(data)), warnings=warnings, data=data,
+        solve_times=(_solve_window_stats(data)
+                     or solve_time_stats(_solve_samples(data))), warnings=warnings, data=data,
         flows=y_w, flow_t=t_w, setpoints_held=r_w)
 
 
@@ -645,6 +646,25 @@ def _check_commands(data: BagData, limits, line_names, window, lines, warnings) 
     sel = (cmd.t >= t0) & (cmd.t <= t1)
     for name, v in zip(line_names, pressure_violations(cmd.t[sel], u[sel], limits, t0)):
         lines[name].violations = v
+
+
+def _solve_window_stats(data: BagData) -> list[SolveTimeStats]:
+    """Per status name, the last report's statistics of every solve in the
+    node's window (``solve_time_p99_ms``, ...: microflu_common.diagnostics
+    .solve_time_values); empty for a bag without them."""
+    last: dict[str, dict] = {}
+    for d in data.diagnostics:
+        if d.values.get("solve_time_p99_ms", ""):
+            last[d.name] = d.values
+    out = []
+    for name, v in sorted(last.items()):
+        try:
+            out.append(SolveTimeStats(name, SOLVE_TIME_KEY, int(v["solve_time_count"]),
+                                      *(float(v[f"solve_time_{k}_ms"])
+                                        for k in ("mean", "p50", "p95", "p99", "max"))))
+        except (KeyError, ValueError):
+            continue
+    return out
 
 
 def _solve_samples(data: BagData) -> list[tuple[str, float]]:

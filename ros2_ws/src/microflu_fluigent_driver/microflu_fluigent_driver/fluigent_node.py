@@ -93,7 +93,9 @@ class FluigentNode(Node):
         self.create_subscription(JointState, rc.PRESSURE_COMMANDS, self._on_command,
                                  rc.COMMAND_QOS)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.diagnostics = rc.Diagnostics(self, self._diagnostic_status, "Fluigent SDK")
+        self.diagnostics = rc.Diagnostics(   # hardware id: the instruments' serial numbers
+            self, self._diagnostic_status, "Fluigent instruments", self.driver.session.hardware_id,
+            topics={rc.FLOW_RATES: self.config.sensor_rate_hz, rc.PRESSURE_COMMANDS: (1.0, None)})
         self.create_timer(1.0, self.diagnostics.update, clock=steady)
         self._poll = DeadlineLoop(1.0 / self.config.sensor_rate_hz, self._tick, "fluigent-poll",
                                   on_error=self._poll_failed)
@@ -155,6 +157,7 @@ class FluigentNode(Node):
     def _diagnostic_status(self):
         with self._lock:
             level, message, values = self.driver.status()
+            self.diagnostics.hardware_id = self.driver.session.hardware_id   # after a reconnect
         return _LEVELS[level], message, values
 
     # ------------------------------------------------------------ shutdown

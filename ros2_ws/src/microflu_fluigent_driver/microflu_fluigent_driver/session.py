@@ -44,6 +44,9 @@ class SdkSession:
         safe pressure first).
     channel_text : str
         Each line's pressure and sensor channel, for the log and diagnostics.
+    hardware_id : str
+        The serial numbers of the instruments detected at the last open
+        (``"1001, 1002"``; ``"none"`` before), the diagnostics' hardware id.
     """
 
     def __init__(self, adapter: FluigentAdapter, config: DriverConfig):
@@ -51,6 +54,7 @@ class SdkSession:
         self.config = config
         self.is_open = False
         self.channel_text = ""
+        self.hardware_id = "none"
 
     # ------------------------------------------------------------ open
     def open(self, requested: EnvelopeLimits) -> EnvelopeLimits:
@@ -63,6 +67,7 @@ class SdkSession:
             half open (:attr:`is_open`), :meth:`close_safely` cleans up.
         """
         found = self._detect()
+        self.hardware_id = ", ".join(str(s) for s in sorted({s for s, _ in found}))
         code = self.adapter.init(list(self.config.instrument_serials) or None)
         self.is_open = True
         if code != OK:

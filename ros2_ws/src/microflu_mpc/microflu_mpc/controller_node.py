@@ -4,15 +4,14 @@ A controller node is this base plus a core.  The base translates; the logic
 is in rclpy-free modules:
 
 * **parameters**: the node's table (``TABLE`` = :data:`controller_params.SHARED
-  <microflu_mpc.controller_params.SHARED>` + its own) declares the
-  descriptors and checks each value; the shared rules that tie values together
-  are :func:`~microflu_mpc.controller_config.config_from_values`, the
-  controller's own ones its ``check_parameters``.  Integers are accepted
-  wherever a number is expected (``ros2 param set /mpc pressure_max_pa
-  9500``).  An invalid request through the parameter services returns
-  ``successful = false`` with the reason and nothing changes; a valid one
-  takes effect on the next control step.  A setpoint outside the flow bounds
-  is accepted but reported (log WARN and diagnostics WARN).
+  <microflu_mpc.controller_params.SHARED>` + its own) declares the descriptors and checks
+  each value; the shared rules that tie values together are
+  :func:`~microflu_mpc.controller_config.config_from_values`, the controller's own ones its
+  ``check_parameters``.  Integers are accepted wherever a number is expected (``ros2 param
+  set /mpc pressure_max_pa 9500``: converted, then range-checked).  An invalid request
+  through the parameter services returns ``successful = false`` with the reason and nothing
+  changes; a valid one takes effect on the next control step.  A setpoint outside the flow
+  bounds is accepted but reported (log WARN and diagnostics WARN).
 * **timing, staleness, the final safety clamp, counters**:
   :class:`~microflu_mpc.supervisor.Supervisor`, driven by the inputs on
   ``input_topic`` and the node clock.  The control step is event-driven: it
@@ -24,18 +23,17 @@ is in rclpy-free modules:
   is stepped at once, so the command for ``t`` is stamped ``t``.
 * **publishing** ``pressure_commands`` (JointState ``effort`` = Pa gauge,
   ``name`` = bench lines, stamp = node clock now, COMMAND_QOS) and
-  ``flow_setpoints`` (JointState ``velocity`` = m^3/s, same stamp), and
-  ``/diagnostics`` at ~1 Hz (steady wall clock).
+  ``flow_setpoints`` (JointState ``velocity`` = m^3/s, same stamp), and ``/diagnostics``
+  at ~1 Hz (steady wall clock; with the rate and stamp checks of both topics).
 
-Subclass contract (see :class:`microflu_mpc.pi_node.PINode` for a small one):
-a class attribute ``TABLE`` (shared + own parameters) and the hooks below.
-``values`` is the dict of every parameter of ``TABLE`` (checked, after the
-proposed change), ``config`` the :class:`ControllerConfig` built from it,
-``changed`` the names that changed (all of them on the first call, from
-``__init__``, before any publisher, timer or subscription exists: build the
-core there).  ``compute_command`` gets the new input and returns one pressure
-per line (Pa); the base clamps and publishes it; a ``ValueError`` it raises is
-logged, counted and the last command is held.
+Subclass contract (see :class:`microflu_mpc.pi_node.PINode` for a small one): a class
+attribute ``TABLE`` (shared + own parameters) and the hooks below. ``values`` is the dict of
+every parameter of ``TABLE`` (checked, after the proposed change), ``config`` the
+:class:`ControllerConfig` built from it, ``changed`` the names that changed (all of them on
+the first call, from ``__init__``, before any publisher, timer or subscription exists: build
+the core there). ``compute_command`` gets the new input and returns one pressure per line
+(Pa); the base clamps and publishes it; a ``ValueError`` it raises is logged, counted and
+the last command is held.
 """
 
 from __future__ import annotations
@@ -111,7 +109,9 @@ class ControllerNode(Node):
                                                   rc.COMMAND_QOS)
         self.create_subscription(input_type, input_topic, self._on_input, input_qos)
         self._timer = self.create_timer(config.sample_time_s, self._on_tick)
-        self.diagnostics = rc.Diagnostics(self, self._diagnostic_status, "flow controller")
+        hz = 1.0 / config.sample_time_s        # rate and stamp checks of output and input
+        self.diagnostics = rc.Diagnostics(self, self._diagnostic_status, "flow controller",
+                                          topics={rc.PRESSURE_COMMANDS: hz, input_topic: hz})
         self.create_timer(1.0, self.diagnostics.update,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
 

@@ -21,8 +21,9 @@ Changing ``horizon``, ``alpha``, ``flow_bound_penalty`` or ``sample_time_s``
 rebuilds the prediction matrices and the QP; the other parameters
 only change the bounds and the reference of the next step.
 
-Diagnostics add: ``solver_status``, ``iterations``, ``solve_time_ms``,
-``qp_solver``, ``fallbacks`` (steps that held the last command because the
+Diagnostics add: ``solver_status``, ``iterations``, ``solve_time_ms`` (the last solve),
+``solve_time_{mean,p50,p95,p99,max}_ms`` and ``solve_time_count`` (every solve of the last
+``SOLVE_WINDOW``), ``qp_solver``, ``fallbacks`` (steps that held the last command because the
 QP was not solved),
 ``inaccurate`` (solved-inaccurate steps used), ``refinements`` (steps that
 needed the second, tight solver pass), ``active_constraints`` (counts
@@ -37,9 +38,11 @@ import time
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
+from rclpy.logging import LoggingSeverity
 from sensor_msgs.msg import JointState
 
 from microflu_common import ros_edge as rc
+from microflu_common.diagnostics import QuantileWindow, solve_time_values
 from microflu_plant.simplified_model import SimplifiedModel
 
 from . import mpc_params
@@ -51,6 +54,10 @@ from .mpc import MPCController, MPCSettings
 from .mpc_settings import settings_from_values
 
 
+#: solves kept for the solve-time quantiles (10 min at 10 Hz)
+SOLVE_WINDOW = 6000
+
+
 class MPCNode(ControllerNode):
     TABLE = mpc_params.TABLE
 
@@ -58,6 +65,7 @@ class MPCNode(ControllerNode):
         self.controller: MPCController | None = None
         self.matcher = EstimateMatcher()
         self._estimate_stamp_ns: int | None = None
+        self.solve_times = QuantileWindow(SOLVE_WINDOW)   # every solve, not 1 Hz snapshots
         super().__init__("mpc", input_topic=rc.STATE_ESTIMATE, input_qos=rc.COMMAND_QOS,
                          **kwargs)
         self.create_subscription(JointState, rc.FLOW_RATES, self._on_measurement,
@@ -130,7 +138,17 @@ class MPCNode(ControllerNode):
     def compute_command(self, inp: np.ndarray, config: ControllerConfig,
                         u_prev: np.ndarray) -> np.ndarray:
         y_meas = self.matcher.measurement(self._estimate_stamp_ns)
-        return self.controller.step(inp, config.setpoints_m3_s, u_prev, y_meas=y_meas)
+        u = self.controller.step(inp, config.setpoints_m3_s, u_prev, y_meas=y_meas)
+        st = self.controller.last_status
+        self.solve_times.add(st.solve_time_s * 1e3)
+        log = self.get_logger()
+        if log.is_enabled_for(LoggingSeverity.DEBUG):
+            log.debug(f"step at {self._estimate_stamp_ns} ns: setpoints "
+                      f"{(config.setpoints_m3_s * rc.UL_S_PER_M3_S).round(3).tolist()} uL/s, "
+                      f"u {np.round(u, 1).tolist()} Pa (was {np.round(u_prev, 1).tolist()}), "
+                      f"{st.status} in {st.solve_time_s * 1e3:.3f} ms, {st.iterations} "
+                      f"iterations, active {st.active_now or 'none'}")
+        return u
 
     def reset_controller(self) -> None:
         self.controller.reset()
@@ -150,6 +168,7 @@ class MPCNode(ControllerNode):
             "iterations": st.iterations,
             # no figure before the first solve, so statistics see real solves only
             "solve_time_ms": st.solve_time_s * 1e3 if st.steps else "",
+            **solve_time_values(self.solve_times),
             "fallbacks": st.fallbacks,
             "inaccurate": st.inaccurate,
             "refinements": st.refinements,

@@ -82,7 +82,7 @@ class ReferenceNode(Node):
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._wait_timer = self.create_timer(_WAIT_POLL_S, self._wait_for_service, clock=wall)
         self._play_timer = None
-        self.diagnostics = rc.Diagnostics(self, self._diagnostic_status, self.service_name)
+        self.diagnostics = rc.Diagnostics(self, self._diagnostic_status, "setpoint profile")
         self.create_timer(1.0, self._housekeeping, clock=wall)
         cap = self.profile.pressure_max_pa
         pmax = "" if cap is None else f", pressure cap {cap:g} Pa"

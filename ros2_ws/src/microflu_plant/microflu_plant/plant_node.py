@@ -18,14 +18,14 @@ Two clock modes (``clock_mode``, read-only):
   ``real_time_factor``.
 
 The node translates messages and parameters; the decisions are in the cores
-:class:`~microflu_common.lockstep.PlantLockstep`,
-:class:`~microflu_common.lockstep.StartGate` and
-:class:`~microflu_plant.plant_core.SimSchedule`.
+:class:`~microflu_common.lockstep.PlantLockstep`, :class:`~microflu_common.lockstep.StartGate`
+and :class:`~microflu_plant.plant_core.SimSchedule`.
 """
 
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -63,17 +63,17 @@ class PlantNode(Node):
                                     v["sim_duration_s"])
         self.answers = PlantLockstep(v["lockstep_ack_topics"], v["lockstep_timeout_s"])
         self.gate = StartGate(v["min_listeners"], v["min_state_listeners"], v["start_wait_s"])
-        self.rejected_commands, self._last_reject_log = 0, 0.0
+        self.rejected_commands = 0
         self.add_on_set_parameters_callback(
             rc.parameter_validator(self, TABLE, len(self.line_names)))
         self.add_post_set_parameters_callback(self._apply_parameters)
-        self._create_io()
+        self._create_io(Path(bench.source).name)
         self.get_logger().info(
             f"simulated bench: {bench.n_lines} lines {self.line_names}, "
             f"{self.sim.model.n_states} states, {self.sensor_rate_hz:g} Hz, "
             f"clock {self.clock_mode}{' lockstep' if self.lockstep else ''}")
 
-    def _create_io(self) -> None:
+    def _create_io(self, bench_id: str) -> None:
         self.flow_pub = self.create_publisher(JointState, rc.FLOW_RATES, rc.SENSOR_QOS)
         self.state_pub = self.create_publisher(JointState, rc.PLANT_STATE, rc.COMMAND_QOS)
         self.create_subscription(JointState, rc.PRESSURE_COMMANDS, self._on_command,
@@ -82,7 +82,10 @@ class PlantNode(Node):
             self.create_subscription(Header, topic,
                                      lambda msg, topic=topic: self._on_ack(topic, msg),
                                      rc.COMMAND_QOS)
-        self.diagnostics = rc.Diagnostics(self, self._diagnostic_status, "simulated bench")
+        self.diagnostics = rc.Diagnostics(   # hardware id: the bench file; sim time in sim
+            self, self._diagnostic_status, "simulated bench", bench_id,
+            now_ns=(lambda: self.schedule.t_ns) if self.clock_mode == "sim" else None,
+            topics={rc.FLOW_RATES: self.sensor_rate_hz, rc.PRESSURE_COMMANDS: (1.0, None)})
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0, self.diagnostics.update, clock=self._wall)
         if self.clock_mode == "wall":
@@ -122,20 +125,17 @@ class PlantNode(Node):
             u = rc.joint_state_field(msg, "effort", self.line_names)
         except ValueError as exc:
             self.rejected_commands += 1
-            self._warn_throttled(f"dropped pressure command ({exc}); keeping the last one "
-                                 f"{self.command.tolist()} ({self.rejected_commands} so far)")
+            self.get_logger().warning(
+                f"dropped pressure command ({exc}); keeping the last one "
+                f"{self.command.tolist()} ({self.rejected_commands} so far)",
+                throttle_duration_sec=1.0)
             return
         self.command = (env := self.envelope).apply(u)   # the regulators' range, as on the bench
         if env.clamped:
-            self._warn_throttled(f"{env.last_clamp} ({env.clamped_commands} so far)")
+            self.get_logger().warning(f"{env.last_clamp} ({env.clamped_commands} so far)",
+                                      throttle_duration_sec=1.0)
         if self.answers.command(rc.stamp_to_ns(msg.header.stamp)):
             self._step_if_answered()
-
-    def _warn_throttled(self, text: str) -> None:
-        now = time.monotonic()
-        if now - self._last_reject_log > 1.0:
-            self._last_reject_log = now
-            self.get_logger().warning(text)
 
     def _on_ack(self, topic: str, msg: Header) -> None:
         if self.answers.ack(topic, rc.stamp_to_ns(msg.stamp)):
