@@ -27,7 +27,7 @@ fi
 # only package metadata, entry points and the list of config files need a build.
 exec 9>"$ROOT/ros2_ws/.build.lock"
 flock 9
-src_hash="$( (find ros2_ws/src -type f \( -name setup.py -o -name setup.cfg -o -name package.xml -o -path '*/resource/*' \) -print0 | sort -z | xargs -0 sha256sum; ls config) | sha256sum | cut -d' ' -f1)"
+src_hash="$( (find ros2_ws/src -type f \( -name setup.py -o -name setup.cfg -o -name package.xml -o -path '*/resource/*' \) -print0 | sort -z | xargs -0 sha256sum; ls ros2_ws/src/*/config) | sha256sum | cut -d' ' -f1)"
 if [ "$(cat ros2_ws/install/.source-hash 2>/dev/null)" != "$src_hash" ]; then
   echo "[setup] colcon build"
   (cd ros2_ws && colcon build --symlink-install --event-handlers console_cohesion- summary+ 2>&1 \

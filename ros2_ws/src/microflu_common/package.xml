@@ -8,7 +8,6 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
@@ -18,6 +17,9 @@
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <!-- the lint tests (test/test_lint.py): ament_flake8 / ament_pep257 settings -->
+  <test_depend>python3-flake8</test_depend>
+  <test_depend>pydocstyle</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

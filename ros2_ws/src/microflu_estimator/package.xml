@@ -8,8 +8,8 @@
   <license>Apache-2.0</license>
 
   <exec_depend>microflu_common</exec_depend>
-  <exec_depend>rclpy</exec_depend>
   <exec_depend>microflu_plant</exec_depend>
+  <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
@@ -17,6 +17,11 @@
   <exec_depend>python3-scipy</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <!-- the lint tests (test/test_lint.py): ament_flake8 / ament_pep257 settings -->
+  <test_depend>python3-flake8</test_depend>
+  <test_depend>pydocstyle</test_depend>
+  <test_depend>python3-yaml</test_depend>
+  <test_depend>python-control-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

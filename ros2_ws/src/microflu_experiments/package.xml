@@ -8,19 +8,27 @@
   <license>Apache-2.0</license>
 
   <exec_depend>microflu_common</exec_depend>
-  <exec_depend>rclpy</exec_depend>
   <exec_depend>microflu_plant</exec_depend>
   <exec_depend>microflu_estimator</exec_depend>
   <exec_depend>microflu_mpc</exec_depend>
+  <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>mcap-ros2-support</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <!-- the lint tests (test/test_lint.py): ament_flake8 / ament_pep257 settings -->
+  <test_depend>python3-flake8</test_depend>
+  <test_depend>pydocstyle</test_depend>
+  <test_depend>python-control-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -1,10 +1,8 @@
-import os
+from glob import glob
 
 from setuptools import find_packages, setup
 
 package_name = "microflu_experiments"
-# The parameter files live once, in the repository's config/ folder.
-config_dir = os.path.join("..", "..", "..", "config")  # relative: setuptools wants that
 
 setup(
     name=package_name,
@@ -12,10 +10,8 @@ setup(
     packages=find_packages(exclude=["test"]),
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
-        ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config",
-         [os.path.join(config_dir, f)
-          for f in ("recorder.yaml", "replay.yaml", "excitation.yaml")]),
+        ("share/" + package_name, ["package.xml", "LICENSE"]),
+        ("share/" + package_name + "/config", sorted(glob("config/*.yaml"))),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

@@ -21,6 +21,9 @@
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <!-- the lint tests (test/test_lint.py): ament_flake8 / ament_pep257 settings -->
+  <test_depend>python3-flake8</test_depend>
+  <test_depend>pydocstyle</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

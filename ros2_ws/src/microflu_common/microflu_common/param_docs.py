@@ -1,5 +1,5 @@
 """The documents derived from the parameter tables: the README's parameter
-sections and the commented ``config/<node>.yaml`` params files.
+sections and the commented params files ``ros2_ws/src/<package>/config/<node>.yaml``.
 
     python -m microflu_common.param_docs --check   # exit 1 and say what drifted
     python -m microflu_common.param_docs --write   # regenerate both from the tables
@@ -10,7 +10,12 @@ file must be exactly what :meth:`ParamTable.yaml` writes for the values it
 holds, so a renamed, misspelt or undocumented key, a stale comment or a value
 the table refuses is caught (``tests`` run ``--check``).  Which tables and
 files exist comes from the graph description (:mod:`microflu_common.graph`).
-Without rclpy.
+
+Config files have one home, their package's ``config/`` folder (installed to
+``share/<package>/config``, found by the nodes through ``ament_index``); the
+repository's top-level ``config/`` holds a relative symbolic link to each,
+for the scripts and the users (``--check`` reports a missing or wrong link,
+``--write`` makes it).  Without rclpy.
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ class TableDoc:
     table: ParamTable
     params_file: str          # file name under config/, '' for none
     usage: str = ""           # how to start it, for the YAML header
+    package: str = ""         # the package whose config/ holds the file
 
 
 def load_table(path: str) -> ParamTable:
@@ -134,13 +140,43 @@ def drift(root: Path, docs: dict[str, TableDoc], bench, write: bool = False) -> 
     for doc in docs.values():
         if not doc.params_file:
             continue
-        path = root / "config" / doc.params_file
+        path = package_config(root, doc.package, doc.params_file)
+        where = str(path.relative_to(root))
         old = path.read_text() if path.exists() else "/**:\n  ros__parameters: {}\n"
-        want = expected_yaml(doc, old, bench, f"config/{doc.params_file}")
+        want = expected_yaml(doc, old, bench, where)
         if want != old:
-            out.append(f"config/{doc.params_file}: differs from the {doc.node} table")
+            out.append(f"{where}: differs from the {doc.node} table")
             if write:
+                path.parent.mkdir(parents=True, exist_ok=True)
                 path.write_text(want)
+    return out + config_links(root, write)
+
+
+def package_config(root: Path, package: str, filename: str) -> Path:
+    """The one home of a config file: ``ros2_ws/src/<package>/config/<filename>``."""
+    return root / "ros2_ws" / "src" / package / "config" / filename
+
+
+def config_links(root: Path, write: bool = False) -> list[str]:
+    """Problems with the top-level ``config/`` links (one per package config
+    file, relative, nothing else but folders of data such as ``rigs/``); with
+    ``write``, (re)make the links."""
+    out = []
+    top = root / "config"
+    homes = {f.name: f for f in sorted((root / "ros2_ws" / "src").glob("*/config/*.yaml"))}
+    for name, home in homes.items():
+        link = top / name
+        target = Path("..") / home.relative_to(root)
+        if link.is_symlink() and Path(link.readlink()) == target:
+            continue
+        out.append(f"config/{name}: should be a link to {target}")
+        if write:
+            if link.is_symlink() or link.exists():
+                link.unlink()
+            link.symlink_to(target)
+    for f in sorted(top.glob("*.yaml")):
+        if f.name not in homes:
+            out.append(f"config/{f.name}: no package holds it (put it in a package's config/)")
     return out
 
 
@@ -157,20 +193,25 @@ def table_docs(graph=None) -> dict[str, TableDoc]:
         if e.executable and e.params_file:
             usage = (f"scripts/{e.name}.sh, or: ros2 run {e.package} {e.executable} "
                      f"--ros-args --params-file config/{e.params_file}")
-        out[e.name] = TableDoc(e.name, load_table(e.table), e.params_file or "", usage)
+        out[e.name] = TableDoc(e.name, load_table(e.table), e.params_file or "", usage,
+                               e.package)
     return out
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--root", type=Path, default=Path.cwd(),
-                    help="repository root (README.md, config/)")
+                    help="repository root (README.md, config/, ros2_ws/src)")
     mode = ap.add_mutually_exclusive_group(required=True)
     mode.add_argument("--check", action="store_true")
     mode.add_argument("--write", action="store_true")
     args = ap.parse_args(argv)
-    from microflu_plant.bench import load_bench
-    bench = load_bench(args.root / "config" / "bench.yaml")
+    try:    # the per-line defaults need a bench: run in the full workspace
+        from microflu_plant.bench import load_bench
+    except ImportError as exc:
+        print(f"param_docs: needs microflu_plant for the bench file ({exc})", file=sys.stderr)
+        return 1
+    bench = load_bench(package_config(args.root, "microflu_plant", "bench.yaml"))
     try:
         problems = drift(args.root, table_docs(), bench, write=args.write)
     except ValueError as exc:

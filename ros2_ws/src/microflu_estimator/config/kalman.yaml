@@ -1,0 +1,23 @@
+# kalman_node parameters (the paper's simulation tuning, section "State observer")
+# scripts/kalman.sh, or: ros2 run microflu_estimator kalman_node --ros-args --params-file config/kalman.yaml
+# Explicit Q_KF diagonals replace the beta form of their block; the paper's real-rig tuning:
+# q_flow_diag_m6_s2: [50.0e-20, 1.0e-20, 10.0e-20, 100.0e-20]   # Q_1..Q_3, Q_out
+# q_pressure_diag: [10.0e+5, 10.0e+5, 10.0e+5, 10.0e+5, 1.0e+5, 1.0e+5, 1.0e+5, 1.0e+5, 1.0e+5]
+/**:
+  ros__parameters:
+    sample_time_s: 0.1                   # s, = flow-meter period (plant sensor_rate_hz 10)
+    beta: 1.0e-4                         # Q_Q = beta*diag(1,..,1,N^2)*1e-18, Q_P = beta*I*1e8
+    r_diag_m6_s2: [1.0e-20, 1.0e-20, 1.0e-20] # (m^3/s)^2, R_KF = I*1e-20 (+-0.3 uL/s at 3 sigma)
+    # q_flow_diag_m6_s2: []              # (m^3/s)^2, empty = beta form
+    # q_pressure_diag: []                # Pa^2, (Pa/s^k)^2, empty = beta form
+    initial_flow_variance_m6_s2: 1.0e-18 # (m^3/s)^2, P0 flows ((1 uL/s)^2)
+    initial_pressure_variance: 1.0e+8    # Pa^2 / (Pa/s^k)^2, P0 pressures ((10 kPa)^2)
+    measurement_timeout_warn_s: 0.5      # s wall without flow_rates -> WARN
+    measurement_timeout_error_s: 2.0     # s wall without flow_rates -> ERROR
+    command_wait_s: 0.05                 # s wall; the experiment runner passes 1.0
+    initial_command_pa: [0.0, 0.0, 0.0]  # Pa gauge, assumed until the first command
+    flow_range_ul_s: 16.666666666666668  # uL/s, meter range (Flow Unit L: 1 mL/min)
+    flow_tolerance_ul_s: 1.0             # uL/s, most negative plausible reading
+    nis_gate_quantile: 0.999999          # chi-square quantile of the NIS gate (1 = off)
+    stamp_tolerance_s: 1.0               # s, |stamp - clock| accepted
+    rejection_error_count: 10            # consecutive rejections -> ERROR, no estimate
