@@ -159,12 +159,12 @@ class KalmanNode(Node):
         """Count the sample as used or rejected; publish unless in ERROR."""
         stamp, kind, reason = ev.tag
         kind = self.gate.settle(kind, reason)
-        if not kind and ev.y is not None:
-            self._nis_window.append(self.kf.last_nis)
         flows = (self.kf.x[self._flow_idx] * rc.UL_S_PER_M3_S).round(3)
         self.get_logger().debug(   # --log-level kalman:=debug: every sample
             f"sample {rc.stamp_to_ns(stamp)} ns: {kind or 'used'} {reason or ''} NIS "
             f"{self.kf.last_nis:.3g}, flows {flows.tolist()} uL/s")
+        if not kind and ev.y is not None:
+            self._nis_window.append(self.kf.last_nis)
         elif kind == gt.NIS:
             self._log_throttled(f"measurement rejected (predicted over): "
                                 f"{self.gate.last_reason}")
