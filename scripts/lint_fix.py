@@ -10,7 +10,8 @@ wholesale in this code base:
 * D213: a multi-line docstring's summary starts on the line after the quotes;
 * D209: its closing quotes stand on a line of their own;
 * D413: a blank line after the last numpy-style section (``Raises\\n------``);
-* D204: one blank line after a class docstring.
+* D204: one blank line after a class docstring;
+* D301: the r prefix on a docstring with backslashes (TeX), unless it has a double one.
 
 The summaries themselves (D205, D400, D401, D415) and flake8's line lengths and
 indents need a person.  Re-run after a merge: it is idempotent.
@@ -42,8 +43,10 @@ def _fixed_literal(literal: str, indent: str) -> str:
         return literal
     prefix, quote = m.group(1), m.group(2)
     body = literal[len(prefix) + 3:-3]
-    if "\n" not in body.strip("\n") and "\n" not in body:
-        return literal                       # one line: nothing to do
+    if not prefix and "\\" in body and "\\\\" not in body:
+        prefix = "r"                         # D301 (same text: no escape was meant)
+    if "\n" not in body:
+        return prefix + quote + body + quote  # one line: at most D301
     if not body.startswith("\n"):
         body = "\n" + indent + body          # D213
     last = body.rsplit("\n", 1)[-1]
