@@ -1,5 +1,7 @@
-"""Input checks shared by the cores: clear errors that say what was wrong and
-what is expected."""
+"""
+Input checks shared by the cores: clear errors that say what was wrong and
+what is expected.
+"""
 
 from __future__ import annotations
 
@@ -11,8 +13,10 @@ import yaml
 
 
 def read_yaml(path: str | Path, kind: str, error: type[ValueError] = ValueError):
-    """Parse a YAML file; ``error`` says which ``kind`` of file could not be
-    read or parsed, and why."""
+    """
+    Parse a YAML file; ``error`` says which ``kind`` of file could not be
+    read or parsed, and why.
+    """
     path = Path(path)
     try:
         text = path.read_text()
@@ -25,7 +29,8 @@ def read_yaml(path: str | Path, kind: str, error: type[ValueError] = ValueError)
 
 
 def yaml_number(value, path: str, what: str = "", error: type[ValueError] = ValueError) -> float:
-    """A finite number read from a YAML file, or ``error`` naming ``path``.
+    """
+    A finite number read from a YAML file, or ``error`` naming ``path``.
 
     A string that looks like a float gets the YAML 1.1 hint: PyYAML reads
     ``2.5e9`` as a string; ``2.5e+9`` is a float.
@@ -45,13 +50,15 @@ def yaml_number(value, path: str, what: str = "", error: type[ValueError] = Valu
 
 def per_line_array(value, n: int, name: str, *, unit: str, allow_inf: bool = False,
                    positive: bool = False) -> np.ndarray:
-    """``value`` as a float array of one entry per line (a scalar is broadcast).
+    """
+    ``value`` as a float array of one entry per line (a scalar is broadcast).
 
     Raises
     ------
     ValueError
         Wrong shape, NaN, an infinity (unless ``allow_inf``) or, with
         ``positive``, a value <= 0; the message names ``name`` and ``unit``.
+
     """
     arr = np.array(value, dtype=float)
     if arr.ndim == 0:
@@ -68,7 +75,8 @@ def per_line_array(value, n: int, name: str, *, unit: str, allow_inf: bool = Fal
 
 
 def finite_vector(value, n: int, name: str, what: str) -> np.ndarray:
-    """``value`` as a finite float array of shape ``(n,)``.
+    """
+    ``value`` as a finite float array of shape ``(n,)``.
 
     Raises
     ------
@@ -80,6 +88,7 @@ def finite_vector(value, n: int, name: str, what: str) -> np.ndarray:
     --------
     >>> finite_vector([1, 2], 2, "u_prev", "last pressure references, Pa").tolist()
     [1.0, 2.0]
+
     """
     arr = np.asarray(value, dtype=float)
     if arr.shape != (n,):

@@ -1,4 +1,5 @@
-"""The one command clamp: what every controller and the driver apply last.
+"""
+The one command clamp: what every controller and the driver apply last.
 
 Precedence, written once:
 
@@ -16,7 +17,8 @@ import numpy as np
 
 
 def clamp_command(u, last, *, u_min_pa: float, u_max_pa: float, du_max_pa) -> np.ndarray:
-    """Clamp a pressure command (Pa gauge, one per line) against the last one.
+    """
+    Clamp a pressure command (Pa gauge, one per line) against the last one.
 
     Parameters
     ----------
@@ -39,6 +41,7 @@ def clamp_command(u, last, *, u_min_pa: float, u_max_pa: float, du_max_pa) -> np
     >>> clamp_command([5.0, float("nan"), -3.0], [0.0, 1.0, 0.0],
     ...               u_min_pa=0.0, u_max_pa=10.0, du_max_pa=2.0).tolist()
     [2.0, 1.0, 0.0]
+
     """
     last = np.asarray(last, dtype=float)
     u = np.asarray(u, dtype=float)
@@ -48,7 +51,9 @@ def clamp_command(u, last, *, u_min_pa: float, u_max_pa: float, du_max_pa) -> np
 
 
 def jumped_bounds(out, last, du_max_pa, rtol: float = 1e-9) -> bool:
-    """True if ``out`` moved further than ``du_max_pa`` from ``last`` (the bounds
-    were moved past the last command and won, see the module docstring)."""
+    """
+    True if ``out`` moved further than ``du_max_pa`` from ``last`` (the bounds
+    were moved past the last command and won, see the module docstring).
+    """
     out, last = np.asarray(out, dtype=float), np.asarray(last, dtype=float)
     return bool(np.any(np.abs(out - last) > np.asarray(du_max_pa) * (1 + rtol)))

@@ -1,4 +1,5 @@
-"""diagnostic_updater's conventions and topic checks, rclpy-free.
+"""
+diagnostic_updater's conventions and topic checks, rclpy-free.
 
 The rclpy side is :class:`microflu_common.ros_edge.Diagnostics`; this module
 holds what it computes, with the semantics, messages and keys of ROS 2
@@ -46,13 +47,16 @@ def status_name(node_name: str, task: str) -> str:
 @dataclass
 class Summary:
     """A level, a message and ordered key-values (a DiagnosticStatusWrapper)."""
+
     level: int = OK
     message: str = ""
     values: dict = field(default_factory=dict)
 
     def merge(self, level: int, message: str) -> None:
-        """``mergeSummary``: the higher level wins; messages of the same kind
-        (both OK or both not OK) are joined with ``'; '``."""
+        """
+        ``mergeSummary``: the higher level wins; messages of the same kind
+        (both OK or both not OK) are joined with ``'; '``.
+        """
         if (level > OK) == (self.level > OK):
             self.message = f"{self.message}; {message}" if self.message else message
         elif level > self.level:
@@ -61,8 +65,10 @@ class Summary:
 
 
 class FrequencyStatus:
-    """diagnostic_updater's FrequencyStatus on ``[min_hz, max_hz]``
-    (``max_hz=None``: no upper bound)."""
+    """
+    diagnostic_updater's FrequencyStatus on ``[min_hz, max_hz]``
+    (``max_hz=None``: no upper bound).
+    """
 
     def __init__(self, min_hz: float, max_hz: float | None = None, *, tolerance: float = 0.1,
                  window_size: int = 5, now_s: float = 0.0):
@@ -115,8 +121,10 @@ class FrequencyStatus:
 
 
 class TimeStampStatus:
-    """diagnostic_updater's TimeStampStatus: delays ``now - stamp`` in
-    ``[min_acceptable, max_acceptable]`` seconds."""
+    """
+    diagnostic_updater's TimeStampStatus: delays ``now - stamp`` in
+    ``[min_acceptable, max_acceptable]`` seconds.
+    """
 
     def __init__(self, min_acceptable: float = -1.0, max_acceptable: float = 5.0):
         self.min_acceptable, self.max_acceptable = min_acceptable, max_acceptable
@@ -167,8 +175,10 @@ class TimeStampStatus:
 
 
 class TopicStatus:
-    """diagnostic_updater's TopicDiagnostic (or HeaderlessTopicDiagnostic
-    with ``stamped=False``): the task ``"<topic> topic status"``."""
+    """
+    diagnostic_updater's TopicDiagnostic (or HeaderlessTopicDiagnostic
+    with ``stamped=False``): the task ``"<topic> topic status"``.
+    """
 
     def __init__(self, topic: str, min_hz: float, max_hz: float | None = None, *,
                  stamped: bool = True, tolerance: float = 0.1, window_size: int = 5,
@@ -185,8 +195,10 @@ class TopicStatus:
         self.freq.tick()
 
     def run(self, now_s: float) -> Summary:
-        """Both checks merged (CompositeDiagnosticTask): highest level, the
-        messages joined, the key-values of both."""
+        """
+        Both checks merged (CompositeDiagnosticTask): highest level, the
+        messages joined, the key-values of both.
+        """
         parts = [self.freq.run(now_s)] + ([self.stamp.run()] if self.stamp else [])
         out = Summary(OK, "")
         for p in parts:
@@ -196,7 +208,8 @@ class TopicStatus:
 
 
 class QuantileWindow:
-    """Quantiles of the last ``size`` samples (every sample, in order).
+    """
+    Quantiles of the last ``size`` samples (every sample, in order).
 
     >>> w = QuantileWindow(1000)
     >>> for k in range(1, 101): w.add(float(k))
@@ -218,11 +231,11 @@ class QuantileWindow:
         return len(self._values)
 
     def mean(self) -> float:
-        """NaN when empty."""
+        """Mean of the window, NaN when empty."""
         return math.fsum(self._values) / len(self._values) if self._values else math.nan
 
     def quantile(self, q: float) -> float:
-        """Linear-interpolated quantile (numpy's default), NaN when empty."""
+        """Linearly interpolated quantile as numpy's default does; NaN when empty."""
         return self.quantiles(q)[0]
 
     def quantiles(self, *qs: float) -> list[float]:
@@ -240,9 +253,11 @@ class QuantileWindow:
 
 
 def solve_time_values(window: QuantileWindow, prefix: str = "solve_time") -> dict:
-    """Diagnostic key-values of a window of durations in ms: ``<prefix>_mean_ms``,
+    """
+    Diagnostic key-values of a window of durations in ms: ``<prefix>_mean_ms``,
     ``_p50_ms``, ``_p95_ms``, ``_p99_ms``, ``_max_ms`` and ``_count`` (samples
-    in the window), empty strings before the first sample."""
+    in the window), empty strings before the first sample.
+    """
     n = len(window)
     p50, p95, p99, top = window.quantiles(0.5, 0.95, 0.99, 1.0)
     stats = {"mean": window.mean(), "p50": p50, "p95": p95, "p99": p99, "max": top}
@@ -253,8 +268,10 @@ def solve_time_values(window: QuantileWindow, prefix: str = "solve_time") -> dic
 
 def startup_status(waited_s: float, what: str, grace_s: float = STARTUP_GRACE_S
                    ) -> tuple[int, str]:
-    """A node that has not had its first ``what`` yet: OK during the
-    start-up grace period, WARN after it (never ERROR: nothing failed)."""
+    """
+    A node that has not had its first ``what`` yet: OK during the
+    start-up grace period, WARN after it (never ERROR: nothing failed).
+    """
     if waited_s <= grace_s:
         return OK, f"waiting for first {what}"
     return WARN, f"waiting for first {what} for {waited_s:.0f} s"

@@ -1,4 +1,5 @@
-"""Which ROS domains are in use on this host, and a free one to take.
+"""
+Which ROS domains are in use on this host, and a free one to take.
 
 Every DDS participant binds UDP ports in its domain's block: RTPS (the
 specification every ROS 2 middleware follows, section 9.6.1.1) gives domain
@@ -44,7 +45,8 @@ def bound_udp_ports(tables: Iterable[str | Path] = UDP_TABLES) -> set[int]:
 
 
 def domains_in_use(ports: Iterable[int]) -> set[int]:
-    """Domain ids that ``ports`` (bound UDP ports) belong to.
+    """
+    Domain ids that ``ports`` (bound UDP ports) belong to.
 
     >>> sorted(domains_in_use([7400, 7410, 7661, 22, 65535]))
     [0, 1]
@@ -55,7 +57,8 @@ def domains_in_use(ports: Iterable[int]) -> set[int]:
 
 def free_domain_id(candidates: Sequence[int], offset: int,
                    in_use: set[int] | None = None) -> int:
-    """The first of ``candidates`` (from index ``offset``, wrapping) not in use here.
+    """
+    The first of ``candidates`` (from index ``offset``, wrapping) not in use here.
 
     If every candidate is in use, the one at ``offset`` (a busy machine still
     gets a domain; the caller's own checks, e.g. two publishers in a bag, then

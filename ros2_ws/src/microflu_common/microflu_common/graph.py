@@ -1,4 +1,5 @@
-"""The node graph of microflu, written once: which nodes exist, what starts
+"""
+The node graph of microflu, written once: which nodes exist, what starts
 them, which topics link them, and how they are put together.
 
 Every node of the product is one :class:`NodeEntry` of :data:`GRAPH`: its
@@ -40,8 +41,8 @@ started with ``python -m`` instead of an installed executable).
 No rclpy here.  ``python -m microflu_common.graph --help`` prints the graph
 for shell scripts.
 
-Example
--------
+Examples
+--------
 >>> from microflu_common.graph import GRAPH
 >>> GRAPH.sim("mpc").start_order
 ('recorder', 'kalman', 'mpc', 'reference', 'plant')
@@ -49,6 +50,7 @@ Example
 2
 >>> GRAPH.needs_filter("mpc"), GRAPH.needs_filter("pi")
 (True, False)
+
 """
 
 from __future__ import annotations
@@ -89,7 +91,8 @@ _TABLE = re.compile(r"^[A-Za-z_][\w.]*:[A-Za-z_]\w*$")
 
 @dataclass(frozen=True)
 class NodeEntry:
-    """One node of the graph.
+    """
+    One node of the graph.
 
     Parameters
     ----------
@@ -120,6 +123,7 @@ class NodeEntry:
     ------
     ValueError
         A field out of its expected set; the message names the field.
+
     """
 
     name: str
@@ -157,12 +161,14 @@ class NodeEntry:
                              f"names of {list(KNOWN_TOPICS)}")
 
     def load_table(self):
-        """Import and return the node's ``ParamTable``.
+        """
+        Import and return the node's ``ParamTable``.
 
         Raises
         ------
         LookupError
             The entry has no table, or its module or attribute is missing.
+
         """
         if self.table is None:
             raise LookupError(f"node '{self.name}' has no parameter table")
@@ -188,12 +194,14 @@ class Composition:
         return tuple(n.name for n in self.nodes)
 
     def node(self, name: str) -> NodeEntry:
-        """The entry called ``name``.
+        """
+        The entry called ``name``.
 
         Raises
         ------
         KeyError
             Not in the composition; the message lists its nodes.
+
         """
         for n in self.nodes:
             if n.name == name:
@@ -217,12 +225,14 @@ class Composition:
 
 @dataclass(frozen=True)
 class Graph:
-    """Every node of the product (:data:`GRAPH`), or those plus extra entries.
+    """
+    Every node of the product (:data:`GRAPH`), or those plus extra entries.
 
     Raises
     ------
     ValueError
         Two entries share a name.
+
     """
 
     entries: tuple[NodeEntry, ...]
@@ -245,12 +255,14 @@ class Graph:
         return tuple(self._by_name)
 
     def node(self, name: str) -> NodeEntry:
-        """The entry called ``name``.
+        """
+        The entry called ``name``.
 
         Raises
         ------
         KeyError
             Unknown name; the message lists the graph's nodes.
+
         """
         try:
             return self._by_name[name]
@@ -265,12 +277,14 @@ class Graph:
         return tuple(e.name for e in self.role("controller"))
 
     def controller(self, name: str) -> NodeEntry:
-        """The controller entry ``name``.
+        """
+        The controller entry ``name``.
 
         Raises
         ------
         KeyError
             Not a controller; the message lists the controllers.
+
         """
         entry = self._by_name.get(name)
         if entry is None or entry.role != "controller":
@@ -279,12 +293,14 @@ class Graph:
         return entry
 
     def estimators_for(self, controller: str) -> tuple[NodeEntry, ...]:
-        """The estimators that publish what ``controller`` subscribes.
+        """
+        The estimators that publish what ``controller`` subscribes.
 
         Raises
         ------
         ValueError
             Two estimators publish the same input (the graph is ambiguous).
+
         """
         inputs = self.controller(controller).subscribes
         out = []
@@ -314,7 +330,8 @@ class Graph:
         return self._compose("hardware", controller, roles, HARDWARE_START, HARDWARE_STOP)
 
     def identification(self, source: str = "sim") -> Composition:
-        """The identification graph on ``source`` ('sim': the plant,
+        """
+        The identification graph on ``source`` ('sim': the plant,
         'hardware': the driver): source, recorder and the excitation (see the
         module docstring); its ``controller`` is ''.
 
@@ -322,6 +339,7 @@ class Graph:
         ------
         ValueError
             ``source`` is neither 'sim' nor 'hardware'.
+
         """
         if source not in IDENT_START:
             raise ValueError(f"identification source '{source}', expected one of "

@@ -1,4 +1,5 @@
-"""The ament lint checks of a package, as ``colcon test`` runs them (rclpy-free).
+"""
+The ament lint checks of a package, as ``colcon test`` runs them (rclpy-free).
 
 ROS 2 Python packages test their style with ``ament_flake8`` and
 ``ament_pep257`` (``test/test_flake8.py``, ``test/test_pep257.py``).  Those
@@ -56,7 +57,7 @@ def _run(args: list[str]) -> list[str]:
 
 
 def flake8_problems(package_dir: str | Path) -> list[str]:
-    """flake8 on every source of the package, with ament_flake8's settings."""
+    """Run flake8 on every source of the package, with ament_flake8's settings."""
     files = _sources(Path(package_dir))
     if not files:
         return []
@@ -65,7 +66,7 @@ def flake8_problems(package_dir: str | Path) -> list[str]:
 
 
 def pep257_problems(package_dir: str | Path) -> list[str]:
-    """pydocstyle on every source of the package, ament_pep257's convention."""
+    """Run pydocstyle on every source of the package, ament_pep257's convention."""
     files = _sources(Path(package_dir))
     if not files:
         return []

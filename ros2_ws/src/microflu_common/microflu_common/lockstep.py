@@ -1,4 +1,5 @@
-"""The lockstep protocol of simulated experiments, described once, and the
+"""
+The lockstep protocol of simulated experiments, described once, and the
 plant's side of it as a small state machine.
 
 Lockstep is the plant's ``clock_mode:=sim lockstep:=true``; every other node
@@ -87,6 +88,7 @@ This module is rclpy-free: :class:`PlantLockstep` decides when the plant may
 advance and when a timeout occurred, and keeps the counters;
 :class:`StartGate` decides when time starts.  ``plant_node`` feeds them
 events and wall times.
+
 """
 
 from __future__ import annotations
@@ -102,7 +104,8 @@ NEVER = -1
 
 @dataclass
 class LockstepCounters:
-    """What the plant side has seen (for ``/diagnostics`` and tests).
+    """
+    What the plant side has seen (for ``/diagnostics`` and tests).
 
     Attributes
     ----------
@@ -116,6 +119,7 @@ class LockstepCounters:
         Command or ack stamps equal to the latest one received on that topic.
     timeouts : int
         Samples given up on after ``timeout_s``.
+
     """
 
     commands: int = 0
@@ -126,7 +130,8 @@ class LockstepCounters:
 
 
 class PlantLockstep:
-    """The plant's side of the lockstep protocol.
+    """
+    The plant's side of the lockstep protocol.
 
     Feed it the events -- :meth:`published` (sample ``t`` is out),
     :meth:`command` and :meth:`ack` (an answer with its stamp) -- and ask
@@ -156,6 +161,7 @@ class PlantLockstep:
     >>> ls.published(100_000_000, now_s=10.1)
     >>> ls.answered(), ls.timed_out(now_s=12.2), ls.counters.timeouts
     (False, True, 1)
+
     """
 
     def __init__(self, ack_topics: Iterable[str] = (), timeout_s: float = 2.0):
@@ -200,13 +206,15 @@ class PlantLockstep:
         return self.answered()
 
     def ack(self, topic: str, stamp_ns: int) -> bool:
-        """An acknowledgement stamped ``stamp_ns`` arrived on ``topic``;
+        """
+        An acknowledgement stamped ``stamp_ns`` arrived on ``topic``;
         whether the sample is now answered.
 
         Raises
         ------
         KeyError
             ``topic`` is not one of ``ack_topics``.
+
         """
         if topic not in self.ack_stamp_ns:
             raise KeyError(f"'{topic}' is not a lockstep ack topic; expected one of "
@@ -224,8 +232,10 @@ class PlantLockstep:
 
     # ------------------------------------------------------------ questions
     def missing(self) -> list[str]:
-        """The topics whose answer for the current sample is not in yet
-        (``pressure_commands`` first, then the ack topics in order)."""
+        """
+        The topics whose answer for the current sample is not in yet
+        (``pressure_commands`` first, then the ack topics in order).
+        """
         t = self.sample_ns
         late = [topic for topic, stamp in self.ack_stamp_ns.items() if stamp < t]
         if self.command_stamp_ns < t:
@@ -239,10 +249,12 @@ class PlantLockstep:
             stamp >= t for stamp in self.ack_stamp_ns.values())
 
     def timed_out(self, now_s: float) -> bool:
-        """Whether, at wall time ``now_s``, the current sample has waited
+        """
+        Whether, at wall time ``now_s``, the current sample has waited
         longer than ``timeout_s`` without its answer.  A yes is counted once
         and restarts the wait, so an unanswered plant that cannot step (its
-        simulated time is over) counts one timeout per ``timeout_s``."""
+        simulated time is over) counts one timeout per ``timeout_s``.
+        """
         if self.waiting_since_s is None or self.answered():
             return False
         if now_s - self.waiting_since_s > self.timeout_s:
@@ -253,7 +265,8 @@ class PlantLockstep:
 
 
 class StartGate:
-    """When a lockstep plant may publish its first sample.
+    """
+    When a lockstep plant may publish its first sample.
 
     Time starts once the loop listens -- at least one command publisher,
     ``min_listeners`` ``flow_rates`` subscribers and ``min_state_listeners``
@@ -276,6 +289,7 @@ class StartGate:
     >>> counts = {PRESSURE_COMMANDS: 1, FLOW_RATES: 2, PLANT_STATE: 0}
     >>> gate.ready(counts, now_s=1.0), gate.ready(counts, now_s=1.5)
     (False, True)
+
     """
 
     def __init__(self, min_listeners: int = 1, min_state_listeners: int = 0,
@@ -294,17 +308,21 @@ class StartGate:
         self.seen_since_s: float | None = None
 
     def graph_ready(self, counts: Mapping[str, int]) -> bool:
-        """Whether ``counts`` -- publishers of ``pressure_commands``,
+        """
+        Whether ``counts`` -- publishers of ``pressure_commands``,
         subscribers of ``flow_rates`` and of ``plant_state``, keyed by those
-        topic names -- meet the minimums."""
+        topic names -- meet the minimums.
+        """
         return (counts[PRESSURE_COMMANDS] > 0
                 and counts[FLOW_RATES] >= self.min_listeners
                 and counts[PLANT_STATE] >= self.min_state_listeners)
 
     def ready(self, counts: Mapping[str, int], now_s: float) -> bool:
-        """Whether time may start at wall time ``now_s`` given the graph
+        """
+        Whether time may start at wall time ``now_s`` given the graph
         ``counts`` (see :meth:`graph_ready`); a count below its minimum
-        restarts the settling wait."""
+        restarts the settling wait.
+        """
         if not self.graph_ready(counts):
             self.seen_since_s = None
             return False

@@ -1,4 +1,5 @@
-"""The documents derived from the parameter tables: the README's parameter
+"""
+The documents derived from the parameter tables: the README's parameter
 sections and the commented params files ``ros2_ws/src/<package>/config/<node>.yaml``.
 
     python -m microflu_common.param_docs --check   # exit 1 and say what drifted
@@ -35,6 +36,7 @@ from .params import ParamTable
 @dataclass(frozen=True)
 class TableDoc:
     """One node's table and the file it documents."""
+
     node: str
     table: ParamTable
     params_file: str          # file name under config/, '' for none
@@ -43,12 +45,14 @@ class TableDoc:
 
 
 def load_table(path: str) -> ParamTable:
-    """Import ``package.module:NAME`` and return the table.
+    """
+    Import ``package.module:NAME`` and return the table.
 
     Raises
     ------
     ValueError
         The module or the name does not exist, or is not a ParamTable.
+
     """
     module_name, _, attr = path.partition(":")
     try:
@@ -67,12 +71,14 @@ def yaml_header(doc: TableDoc) -> str:
 
 
 def file_values(text: str, where: str) -> dict:
-    """The ``/**: ros__parameters`` mapping of a params file's text.
+    """
+    The ``/**: ros__parameters`` mapping of a params file's text.
 
     Raises
     ------
     ValueError
         Not that layout.
+
     """
     data = yaml.safe_load(text) or {}
     try:
@@ -83,12 +89,14 @@ def file_values(text: str, where: str) -> dict:
 
 
 def expected_yaml(doc: TableDoc, text: str, bench, where: str) -> str:
-    """What the params file must read, given the values it holds.
+    """
+    What the params file must read, given the values it holds.
 
     Raises
     ------
     ValueError
         A key the table does not know, or a value it refuses.
+
     """
     values = file_values(text, where)
     try:
@@ -107,12 +115,14 @@ _MARK = re.compile(r"(<!-- BEGIN params:(?P<node>[\w-]+) -->\n)(?P<body>.*?)"
 
 
 def render_readme(text: str, docs: dict[str, TableDoc]) -> str:
-    """``text`` with every marked section replaced by its table.
+    """
+    ``text`` with every marked section replaced by its table.
 
     Raises
     ------
     ValueError
         A marker names a node without a table.
+
     """
     def repl(m):
         node = m.group("node")
@@ -124,8 +134,10 @@ def render_readme(text: str, docs: dict[str, TableDoc]) -> str:
 
 
 def drift(root: Path, docs: dict[str, TableDoc], bench, write: bool = False) -> list[str]:
-    """What differs between the tables and the files under ``root``; with
-    ``write``, regenerate the files instead (and return what was rewritten)."""
+    """
+    What differs between the tables and the files under ``root``; with
+    ``write``, regenerate the files instead (and return what was rewritten).
+    """
     out = []
     readme = root / "README.md"
     text = readme.read_text()
@@ -158,9 +170,11 @@ def package_config(root: Path, package: str, filename: str) -> Path:
 
 
 def config_links(root: Path, write: bool = False) -> list[str]:
-    """Problems with the top-level ``config/`` links (one per package config
+    """
+    Problems with the top-level ``config/`` links (one per package config
     file, relative, nothing else but folders of data such as ``rigs/``); with
-    ``write``, (re)make the links."""
+    ``write``, (re)make the links.
+    """
     out = []
     top = root / "config"
     homes = {f.name: f for f in sorted((root / "ros2_ws" / "src").glob("*/config/*.yaml"))}
@@ -181,8 +195,10 @@ def config_links(root: Path, write: bool = False) -> list[str]:
 
 
 def table_docs(graph=None) -> dict[str, TableDoc]:
-    """A :class:`TableDoc` for every node of the graph description that has a
-    parameter table (the product's :data:`microflu_common.graph.GRAPH`)."""
+    """
+    A :class:`TableDoc` for every node of the graph description that has a
+    parameter table (the product's :data:`microflu_common.graph.GRAPH`).
+    """
     if graph is None:
         from .graph import GRAPH as graph
     out = {}

@@ -1,4 +1,5 @@
-"""Loading a ROS params file into a running node, all or nothing (rclpy-free core).
+"""
+Loading a ROS params file into a running node, all or nothing (rclpy-free core).
 
 ``ros2 param load`` has two problems on Jazzy: it re-parses ``str(value)`` of
 every value, so ``2.0e-07``, ``1.0e-20`` and ``.inf`` reach the node as the
@@ -40,6 +41,7 @@ _ELEMENT = {BOOL_ARRAY: BOOL, INTEGER_ARRAY: INTEGER, DOUBLE_ARRAY: DOUBLE,
 @dataclass(frozen=True)
 class Spec:
     """What a node's descriptor says about one parameter."""
+
     type: int
     read_only: bool = False
     float_range: tuple[float, float] | None = None
@@ -47,7 +49,8 @@ class Spec:
 
 
 def read_params_file(path: str | Path, node_fqn: str) -> dict[str, Any]:
-    """The parameters a params file gives ``node_fqn``: the ``/**`` section,
+    """
+    The parameters a params file gives ``node_fqn``: the ``/**`` section,
     then the node's own (``/mpc`` or ``mpc``), nested names joined with ``.``.
 
     Raises
@@ -55,6 +58,7 @@ def read_params_file(path: str | Path, node_fqn: str) -> dict[str, Any]:
     ValueError
         Unreadable file, not the ``<node>: ros__parameters:`` layout, or no
         section for this node.
+
     """
     try:
         data = yaml.safe_load(Path(path).read_text())
@@ -84,7 +88,8 @@ def _flatten(d: Mapping, prefix: str, out: dict) -> None:
 
 def plan_load(values: Mapping[str, Any], specs: Mapping[str, Spec]
               ) -> tuple[list[tuple[str, int, Any]], list[str]]:
-    """Check every value before anything is sent.
+    """
+    Check every value before anything is sent.
 
     Returns ``(plan, problems)``: ``plan`` is ``(name, type, value)`` with
     the value converted to the declared type (an integer for a double, ``[]``

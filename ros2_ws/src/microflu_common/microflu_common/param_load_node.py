@@ -1,4 +1,5 @@
-"""``ros2 run microflu_common param_load /mpc tuning.yaml``: an all-or-nothing
+"""
+``ros2 run microflu_common param_load /mpc tuning.yaml``: an all-or-nothing
 ``ros2 param load`` (see :mod:`microflu_common.param_file` for why).
 
 Exit status 0 when every parameter was set, 1 when nothing was (the reason on

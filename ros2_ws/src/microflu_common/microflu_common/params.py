@@ -1,4 +1,5 @@
-"""Parameter tables: one source of truth per node for every ROS parameter.
+"""
+Parameter tables: one source of truth per node for every ROS parameter.
 
 A node's :class:`ParamTable` lists each parameter once -- name, type, default,
 unit, range, read-only, description -- and everything else is derived from it:
@@ -18,8 +19,8 @@ repeated for each bench line) or :class:`FromBench` (read from the bench
 file's physics or hard limits); both are resolved by
 :meth:`ParamTable.defaults`.  This module is rclpy-free.
 
-Example
--------
+Examples
+--------
 >>> t = ParamTable("demo", "A demo node.", [
 ...     Param("gain", "float", 2.0, "Pa/s", "Loop gain", range=(0.0, 10.0)),
 ...     Param("setpoints_ul_s", "floats", PerLine(0.0), "uL/s", "Setpoint per line",
@@ -28,6 +29,7 @@ Example
 {'gain': 2.0, 'setpoints_ul_s': [0.0, 0.0]}
 >>> t.check({"gain": 3, "setpoints_ul_s": [1, 2]}, n_lines=2)
 {'gain': 3.0, 'setpoints_ul_s': [1.0, 2.0]}
+
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ TYPES = ("float", "int", "bool", "str", "floats", "ints", "strs")
 @dataclass(frozen=True)
 class PerLine:
     """Default: ``value`` once per bench line."""
+
     value: Any
 
     def text(self) -> str:
@@ -52,8 +55,11 @@ class PerLine:
 
 @dataclass(frozen=True)
 class FromBench:
-    """Default read from the bench (physics or hard limits): ``get(bench)``;
-    ``source`` names the bench key for the documentation."""
+    """
+    Default read from the bench (physics or hard limits): ``get(bench)``;
+    ``source`` names the bench key for the documentation.
+    """
+
     get: Callable[[Any], Any]
     source: str
 
@@ -63,7 +69,8 @@ class FromBench:
 
 @dataclass(frozen=True)
 class Param:
-    """One ROS parameter.
+    """
+    One ROS parameter.
 
     ``unit`` is the unit of the value (``"-"`` when it has none); it also goes
     into the descriptor's description.  ``range`` is inclusive and applies to
@@ -106,9 +113,11 @@ class Param:
         return f"{self.description}{unit}"
 
     def check(self, value, n_lines: int | None = None):
-        """``value`` as this parameter's Python type, or ValueError naming the
+        """
+        ``value`` as this parameter's Python type, or ValueError naming the
         key, what was received and what is expected.  Integers are accepted
-        where a float is expected (and returned as floats)."""
+        where a float is expected (and returned as floats).
+        """
         if self.is_list:
             if isinstance(value, (str, bytes)) or not isinstance(value, Iterable):
                 raise ValueError(f"'{self.name}' must be a list of {self._expected()}, got "
@@ -121,7 +130,8 @@ class Param:
         return self._scalar(value, f"'{self.name}'")
 
     def coerce(self, value):
-        """``value`` converted to this parameter's type without judging it
+        """
+        ``value`` converted to this parameter's type without judging it
         (range, length and finiteness are :meth:`check`'s job), or ``value``
         unchanged when no conversion applies.
 
@@ -193,7 +203,8 @@ class Param:
 
 
 class ParamTable:
-    """The parameters of one node, in declaration order.
+    """
+    The parameters of one node, in declaration order.
 
     Parameters
     ----------
@@ -202,6 +213,7 @@ class ParamTable:
     doc : str
         One paragraph: what the node does, for the README and the YAML header.
     params : sequence of Param
+
     """
 
     def __init__(self, node: str, doc: str, params: Sequence[Param]):
@@ -239,19 +251,23 @@ class ParamTable:
         return f"unknown parameter '{name}' for {self.node}{hint}; known: {self.names}"
 
     def defaults(self, bench=None, n_lines: int | None = None) -> dict:
-        """Every default, with :class:`PerLine` and :class:`FromBench` resolved
-        (``n_lines`` defaults to ``bench.n_lines``)."""
+        """
+        Every default, with :class:`PerLine` and :class:`FromBench` resolved
+        (``n_lines`` defaults to ``bench.n_lines``).
+        """
         if n_lines is None and bench is not None:
             n_lines = bench.n_lines
         return {p.name: resolve_default(p, bench, n_lines) for p in self.params}
 
     def check(self, values: Mapping[str, Any], n_lines: int | None = None) -> dict:
-        """Check every value of ``values`` (names of this table only).
+        """
+        Check every value of ``values`` (names of this table only).
 
         Raises
         ------
         ValueError
             An unknown name (with the close names) or a bad value.
+
         """
         return {name: self[name].check(v, n_lines) if name in self
                 else _raise(self.unknown_message(name)) for name, v in values.items()}
@@ -272,7 +288,8 @@ class ParamTable:
 
     def yaml(self, values: Mapping[str, Any] | None = None, *, bench=None, header: str = "",
              n_lines: int | None = None) -> str:
-        """A commented ROS params file (``/**: ros__parameters:``).
+        """
+        A commented ROS params file (``/**: ros__parameters:``).
 
         Parameters with ``in_yaml`` are written with ``values[name]`` (or the
         default resolved on ``bench``); per-line parameters without a value
@@ -300,8 +317,10 @@ _NONFINITE = {".inf": math.inf, "+.inf": math.inf, "-.inf": -math.inf, ".nan": m
 
 
 def _number_from_text(text: str):
-    """The int or float a string spells (Python or YAML 1.1 spellings), or
-    the string itself."""
+    """
+    The int or float a string spells (Python or YAML 1.1 spellings), or
+    the string itself.
+    """
     t = text.strip()
     if t.lower() in _NONFINITE:
         return _NONFINITE[t.lower()]
@@ -333,8 +352,10 @@ def resolve_default(p: Param, bench, n_lines):
 
 
 def yaml_value(v) -> str:
-    """A value as a YAML 1.1 scalar that PyYAML and the ROS params parser read
-    back as the same type (floats keep a dot and a signed exponent)."""
+    """
+    A value as a YAML 1.1 scalar that PyYAML and the ROS params parser read
+    back as the same type (floats keep a dot and a signed exponent).
+    """
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(yaml_value(x) for x in v) + "]"
     if isinstance(v, bool):

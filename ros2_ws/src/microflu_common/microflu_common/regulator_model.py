@@ -1,4 +1,5 @@
-"""The ``regulator_model`` contract: per-line regulator models on the wire.
+r"""
+The ``regulator_model`` contract: per-line regulator models on the wire.
 
 An online estimator (the adaptive controller) publishes the regulator models
 it has identified; the Kalman filter (and anything else that predicts with the
@@ -12,7 +13,7 @@ bench's regulators) may adopt them.  The message is a standard
   ``stride`` = 4;
 * ``data`` row-major, one row per line: ``[gain, c1_s, c2_s2, c3_s3]`` for
 
-  .. math:: g\\,u = P + c_1 \\dot P + c_2 \\ddot P + c_3 \\dddot P
+  .. math:: g\,u = P + c_1 \dot P + c_2 \ddot P + c_3 \dddot P
 
   (``u`` the pressure reference, ``P`` the regulator pressure, both Pa gauge;
   the bench file's form with a DC gain ``g``, 1 in a bench file).  A model of
@@ -39,7 +40,8 @@ MAX_ORDER = 3
 
 @dataclass(frozen=True)
 class RegulatorModel:
-    """One line's regulator: ``gain * u = P + sum_i coefficients[i] * P^(i+1)``.
+    """
+    One line's regulator: ``gain * u = P + sum_i coefficients[i] * P^(i+1)``.
 
     ``coefficients`` has the model's order as its length (1 to 3), seconds to
     the power of the derivative order.
@@ -54,7 +56,8 @@ class RegulatorModel:
 
 
 def is_stable(coefficients: Sequence[float]) -> bool:
-    """Routh-Hurwitz for ``1 + c1 s + c2 s^2 + c3 s^3`` (orders 1 to 3).
+    """
+    Routh-Hurwitz for ``1 + c1 s + c2 s^2 + c3 s^3`` (orders 1 to 3).
 
     >>> is_stable([0.35, 0.035, 0.001]), is_stable([0.1, 0.001, 1.0])
     (True, False)
@@ -101,13 +104,15 @@ def encode(line_names: Sequence[str], models: Sequence[RegulatorModel]
 
 def decode(dims: Sequence[tuple[str, int, int]], data: Sequence[float],
            line_names: Sequence[str]) -> list[RegulatorModel]:
-    """The models in ``data``, checked against the layout and the bench's lines.
+    """
+    The models in ``data``, checked against the layout and the bench's lines.
 
     Raises
     ------
     ValueError
         Wrong layout, other lines, wrong size, a gap in the coefficients, or
         a non-finite, non-positive or unstable model; the message says which.
+
     """
     names = [str(n) for n in line_names]
     want = ",".join(names)

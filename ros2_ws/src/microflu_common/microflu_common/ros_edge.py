@@ -1,4 +1,5 @@
-"""The rclpy edge every microflu node imports: QoS profiles, JointState <->
+"""
+The rclpy edge every microflu node imports: QoS profiles, JointState <->
 array conversion, diagnostics, parameter descriptors and the Jazzy ``main()``.
 
 This is the one node-layer module of :mod:`microflu_common` (it imports
@@ -99,7 +100,8 @@ def joint_state(stamp: Time, names: Sequence[str], *, position: Iterable[float] 
 
 
 def joint_state_field(msg: JointState, field: str, expected_names: Sequence[str]) -> np.ndarray:
-    """Read ``field`` of ``msg`` as an array ordered like ``expected_names``.
+    """
+    Read ``field`` of ``msg`` as an array ordered like ``expected_names``.
 
     A message whose ``name`` is empty is taken in ``expected_names`` order;
     otherwise the names must be exactly the expected set (any order).
@@ -109,6 +111,7 @@ def joint_state_field(msg: JointState, field: str, expected_names: Sequence[str]
     ValueError
         Wrong length, unknown or missing names, or non-finite values; the
         message says what was received and what is expected.
+
     """
     values = list(getattr(msg, field))
     n = len(expected_names)
@@ -167,10 +170,12 @@ ROS_TYPES = {"float": Parameter.Type.DOUBLE, "int": Parameter.Type.INTEGER,
 
 
 def describe_param(p: Param) -> ParameterDescriptor:
-    """The descriptor of a table entry: description with the unit, range,
+    """
+    The descriptor of a table entry: description with the unit, range,
     read-only, and the table's type, statically (``ros2 param describe``
     shows it; a value of another type is converted by :func:`typed_parameter`
-    or refused)."""
+    or refused).
+    """
     extra = []
     if p.per_line:
         extra.append("one value per bench line")
@@ -192,10 +197,12 @@ def describe_param(p: Param) -> ParameterDescriptor:
 
 
 def typed_parameter(p: Param, param: Parameter) -> Parameter:
-    """``param`` with its value converted to the table's type
+    """
+    ``param`` with its value converted to the table's type
     (:meth:`Param.coerce`: an integer for a double, ``[]`` of any type, a
     number that ``ros2 param load`` turned into a string), or ``param`` as it
-    is when no conversion applies: its descriptor or the table refuses it."""
+    is when no conversion applies: its descriptor or the table refuses it.
+    """
     want = ROS_TYPES[p.type]
     if param.type_ == want:
         return param
@@ -205,7 +212,8 @@ def typed_parameter(p: Param, param: Parameter) -> Parameter:
 
 def declare_table(node: Node, table: ParamTable, *, bench=None,
                   n_lines: int | None = None) -> dict:
-    """Declare every parameter of ``table`` on ``node`` and return the checked
+    """
+    Declare every parameter of ``table`` on ``node`` and return the checked
     values (overrides from the command line or a params file included).
 
     Every parameter is statically typed; integers for doubles, empty lists
@@ -217,6 +225,7 @@ def declare_table(node: Node, table: ParamTable, *, bench=None,
     ValueError
         A value refused by its descriptor or by :meth:`Param.check`; the
         message names the key and the expected value.
+
     """
     defaults = table.defaults(bench, n_lines)
     for p in table:
@@ -232,8 +241,10 @@ def declare_table(node: Node, table: ParamTable, *, bench=None,
 
 
 def _convert_on_set(node: Node, table: ParamTable) -> None:
-    """Register (once per node) the pre-set callback that converts what
-    clients send to the declared types, for every table declared on it."""
+    """
+    Register (once per node) the pre-set callback that converts what
+    clients send to the declared types, for every table declared on it.
+    """
     tables = getattr(node, "_microflu_tables", None)
     if tables is None:
         tables = node._microflu_tables = []
@@ -253,7 +264,8 @@ _ROS_PARAMETERS = ("use_sim_time", "start_type_description_service")
 
 
 def check_overrides(node: Node) -> None:
-    """Refuse a parameter given to ``node`` (params file or ``-p``) that it
+    """
+    Refuse a parameter given to ``node`` (params file or ``-p``) that it
     does not declare: a misspelt key would otherwise be ignored and the node
     would run on its default.
 
@@ -262,6 +274,7 @@ def check_overrides(node: Node) -> None:
     ValueError
         Names the unknown key, the closest declared names and the file's
         purpose; the node has not started.
+
     """
     declared = set(node._parameters) | set(_ROS_PARAMETERS)
     unknown = sorted(k for k in node._parameter_overrides
@@ -278,11 +291,13 @@ def check_overrides(node: Node) -> None:
 
 
 def _declare(node: Node, p: Param, default) -> None:
-    """Declare one entry, statically typed, on its override (converted) or
+    """
+    Declare one entry, statically typed, on its override (converted) or
     its default.  An empty list has no type of its own in rclpy (it would be
     taken for a byte array, and the ROS params parser reads ``[]`` as unset):
     it is declared by type, then given its typed empty value, and made
-    read-only afterwards if it is."""
+    read-only afterwards if it is.
+    """
     descriptor = describe_param(p)
     override = node._parameter_overrides.get(p.name)
     value = p.coerce(override.value if override is not None else default)
@@ -302,13 +317,15 @@ def _declare(node: Node, p: Param, default) -> None:
 
 
 def table_values(node: Node, table: ParamTable, changes=(), n_lines: int | None = None) -> dict:
-    """The checked values of ``table`` on ``node`` with the proposed
+    """
+    The checked values of ``table`` on ``node`` with the proposed
     ``changes`` (rclpy Parameters) applied: what an on-set callback validates.
 
     Raises
     ------
     ValueError
         A bad value; the message names the key and the expected value.
+
     """
     values = {p.name: node.get_parameter(p.name).value for p in table}
     values.update({c.name: c.value for c in changes if c.name in table})
@@ -317,11 +334,13 @@ def table_values(node: Node, table: ParamTable, changes=(), n_lines: int | None 
 
 def parameter_validator(node: Node, table: ParamTable, n_lines: int | None = None,
                         check: Callable[[dict, list], Any] | None = None):
-    """An on-set-parameters callback for ``table``: every proposed value is
+    """
+    An on-set-parameters callback for ``table``: every proposed value is
     checked by the table, then ``check(values, changes)`` (the node's
     cross-parameter rules; raises ValueError) sees the whole proposed set.
     A refusal carries the reason and nothing changes.  Changes that touch no
-    table entry (``use_sim_time``) are accepted as they are."""
+    table entry (``use_sim_time``) are accepted as they are.
+    """
     def validate(changes) -> SetParametersResult:
         if not any(c.name in table for c in changes):
             return SetParametersResult(successful=True)
@@ -336,7 +355,8 @@ def parameter_validator(node: Node, table: ParamTable, n_lines: int | None = Non
 
 
 def load_params_file(node: Node, target: str, path: str, timeout_s: float = 10.0) -> int:
-    """Set the parameters ``path`` gives node ``target``, all or nothing:
+    """
+    Set the parameters ``path`` gives node ``target``, all or nothing:
     every value is checked against ``target``'s descriptors first
     (:func:`microflu_common.param_file.plan_load`), then all are sent in one
     ``set_parameters_atomically`` call.  Returns how many were set.
@@ -346,6 +366,7 @@ def load_params_file(node: Node, target: str, path: str, timeout_s: float = 10.0
     ValueError
         An unreadable file, no such node, or refused values (every problem
         listed); nothing has changed on ``target``.
+
     """
     values = read_params_file(path, target)
     client = AsyncParameterClient(node, target)
@@ -401,7 +422,8 @@ def declare_bench_file(node: Node) -> str:
 
 # ----------------------------------------------------------------- diagnostics
 class Diagnostics:
-    """diagnostic_updater for a microflu node: the node's own status and its
+    """
+    diagnostic_updater for a microflu node: the node's own status and its
     topic checks on ``/diagnostics``.
 
     Parameters
@@ -430,6 +452,7 @@ class Diagnostics:
     ``update()`` (from the node's own ~1 Hz timer) publishes one
     DiagnosticArray: the node's status, then one ``"<topic> topic status"``
     per checked topic.
+
     """
 
     def __init__(self, node: Node, producer: Callable[[], tuple[int, str, dict]],
@@ -449,13 +472,15 @@ class Diagnostics:
             self.watch(topic, lo, hi)
 
     def watch(self, topic: str, min_hz: float, max_hz: float | None = None, **kwargs) -> int:
-        """Check ``topic`` (see ``topics``); returns how many of the node's
+        """
+        Check ``topic`` (see ``topics``); returns how many of the node's
         publishers and subscriptions were found on it.
 
         Raises
         ------
         ValueError
             The node neither publishes nor subscribes to ``topic``.
+
         """
         name = self._node.resolve_topic_name(topic)
         found = 0
@@ -490,9 +515,11 @@ class Diagnostics:
 
     def topic(self, topic: str, min_hz: float, max_hz: float | None = None, *,
               stamped: bool = True, **kwargs) -> diag.TopicStatus:
-        """Check the rate (and, if ``stamped``, the header stamps) of a topic
+        """
+        Check the rate (and, if ``stamped``, the header stamps) of a topic
         the node publishes or consumes: call :meth:`tick` for each message.
-        ``kwargs`` go to :class:`microflu_common.diagnostics.TopicStatus`."""
+        ``kwargs`` go to :class:`microflu_common.diagnostics.TopicStatus`.
+        """
         self.topics[topic] = diag.TopicStatus(topic, min_hz, max_hz, stamped=stamped,
                                               now_s=self.now_s(), **kwargs)
         return self.topics[topic]
@@ -544,7 +571,8 @@ def _kv(v) -> str:
 
 # ----------------------------------------------------------------- main
 def run_node(factory: Callable[[], Node], args=None) -> int:
-    """The Jazzy ``main()``: init, build, spin, clean up whatever happens.
+    """
+    The Jazzy ``main()``: init, build, spin, clean up whatever happens.
 
     A ``ValueError`` or a refused parameter while building the node (a bad
     bench file, a bad or unknown parameter, an unreadable ``--params-file``)

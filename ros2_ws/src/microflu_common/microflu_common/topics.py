@@ -1,4 +1,5 @@
-"""The topic contract: every topic name of the graph, written once.
+"""
+The topic contract: every topic name of the graph, written once.
 
 Relative names (namespaces work) except ``/diagnostics`` and ``/clock``.  The
 hydraulic-electric analogy maps onto ``sensor_msgs/JointState``: flow is
@@ -75,12 +76,14 @@ JOINT_TOPICS: tuple[str, ...] = tuple(t.name for t in TOPICS
 
 
 def topic(name: str) -> Topic:
-    """The :class:`Topic` entry of ``name``.
+    """
+    The :class:`Topic` entry of ``name``.
 
     Raises
     ------
     KeyError
         ``name`` is not a topic of the contract; the message lists them.
+
     """
     for t in TOPICS:
         if t.name == name:

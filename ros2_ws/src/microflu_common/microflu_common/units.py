@@ -1,5 +1,7 @@
-"""Unit conversions, written once.  Messages and cores are SI (m^3/s, Pa, s);
-people and parameter names use uL/s (and the Fluigent SDK uL/min)."""
+"""
+Unit conversions, written once.  Messages and cores are SI (m^3/s, Pa, s);
+people and parameter names use uL/s (and the Fluigent SDK uL/min).
+"""
 
 from __future__ import annotations
 

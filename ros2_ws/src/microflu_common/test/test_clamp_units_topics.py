@@ -8,8 +8,10 @@ from microflu_common.clamp import clamp_command, jumped_bounds
 
 
 def _reference_clamp(u, last, lo, hi, du):
-    """Independent oracle: the PI's window formulation (intersection of the
-    rate window and the bounds, collapsing onto the nearer bound when empty)."""
+    """
+    Independent oracle: the PI's window formulation (intersection of the
+    rate window and the bounds, collapsing onto the nearer bound when empty).
+    """
     lower = np.minimum(np.maximum(lo, last - du), hi)
     upper = np.maximum(np.minimum(hi, last + du), lo)
     return np.clip(np.where(np.isfinite(u), u, last), lower, upper)

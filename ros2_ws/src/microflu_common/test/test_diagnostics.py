@@ -1,4 +1,5 @@
-"""The diagnostic_updater semantics of microflu_common.diagnostics (no rclpy).
+"""
+The diagnostic_updater semantics of microflu_common.diagnostics (no rclpy).
 
 Expected values are worked out by hand from diagnostic_updater's Jazzy
 ``_update_functions.py`` (FrequencyStatus, TimeStampStatus) and

@@ -1,5 +1,7 @@
-"""The graph description: entries, compositions, start/stop order, listener
-counts, extra entries and the command line the shell scripts read."""
+"""
+The graph description: entries, compositions, start/stop order, listener
+counts, extra entries and the command line the shell scripts read.
+"""
 
 import re
 from pathlib import Path
@@ -7,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from microflu_common import topics
-from microflu_common.graph import GRAPH, Graph, NodeEntry, main
+from microflu_common.graph import GRAPH, NodeEntry, main
 
 ROOT = Path(__file__).resolve().parents[4]
 SRC = ROOT / "ros2_ws" / "src"

@@ -12,7 +12,7 @@ def _imports_rclpy(path: Path) -> bool:
     tree = ast.parse(path.read_text(), str(path))
     for node in ast.walk(tree):
         if isinstance(node, ast.Import) and any(a.name.split(".")[0] == "rclpy"
-                                                 for a in node.names):
+                                                for a in node.names):
             return True
         if isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] == "rclpy":
             return True

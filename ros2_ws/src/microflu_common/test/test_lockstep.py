@@ -1,5 +1,7 @@
-"""The plant's side of the lockstep protocol, without DDS: answers that arrive
-early, late, twice or stale, timeouts, and the start-up gate."""
+"""
+The plant's side of the lockstep protocol, without DDS: answers that arrive
+early, late, twice or stale, timeouts, and the start-up gate.
+"""
 
 import numpy as np
 import pytest
@@ -156,9 +158,11 @@ def test_sample_times_must_not_go_back():
 
 
 def test_random_event_orders_agree_with_an_independent_oracle():
-    """Seeded random interleavings of publishes, answers (early, late,
+    """
+    Seeded random interleavings of publishes, answers (early, late,
     duplicated, stale) on two ack topics; the oracle recomputes "answered"
-    from the whole event log."""
+    from the whole event log.
+    """
     rng = np.random.default_rng(11)
     topics = [REFERENCE_ACK, "other_ack"]
     for _ in range(200):

@@ -1,4 +1,5 @@
-"""Package metadata: every import is declared in package.xml with a rosdep key,
+"""
+Package metadata: every import is declared in package.xml with a rosdep key,
 test-only imports as test_depend, a LICENSE matching the declared licence, and
 each package installs its own config (no path out of the package).
 
@@ -30,8 +31,10 @@ NOT_DEPENDENCIES = {"Fluigent", "fluigent_testing"}
 
 
 def _imports(files) -> set[str]:
-    """Top-level modules imported by ``files``, less the standard library and
-    the imports guarded by ``except ImportError`` (optional at run time)."""
+    """
+    Top-level modules imported by ``files``, less the standard library and
+    the imports guarded by ``except ImportError`` (optional at run time).
+    """
     found = set()
     for f in files:
         tree = ast.parse(f.read_text(), str(f))
