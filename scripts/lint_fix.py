@@ -11,7 +11,7 @@ wholesale in this code base:
 * D209: its closing quotes stand on a line of their own;
 * D413: a blank line after the last numpy-style section (``Raises\\n------``);
 * D204: one blank line after a class docstring;
-* D301: the r prefix on a docstring with backslashes (TeX), unless it has a double one.
+* D301: the r prefix on a docstring with backslashes (TeX; ``\\\\`` becomes ``\\``).
 
 The summaries themselves (D205, D400, D401, D415) and flake8's line lengths and
 indents need a person.  Re-run after a merge: it is idempotent.
@@ -43,8 +43,11 @@ def _fixed_literal(literal: str, indent: str) -> str:
         return literal
     prefix, quote = m.group(1), m.group(2)
     body = literal[len(prefix) + 3:-3]
-    if not prefix and "\\" in body and "\\\\" not in body:
-        prefix = "r"                         # D301 (same text: no escape was meant)
+    if not prefix and "\\" in body:          # D301, with the same text
+        if "\\\\" not in body:
+            prefix = "r"                     # single backslashes: TeX, no escape meant
+        elif "\\" not in body.replace("\\\\", ""):
+            prefix, body = "r", body.replace("\\\\", "\\")   # escaped TeX: unescape
     if "\n" not in body:
         return prefix + quote + body + quote  # one line: at most D301
     if not body.startswith("\n"):

@@ -1,4 +1,5 @@
-"""The bench file: physical description of a microfluidic rig.
+"""
+The bench file: physical description of a microfluidic rig.
 
 The bench file (``config/bench.yaml``) lists the fluid, the air supply, one
 entry per inlet line (reservoir -> tubing with flow meter -> chip inlet), the
@@ -109,8 +110,10 @@ class BenchWarning(UserWarning):
 
 @dataclass(frozen=True)
 class Bench:
-    """A validated bench.  ``regulators[i]`` are the coefficients
-    ``(c1, ..., cn)`` of ``u = P + c1 P' + ... + cn P^(n)`` for line ``i``."""
+    """
+    A validated bench.  ``regulators[i]`` are the coefficients
+    ``(c1, ..., cn)`` of ``u = P + c1 P' + ... + cn P^(n)`` for line ``i``.
+    """
 
     fluid: Fluid
     air: Air
@@ -187,13 +190,15 @@ def _channel(node: Any, where: str) -> Channel:
 
 
 def bench_from_dict(data: Any, source: str = "<dict>") -> Bench:
-    """Validate a parsed bench document and build a :class:`Bench`.
+    """
+    Validate a parsed bench document and build a :class:`Bench`.
 
     Raises
     ------
     BenchError
         On any missing, non-numeric, non-positive or inconsistent entry; the
         message names the key and what is expected.
+
     """
     try:
         return _bench_from_dict(data, source)
@@ -301,11 +306,13 @@ def _regulators(data: Mapping, n: int) -> tuple[tuple[float, ...], ...]:
 
 
 def load_bench(path: str | Path) -> Bench:
-    """Read and validate a bench YAML file.
+    """
+    Read and validate a bench YAML file.
 
     Raises
     ------
     BenchError
         If the file is missing, is not YAML, or fails validation.
+
     """
     return bench_from_dict(read_yaml(path, "bench", BenchError), str(path))

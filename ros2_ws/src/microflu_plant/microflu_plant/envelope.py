@@ -1,4 +1,5 @@
-"""The simulated regulators' command envelope (a pure core, no rclpy).
+"""
+The simulated regulators' command envelope (a pure core, no rclpy).
 
 A real pressure regulator (Fluigent MFCS / LineUP, driven by
 ``fluigent_node``) only produces pressures inside its range: a set point
@@ -20,6 +21,7 @@ Examples
 1
 >>> print(env.last_clamp)
 command [1e+09, 5000, -1e+06] Pa clamped to the regulators' range [0, 150000] Pa
+
 """
 
 from __future__ import annotations
@@ -28,7 +30,8 @@ import numpy as np
 
 
 class CommandEnvelope:
-    """Clamp commands to the regulators' range and count those clamped.
+    """
+    Clamp commands to the regulators' range and count those clamped.
 
     Parameters
     ----------
@@ -43,6 +46,7 @@ class CommandEnvelope:
         Which command was clamped last ('' if none).
     clamped : bool
         Whether the last :meth:`apply` clamped.
+
     """
 
     def __init__(self, p_min_pa: float, p_max_pa: float):

@@ -1,4 +1,5 @@
-"""The full nonlinear model of the bench (the paper's Table 1, eqs. 7-18).
+r"""
+The full nonlinear model of the bench (the paper's Table 1, eqs. 7-18).
 
 With ``N`` lines and regulator orders ``n_i`` the state is
 
@@ -8,14 +9,14 @@ With ``N`` lines and regulator orders ``n_i`` the state is
 
 .. math::
 
-    I^{chip}_i \\dot Q^{chip}_i &= P^{chip}_i - P_M - R^{chip}_i Q^{chip}_i \\\\
-    I_{out} \\dot Q_{out} &= P_M - R_{out} Q_{out} \\\\
-    C^{chip} \\dot P_M &= \\textstyle\\sum_i Q^{chip}_i - Q_{out} \\\\
-    I^{line}_i \\dot Q^{line}_i &= P^{res}_i - P^{chip}_i - R^{line}_i Q^{line}_i \\\\
-    C^{line}_i \\dot P^{chip}_i &= Q^{line}_i - Q^{chip}_i \\\\
-    V^{res}_i \\dot P^{res}_i &= R T \\, \\dot m_i(P^{reg}_i, P^{res}_i)
+    I^{chip}_i \dot Q^{chip}_i &= P^{chip}_i - P_M - R^{chip}_i Q^{chip}_i \\
+    I_{out} \dot Q_{out} &= P_M - R_{out} Q_{out} \\
+    C^{chip} \dot P_M &= \textstyle\sum_i Q^{chip}_i - Q_{out} \\
+    I^{line}_i \dot Q^{line}_i &= P^{res}_i - P^{chip}_i - R^{line}_i Q^{line}_i \\
+    C^{line}_i \dot P^{chip}_i &= Q^{line}_i - Q^{chip}_i \\
+    V^{res}_i \dot P^{res}_i &= R T \, \dot m_i(P^{reg}_i, P^{res}_i)
 
-and the regulator blocks ``u_i = P^{reg}_i + c_1 \\dot P^{reg}_i + ...``.
+and the regulator blocks ``u_i = P^{reg}_i + c_1 \dot P^{reg}_i + ...``.
 
 The air mass flow (eq. 15) is the isentropic nozzle law on *absolute*
 pressures, written for any adiabatic index ``gamma`` (``2 gamma/(gamma-1) = 7``
@@ -23,10 +24,10 @@ for air gives the paper's form):
 
 .. math::
 
-    \\dot m = \\frac{A^{duct} p_{up}}{\\sqrt{R T}} \\psi(\\varepsilon), \\quad
-    \\psi = \\sqrt{\\tfrac{2\\gamma}{\\gamma-1}\\left(r^{2/\\gamma}
-            - r^{(\\gamma+1)/\\gamma}\\right)}, \\quad
-    r = 1 - \\varepsilon = p_{down} / p_{up}.
+    \dot m = \frac{A^{duct} p_{up}}{\sqrt{R T}} \psi(\varepsilon), \quad
+    \psi = \sqrt{\tfrac{2\gamma}{\gamma-1}\left(r^{2/\gamma}
+            - r^{(\gamma+1)/\gamma}\right)}, \quad
+    r = 1 - \varepsilon = p_{down} / p_{up}.
 
 Three things make it integrable:
 
@@ -61,7 +62,8 @@ MIN_ABSOLUTE_PRESSURE_PA = 1.0
 
 
 class AirFlowLaw:
-    """Isentropic duct flow between a regulator and a reservoir (module doc).
+    """
+    Isentropic duct flow between a regulator and a reservoir (module doc).
 
     Parameters
     ----------
@@ -69,6 +71,7 @@ class AirFlowLaw:
         Air properties (SI; ``p_atm`` absolute).
     regularisation_ratio : float
         ``eps0`` below which ``psi`` is the matching odd cubic.
+
     """
 
     def __init__(self, gamma: float, gas_constant: float, temperature: float,
@@ -99,7 +102,7 @@ class AirFlowLaw:
         return psi, -self.coef * dinner_dr / (2.0 * psi)
 
     def psi(self, eps: float) -> tuple[float, float]:
-        """Regularised, choked ``psi(eps)`` and ``dpsi/deps`` for ``eps >= 0``."""
+        """Regularised, choked flow function and its derivative ``dpsi/deps``, ``eps >= 0``."""
         if eps < self.eps0:
             return (eps * (self.cubic_a + self.cubic_b * eps * eps),
                     self.cubic_a + 3.0 * self.cubic_b * eps * eps)
@@ -108,8 +111,10 @@ class AirFlowLaw:
         return self._exact(eps)
 
     def line_mass_flow(self, p_reg: float, p_res: float) -> tuple[float, float, float]:
-        """Mass flow into one reservoir (kg/s) and its partial derivatives
-        with respect to the regulator and reservoir gauge pressures (Pa)."""
+        """
+        Mass flow into one reservoir (kg/s) and its partial derivatives
+        with respect to the regulator and reservoir gauge pressures (Pa).
+        """
         pa = max(p_reg + self.p_atm, MIN_ABSOLUTE_PRESSURE_PA)
         pb = max(p_res + self.p_atm, MIN_ABSOLUTE_PRESSURE_PA)
         if pa >= pb:
@@ -122,7 +127,8 @@ class AirFlowLaw:
 
     def mass_flow(self, p_reg: np.ndarray, p_res: np.ndarray
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`line_mass_flow` for every line.
+        """
+        :meth:`line_mass_flow` for every line.
 
         Parameters
         ----------
@@ -132,6 +138,7 @@ class AirFlowLaw:
         Returns
         -------
         mdot, dmdot_dpreg, dmdot_dpres : ndarray
+
         """
         out = np.array([self.line_mass_flow(float(a), float(b))
                         for a, b in zip(np.atleast_1d(p_reg), np.atleast_1d(p_res))])
@@ -139,7 +146,8 @@ class AirFlowLaw:
 
 
 class FullModel:
-    """ODE right-hand side and analytic Jacobian of the full model.
+    """
+    ODE right-hand side and analytic Jacobian of the full model.
 
     Parameters
     ----------
@@ -158,6 +166,7 @@ class FullModel:
         dynamics are the nonlinear air law).
     b : ndarray
         Input matrix (regulator references enter the regulator blocks only).
+
     """
 
     def __init__(self, bench: Bench, air_regularisation_ratio: float = AIR_REGULARISATION_RATIO):
@@ -243,8 +252,10 @@ class FullModel:
         return jac
 
     def steady_state(self, u: np.ndarray) -> np.ndarray:
-        """State at rest under constant references ``u``: ``P_res = P_reg = u``
-        and the linear network solved with the reservoirs as sources."""
+        """
+        State at rest under constant references ``u``: ``P_res = P_reg = u``
+        and the linear network solved with the reservoirs as sources.
+        """
         u = np.asarray(u, dtype=float)
         if u.shape != (self.n_inputs,):
             raise ValueError(f"u must have shape ({self.n_inputs},), got {u.shape}")

@@ -1,4 +1,5 @@
-"""Lumped hydraulic elements from geometry (the paper's eqs. 1-3, 6).
+"""
+Lumped hydraulic elements from geometry (the paper's eqs. 1-3, 6).
 
 All functions are SI: lengths in m, viscosity in Pa s, density in kg/m^3,
 bulk modulus in Pa; resistances in Pa s/m^3, inertances in Pa s^2/m^3,
@@ -21,13 +22,14 @@ RECT_SERIES_TERMS = 100
 
 def rectangular_resistance(viscosity: float, length: float, height: float,
                            width: float) -> float:
-    """Hydraulic resistance of a rectangular channel, ``h <= w``.
+    r"""
+    Hydraulic resistance of a rectangular channel, ``h <= w``.
 
     .. math::
 
-        R = \\frac{12 \\mu l}{h^3 w}\\left[1 - \\frac{192 h}{\\pi^5 w}
-            \\sum_{j=0}^{\\infty} \\frac{\\tanh((2j+1)\\pi w / 2h)}{(2j+1)^5}
-            \\right]^{-1}
+        R = \frac{12 \mu l}{h^3 w}\left[1 - \frac{192 h}{\pi^5 w}
+            \sum_{j=0}^{\infty} \frac{\tanh((2j+1)\pi w / 2h)}{(2j+1)^5}
+            \right]^{-1}
 
     Tends to the parallel-plate value ``12 mu l / (h^3 w)`` for ``w >> h``.
     """
@@ -70,7 +72,8 @@ def compressibility(volume: float, bulk_modulus: float) -> float:
 
 @dataclass(frozen=True)
 class LumpedBench:
-    """Every lumped element of a bench, per line where it applies.
+    """
+    Every lumped element of a bench, per line where it applies.
 
     Attributes
     ----------
@@ -80,6 +83,7 @@ class LumpedBench:
         neglected, as in the paper's eq. 12).
     r_out, l_out : outlet channel.
     c_chip : capacitance of all chip channels together (eq. 8).
+
     """
 
     r_chip: tuple[float, ...]

@@ -1,5 +1,7 @@
-"""Linear-system helpers shared by the models: regulator blocks and exact
-discretisation."""
+"""
+Linear-system helpers shared by the models: regulator blocks and exact
+discretisation.
+"""
 
 from __future__ import annotations
 
@@ -18,7 +20,8 @@ def regulator_state_names(line_name: str, order: int) -> list[str]:
 
 
 def regulator_block(coefficients: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
-    """State space of the regulator black box ``u = P + c1 P' + ... + cn P^(n)``.
+    """
+    State space of the regulator black box ``u = P + c1 P' + ... + cn P^(n)``.
 
     States ``z = [P, P', ..., P^(n-1)]`` (controllable canonical form):
     ``z_k' = z_{k+1}`` and ``P^(n) = (u - P - c1 P' - ... - c_{n-1} P^(n-1)) / c_n``.
@@ -27,6 +30,7 @@ def regulator_block(coefficients: Sequence[float]) -> tuple[np.ndarray, np.ndarr
     -------
     a : (n, n) ndarray
     b : (n, 1) ndarray
+
     """
     c = np.asarray(coefficients, dtype=float)
     if c.ndim != 1 or c.size < 1:
@@ -43,7 +47,8 @@ def regulator_block(coefficients: Sequence[float]) -> tuple[np.ndarray, np.ndarr
 
 
 def balanced_expm(m: np.ndarray) -> np.ndarray:
-    """``expm(m)`` through a diagonal similarity that balances ``m``.
+    """
+    ``expm(m)`` through a diagonal similarity that balances ``m``.
 
     Hydraulic matrices mix entries from 1e-9 to 1e18 (1/C of a nanolitre
     chip); the plain Pade scaling-and-squaring then sees a huge norm and loses
@@ -55,7 +60,8 @@ def balanced_expm(m: np.ndarray) -> np.ndarray:
 
 
 def zoh_discretize(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact zero-order-hold discretisation.
+    """
+    Exact zero-order-hold discretisation.
 
     ``F = e^{A T}``, ``G = int_0^T e^{A s} ds B``, both read off one matrix
     exponential of the augmented matrix ``[[A, B], [0, 0]] T``.
@@ -76,7 +82,8 @@ def zoh_discretize(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray,
 
 def foh_discretize(a: np.ndarray, b_hold: np.ndarray, b_ramp: np.ndarray,
                    dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Exact discretisation with a held input ``u`` and a ramped input ``d``.
+    """
+    Exact discretisation with a held input ``u`` and a ramped input ``d``.
 
     Over one step, ``x' = A x + B_hold u + B_ramp (d_0 + (d_1 - d_0) s / T)``, so
 
@@ -85,6 +92,7 @@ def foh_discretize(a: np.ndarray, b_hold: np.ndarray, b_ramp: np.ndarray,
     Returns
     -------
     f, g_hold, g_ramp0, g_ramp1 : ndarray
+
     """
     n = a.shape[0]
     m, r = b_hold.shape[1], b_ramp.shape[1]

@@ -1,4 +1,5 @@
-"""The pure logic of ``plant_node``: in sim mode the simulated-time schedule
+"""
+The pure logic of ``plant_node``: in sim mode the simulated-time schedule
 (sample period, pacing, end of the run) and the texts the node reports; in
 wall mode (and for the Fluigent driver's polling) the sampling on absolute
 wall-clock deadlines (:class:`DeadlineClock`, :class:`DeadlineLoop`).
@@ -25,7 +26,8 @@ TIMEOUT_LOG_EVERY = 100
 
 
 class SimSchedule:
-    """Simulated time of a sim-mode plant: sample ``k`` is at ``k T``.
+    """
+    Simulated time of a sim-mode plant: sample ``k`` is at ``k T``.
 
     Parameters
     ----------
@@ -42,6 +44,7 @@ class SimSchedule:
         Time of the last published sample (ns).
     period_ns : int
     pacer : RealTimePacer
+
     """
 
     def __init__(self, sensor_rate_hz: float, real_time_factor: float = 0.0,
@@ -76,8 +79,10 @@ class SimSchedule:
         self.pacer.set_factor(factor, ns_to_s(self.t_ns), wall_s)
 
     def wait_s(self, wall_s: float) -> float:
-        """0 if the next sample is due at ``wall_s`` (step now), else the
-        wall seconds until it is."""
+        """
+        0 if the next sample is due at ``wall_s`` (step now), else the
+        wall seconds until it is.
+        """
         nxt = self.next_s()
         if self.pacer.due(nxt, wall_s):
             return 0.0
@@ -102,7 +107,8 @@ def timeout_message(late: list[str], t_ns: int, timeout_s: float, count: int) ->
 def plant_status(clock_mode: str, t_s: float | None, command: list[float], rejected: int,
                  timeouts: int, clamped: int = 0, last_clamp: str = ""
                  ) -> tuple[str, str, dict]:
-    """The plant's diagnostic: level name (``OK`` / ``WARN``), message, values.
+    """
+    The plant's diagnostic: level name (``OK`` / ``WARN``), message, values.
 
     ``t_s`` is the simulated time (None in wall mode); ``clamped``: commands
     clamped to the regulators' range so far, ``last_clamp`` the last one
@@ -127,7 +133,8 @@ def plant_status(clock_mode: str, t_s: float | None, command: list[float], rejec
 
 
 class DeadlineClock:
-    """Sample deadlines on a fixed grid ``t_0 + k T`` of a monotonic clock.
+    """
+    Sample deadlines on a fixed grid ``t_0 + k T`` of a monotonic clock.
 
     A loop that sleeps a period after each sample drifts by the time the
     sample took, and a plain timer re-armed late adds its lateness to the next
@@ -160,6 +167,7 @@ class DeadlineClock:
     0
     >>> round(c.next_s, 9), c.fired(10.35), round(c.next_s, 9)    # 2 deadlines missed
     (10.1, 2, 10.4)
+
     """
 
     def __init__(self, period_s: float, start_s: float):
@@ -180,8 +188,10 @@ class DeadlineClock:
         return max(0.0, round(self.next_s - now_s, 12))
 
     def fired(self, now_s: float) -> int:
-        """The sample due at :attr:`next_s` was taken at ``now_s``: move to the
-        next deadline after ``now_s`` on the grid; returns how many were skipped."""
+        """
+        The sample due at :attr:`next_s` was taken at ``now_s``: move to the
+        next deadline after ``now_s`` on the grid; returns how many were skipped.
+        """
         k_now = math.floor((now_s - self.start_s) / self.period_s)
         skipped = max(0, k_now - self._k)
         self._k = max(self._k, k_now) + 1
@@ -190,7 +200,8 @@ class DeadlineClock:
 
 
 class DeadlineLoop:
-    """Calls ``step()`` at each deadline of a :class:`DeadlineClock`, from a
+    """
+    Calls ``step()`` at each deadline of a :class:`DeadlineClock`, from a
     daemon thread of its own (so an executor busy with callbacks cannot delay a
     sample), sleeping in between.
 
@@ -213,6 +224,7 @@ class DeadlineLoop:
     samples : int
         Steps done.
     error : BaseException or None
+
     """
 
     def __init__(self, period_s: float, step: Callable[[], None], name: str = "deadline-loop",

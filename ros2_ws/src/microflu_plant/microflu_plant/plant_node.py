@@ -1,25 +1,23 @@
-"""``plant_node``: the simulated bench in place of the regulators and flow meters.
+"""
+``plant_node``: the simulated bench in place of the regulators and flow meters.
 
-Subscribes ``pressure_commands``, integrates the full nonlinear model and
-publishes noisy ``flow_rates`` at the sensor rate, plus the true state on
-``plant_state``.  Parameters: :data:`microflu_plant.plant_params.TABLE`.
+Subscribes ``pressure_commands``, integrates the full nonlinear model and publishes noisy
+``flow_rates`` at the sensor rate, plus the true state on ``plant_state``.  Parameters:
+:data:`microflu_plant.plant_params.TABLE`.
 
 Two clock modes (``clock_mode``, read-only):
 
-* ``wall``: samples at the sensor period on absolute deadlines of the
-  monotonic clock, from a thread of their own
-  (:class:`~microflu_plant.plant_core.DeadlineLoop`: no drift, and a busy
-  executor cannot delay a sample); stamps are ROS time.
-* ``sim``: the plant owns time and publishes ``/clock``; every other node runs
-  with ``use_sim_time:=true``.  With ``lockstep`` (default) the plant steps
-  only when the loop has answered each sample, as the protocol in
-  :mod:`microflu_common.lockstep` describes (answers, timeouts, pacing by
-  ``real_time_factor``, start-up); without it, it runs free at most at
-  ``real_time_factor``.
+* ``wall``: samples at the sensor period on absolute deadlines of the monotonic clock, from
+  a thread of their own (:class:`~microflu_plant.plant_core.DeadlineLoop`: no drift, and a
+  busy executor cannot delay a sample); stamps are ROS time.
+* ``sim``: the plant owns time and publishes ``/clock``; every other node runs with
+  ``use_sim_time:=true``.  With ``lockstep`` (default) the plant steps only when the loop
+  has answered each sample, as the protocol in :mod:`microflu_common.lockstep` describes
+  (answers, timeouts, pacing by ``real_time_factor``, start-up); without it, it runs free at
+  most at ``real_time_factor``.
 
-The node translates messages and parameters; the decisions are in the cores
-:class:`~microflu_common.lockstep.PlantLockstep`, :class:`~microflu_common.lockstep.StartGate`
-and :class:`~microflu_plant.plant_core.SimSchedule`.
+The node translates; the cores decide: :class:`~microflu_common.lockstep.PlantLockstep`,
+:class:`~microflu_common.lockstep.StartGate`, :class:`~microflu_plant.plant_core.SimSchedule`.
 """
 
 from __future__ import annotations
@@ -58,7 +56,8 @@ class PlantNode(Node):
         self.envelope = CommandEnvelope(bench.limits.pressure_min_pa, bench.limits.pressure_max_pa)
         self.command = self.envelope.apply(v["initial_command_pa"])
         self.sim = SimulatedBench(FullModel(bench), v["noise_std_m3_s"], v["seed"],
-                                  v["max_substep_s"], pressure_noise_std_pa=bench.pressure_noise_std_pa)
+                                  v["max_substep_s"],
+                                  pressure_noise_std_pa=bench.pressure_noise_std_pa)
         self.schedule = SimSchedule(self.sensor_rate_hz, v["real_time_factor"],
                                     v["sim_duration_s"])
         self.answers = PlantLockstep(v["lockstep_ack_topics"], v["lockstep_timeout_s"])
@@ -146,9 +145,10 @@ class PlantNode(Node):
             self._step_when_due()
 
     def _step_when_due(self) -> None:
-        """Step now if the next sample's wall time has come
-        (``real_time_factor``), else once, at that time, from a one-shot
-        timer (a paced plant sleeps between samples, it does not poll)."""
+        """
+        Step now if the next sample's wall time has come (``real_time_factor``), else once,
+        at that time, from a one-shot timer (a paced plant sleeps between samples).
+        """
         wait_s = self.schedule.wait_s(time.monotonic())
         if wait_s == 0.0:
             self._sim_step()

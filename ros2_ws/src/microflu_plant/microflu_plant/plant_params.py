@@ -1,4 +1,5 @@
-"""The parameters of ``plant_node``: one table for the descriptors, the
+"""
+The parameters of ``plant_node``: one table for the descriptors, the
 per-value checks, the README section and ``config/plant.yaml``.
 
 ``bench_file`` (read-only, the bench YAML) is declared before the table,

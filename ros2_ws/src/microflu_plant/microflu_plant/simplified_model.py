@@ -1,4 +1,5 @@
-"""The simplified linear model used by the observer and the controller
+r"""
+The simplified linear model used by the observer and the controller
 (the paper's Table 2 and eqs. 19-23).
 
 Each line + chip inlet is one element (``R_i = R_i^chip + R_i^line``,
@@ -13,9 +14,9 @@ regulator references ``u`` (Pa) and the output the line flows ``y = Q`` (m^3/s):
 
 .. math::
 
-    I_i \\dot Q_i = P_i^{reg} - P_M - R_i Q_i, \\qquad
-    I_{out} \\dot Q_{out} = P_M - R_{out} Q_{out}, \\qquad
-    C^{chip} \\dot P_M = \\textstyle\\sum_i Q_i - Q_{out},
+    I_i \dot Q_i = P_i^{reg} - P_M - R_i Q_i, \qquad
+    I_{out} \dot Q_{out} = P_M - R_{out} Q_{out}, \qquad
+    C^{chip} \dot P_M = \textstyle\sum_i Q_i - Q_{out},
 
 plus the regulator blocks ``u_i = P + c_1 P' + ... + c_n P^{(n)}``.
 """
@@ -33,7 +34,8 @@ from .linear import regulator_block, regulator_state_names, zoh_discretize
 
 @dataclass(frozen=True)
 class DiscreteModel:
-    """``x(k+1) = F x(k) + G u(k)`` at sample time ``dt`` with two outputs:
+    """
+    ``x(k+1) = F x(k) + G u(k)`` at sample time ``dt`` with two outputs:
 
     * the **controlled** output ``y(k) = H_ctrl x(k)``, what the controller
       tracks (the line flows, m^3/s);
@@ -58,7 +60,8 @@ class DiscreteModel:
 
 def check_discrete_model(model: DiscreteModel, output: str = "h_ctrl"
                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``F``, ``G`` and the chosen output matrix of ``model`` as float arrays,
+    """
+    ``F``, ``G`` and the chosen output matrix of ``model`` as float arrays,
     checked once for every user (the filter takes ``h_meas``, the MPC
     ``h_ctrl``).
 
@@ -67,6 +70,7 @@ def check_discrete_model(model: DiscreteModel, output: str = "h_ctrl"
     ValueError
         Mismatched shapes, non-finite entries or ``dt`` not > 0; the message
         names the matrix and the expected shape.
+
     """
     f, g, h = (np.asarray(model.f, float), np.asarray(model.g, float),
                np.asarray(getattr(model, output), float))
@@ -87,7 +91,8 @@ def check_discrete_model(model: DiscreteModel, output: str = "h_ctrl"
 
 
 class SimplifiedModel:
-    """Continuous ``x' = A x + B u``, ``y = H_ctrl x`` of a bench (see module doc).
+    """
+    Continuous ``x' = A x + B u``, ``y = H_ctrl x`` of a bench (see module doc).
 
     Parameters
     ----------
@@ -108,6 +113,7 @@ class SimplifiedModel:
         Indices of ``P_M`` and all regulator states (its pressure block).
     regulator_pressure_indices : ndarray of int
         Index of ``P_i^reg`` for each line.
+
     """
 
     def __init__(self, bench: Bench):

@@ -1,4 +1,5 @@
-"""A fast, accurate integrator for the full model, and the simulated bench.
+"""
+A fast, accurate integrator for the full model, and the simulated bench.
 
 The full model is a causal chain: regulators (linear, driven by ``u``) ->
 air ducts (nonlinear, driven by ``P_reg``) -> liquid network (linear, driven by
@@ -33,7 +34,8 @@ _NEWTON_TOL_PA = 1.0e-7
 
 
 def _solve_air_step(air, h_gain: float, p_reg: float, p_old: float, lag_old: float) -> float:
-    """Backward-Euler air step of one line: solve ``p - p_old = h RT/V mdot(p_reg, p)``.
+    """
+    Backward-Euler air step of one line: solve ``p - p_old = h RT/V mdot(p_reg, p)``.
 
     The residual is increasing in ``p`` and changes sign between ``p_old`` and
     ``p_reg``, so Newton is safeguarded by bisection on that bracket (plain
@@ -63,7 +65,8 @@ def _solve_air_step(air, h_gain: float, p_reg: float, p_old: float, lag_old: flo
 
 
 class FullModelIntegrator:
-    """Advances the full model's state under piecewise-constant references.
+    """
+    Advances the full model's state under piecewise-constant references.
 
     Parameters
     ----------
@@ -76,6 +79,7 @@ class FullModelIntegrator:
     -----
     The discretisations are cached per sub-step length, so a node that
     always advances by its sample period computes them once.
+
     """
 
     def __init__(self, model: FullModel, max_substep_s: float = DEFAULT_MAX_SUBSTEP_S):
@@ -152,7 +156,8 @@ class FullModelIntegrator:
 
 
 class SimulatedBench:
-    """The full plant plus noisy flow meters: what the regulators and sensors
+    """
+    The full plant plus noisy flow meters: what the regulators and sensors
     of the real rig would give.
 
     Parameters
@@ -170,6 +175,7 @@ class SimulatedBench:
         regulator pressure read-back; drawn from a generator of its own
         (seeded ``(seed, 1)``), so the flow-noise draws are the same whatever
         this value, and 0 leaves the pressures exact.
+
     """
 
     def __init__(self, model: FullModel, noise_std_m3_s: float, seed: int = 0,
@@ -218,7 +224,8 @@ class SimulatedBench:
 
 
 class RealTimePacer:
-    """Caps a simulation at ``factor`` simulated seconds per wall second.
+    """
+    Caps a simulation at ``factor`` simulated seconds per wall second.
 
     The sample at simulated time ``t`` is due at wall time
 
@@ -237,6 +244,7 @@ class RealTimePacer:
         Simulated seconds per wall second, ``>= 0``; 1 = real time.
     period_s : float
         Sample period of the simulation (s), ``> 0``.
+
     """
 
     def __init__(self, factor: float, period_s: float):
@@ -270,15 +278,19 @@ class RealTimePacer:
         return self.anchor_wall_s + (sim_s - self.anchor_sim_s) / self.factor
 
     def seconds_until(self, sim_s: float, wall_s: float) -> float:
-        """Wall seconds from ``wall_s`` until the sample at ``sim_s`` is due
-        (0 if it is due now or unpaced)."""
+        """
+        Wall seconds from ``wall_s`` until the sample at ``sim_s`` is due
+        (0 if it is due now or unpaced).
+        """
         if self.factor == 0.0:
             return 0.0
         return max(0.0, self._due_at(sim_s, "seconds_until") - wall_s)
 
     def due(self, sim_s: float, wall_s: float) -> bool:
-        """Whether the sample at simulated time ``sim_s`` may be taken at
-        wall time ``wall_s``; re-anchors when it is over a period late."""
+        """
+        Whether the sample at simulated time ``sim_s`` may be taken at
+        wall time ``wall_s``; re-anchors when it is over a period late.
+        """
         if self.factor == 0.0:
             return True
         due_at = self._due_at(sim_s, "due")

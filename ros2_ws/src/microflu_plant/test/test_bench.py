@@ -38,7 +38,8 @@ def test_tuning_sections_of_an_older_bench_file_are_not_read_and_say_where_they_
     assert "section 'pi_baseline'" in messages[1] and "kp_pa_s_m3" in messages[1]
     assert bench.ignored_sections == ("controller", "pi_baseline")
     # the physics are those of the same file without the sections
-    assert dataclasses.replace(bench, ignored_sections=()) == bench_from_dict(_with(lambda d: None))
+    assert dataclasses.replace(bench, ignored_sections=()) == \
+        bench_from_dict(_with(lambda d: None))
 
 
 @pytest.mark.parametrize("n_lines", [1, 2, 5])

@@ -1,6 +1,8 @@
-"""Sampling on absolute deadlines (plant wall mode, driver polling), with a
+"""
+Sampling on absolute deadlines (plant wall mode, driver polling), with a
 fake clock: the step times stay on the grid t0 + k T whatever each step and
-each wake-up costs; a loop over a period late skips, it does not burst."""
+each wake-up costs; a loop over a period late skips, it does not burst.
+"""
 
 import numpy as np
 import pytest
@@ -11,8 +13,10 @@ T = 0.1
 
 
 class FakeTime:
-    """A monotonic clock that sleeps exactly, plus a wake-up lateness, and
-    charges each step its cost."""
+    """
+    A monotonic clock that sleeps exactly, plus a wake-up lateness, and
+    charges each step its cost.
+    """
 
     def __init__(self, rng, late_s=0.002, cost_s=0.004):
         self.t, self.rng, self.late_s, self.cost_s = 100.0, rng, late_s, cost_s

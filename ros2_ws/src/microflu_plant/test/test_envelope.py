@@ -1,6 +1,8 @@
-"""The simulated regulators' range: absurd but finite commands are clamped to
+"""
+The simulated regulators' range: absurd but finite commands are clamped to
 the bench's hard limits (counted, said which), in-range ones pass bit for
-bit, and the model integrates the clamped command."""
+bit, and the model integrates the clamped command.
+"""
 
 import numpy as np
 import pytest
@@ -50,7 +52,8 @@ def test_a_bad_range_is_refused(lo, hi):
 def test_clamps_make_the_plant_warn():
     level, message, values = plant_status("sim", 1.0, [0.0], 0, 0, 3, "command [1e9] Pa clamped")
     assert level == "WARN" and values["clamped_commands"] == 3
-    assert message == "3 commands clamped to the regulators' range (last: command [1e9] Pa clamped)"
+    assert message == ("3 commands clamped to the regulators' range "
+                       "(last: command [1e9] Pa clamped)")
     assert plant_status("sim", 1.0, [0.0], 1, 2, 3, "x")[1] == (
         "1 malformed commands dropped; 3 commands clamped to the regulators' range (last: x); "
         "2 lockstep timeouts")

@@ -17,12 +17,12 @@ def lumped():
     return lumped_elements(load_bench(BENCH_FILE))
 
 
-def _rect_by_hand(l, h, w, terms=20000):
+def _rect_by_hand(length, h, w, terms=20000):
     s = 0.0
     for j in range(terms):
         n = 2 * j + 1
         s += math.tanh(n * math.pi * w / (2 * h)) / n**5
-    return 12 * MU * l / (h**3 * w) / (1 - 192 * h / (math.pi**5 * w) * s)
+    return 12 * MU * length / (h**3 * w) / (1 - 192 * h / (math.pi**5 * w) * s)
 
 
 def test_line_elements_match_hand_values(lumped):

@@ -1,5 +1,7 @@
-"""Full and simplified models: structure, steady states, discretisation and
-the fast integrator against scipy's Radau on the same right-hand side."""
+"""
+Full and simplified models: structure, steady states, discretisation and
+the fast integrator against scipy's Radau on the same right-hand side.
+"""
 
 from pathlib import Path
 
@@ -122,7 +124,8 @@ def test_discrete_model_matches_continuous_simulation(simple):
         sol = solve_ivp(lambda t, z: simple.a @ z + simple.b @ u, (0.0, dt), xc,
                         method="Radau", jac=simple.a, rtol=1e-10, atol=1e-20)
         xc = sol.y[:, -1]
-        np.testing.assert_allclose(simple.h_ctrl @ xs[k], simple.h_ctrl @ xc, rtol=1e-6, atol=1e-15)
+        np.testing.assert_allclose(simple.h_ctrl @ xs[k], simple.h_ctrl @ xc, rtol=1e-6,
+                                   atol=1e-15)
 
 
 def test_integrator_matches_radau_on_the_full_model(full):

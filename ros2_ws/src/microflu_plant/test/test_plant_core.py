@@ -1,6 +1,8 @@
-"""plant_node's pure parts without DDS: the sim-time schedule, the reported
+"""
+plant_node's pure parts without DDS: the sim-time schedule, the reported
 texts and the parameter table (names, defaults and ranges as the node had
-them before the table)."""
+them before the table).
+"""
 
 from pathlib import Path
 

@@ -1,6 +1,8 @@
-"""Regulator pressure read-back noise (bench ``pressure_sensor.noise_std``):
+"""
+Regulator pressure read-back noise (bench ``pressure_sensor.noise_std``):
 an optional section, its own generator (the flow-noise draws never change),
-and exact pressures when it is 0 or absent."""
+and exact pressures when it is 0 or absent.
+"""
 
 import copy
 from pathlib import Path
