@@ -1,1 +1,1 @@
-"""Kalman filter on the simplified bench model and the kalman_node that estimates the unmeasured states."""
+"""Kalman filter on the simplified bench model; kalman_node estimates the unmeasured states."""

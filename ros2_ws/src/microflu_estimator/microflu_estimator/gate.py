@@ -1,4 +1,5 @@
-"""The filter's measurement plausibility gate (a pure core, no rclpy).
+"""
+The filter's measurement plausibility gate (a pure core, no rclpy).
 
 A flow-meter sample is *rejected* -- predicted over, never used to update the
 filter, never used downstream -- when
@@ -39,6 +40,7 @@ Examples
 ...                                  nis_max=30.0, stamp_tolerance_ns=10**9, error_run=3))
 >>> g.plausible(np.array([1e-9, -5e-9]), 0, 0)
 'line 2 reads -5 uL/s, below -1 uL/s (flows only go forward)'
+
 """
 
 from __future__ import annotations
@@ -58,13 +60,15 @@ KINDS = (BOUNDS, STAMP, NIS, UNREADABLE)
 
 
 def nis_threshold(quantile: float, dimension: int) -> float:
-    """The chi-square ``quantile`` for ``dimension`` degrees of freedom
+    """
+    The chi-square ``quantile`` for ``dimension`` degrees of freedom
     (``inf`` for ``quantile == 1``: the innovation test is off).
 
     Raises
     ------
     ValueError
         ``quantile`` outside ``(0, 1]`` or ``dimension < 1``.
+
     """
     if not 0.0 < quantile <= 1.0:
         raise ValueError(f"nis_gate_quantile must be in (0, 1] (1 = off), got {quantile}")
@@ -75,7 +79,8 @@ def nis_threshold(quantile: float, dimension: int) -> float:
 
 @dataclass(frozen=True)
 class GateSettings:
-    """The gate's limits, SI.
+    """
+    The gate's limits, SI.
 
     Attributes
     ----------
@@ -89,7 +94,9 @@ class GateSettings:
         Largest plausible ``|stamp - now|`` (ns).
     error_run : int
         Consecutive rejections that make the ERROR state (>= 1).
+
     """
+
     flow_range_m3_s: float
     flow_tolerance_m3_s: float
     nis_max: float
@@ -108,7 +115,8 @@ class GateSettings:
 
 
 class MeasurementGate:
-    """Decides which samples the filter uses and keeps the counts.
+    """
+    Decides which samples the filter uses and keeps the counts.
 
     Parameters
     ----------
@@ -129,6 +137,7 @@ class MeasurementGate:
         Why the last rejected sample was rejected.
     nis_rejected_max : float
         Largest NIS of a sample rejected by the innovation test.
+
     """
 
     def __init__(self, settings: GateSettings):
@@ -164,8 +173,10 @@ class MeasurementGate:
         return now_ns
 
     def stamp_plausible(self, stamp_ns: int, now_ns: int) -> str:
-        """'' if ``stamp_ns`` is plausible at node-clock ``now_ns`` (see the
-        module: the time bases), else the reason."""
+        """
+        '' if ``stamp_ns`` is plausible at node-clock ``now_ns`` (see the
+        module: the time bases), else the reason.
+        """
         tol = self.settings.stamp_tolerance_ns
         if now_ns == 0:
             return ""
@@ -182,8 +193,10 @@ class MeasurementGate:
                 f"({ns_to_s(expected):.3f} s; tolerance {ns_to_s(tol):g} s)")
 
     def bounds_plausible(self, y: np.ndarray) -> str:
-        """'' if every flow of ``y`` (m^3/s) is within the meter's range and
-        above ``-flow_tolerance``, else the reason naming the first line."""
+        """
+        '' if every flow of ``y`` (m^3/s) is within the meter's range and
+        above ``-flow_tolerance``, else the reason naming the first line.
+        """
         s = self.settings
         for i, q in enumerate(np.asarray(y, dtype=float)):
             if q > s.flow_range_m3_s or q < -s.flow_range_m3_s:
@@ -200,9 +213,11 @@ class MeasurementGate:
         return self.bounds_plausible(y) or self.stamp_plausible(stamp_ns, now_ns)
 
     def nis_verdict(self, nis: float) -> str:
-        """For a sample that passed bounds and stamp: ``'accept'``,
+        """
+        For a sample that passed bounds and stamp: ``'accept'``,
         ``'reject'`` (NIS above the threshold) or ``'reacquire'`` (above it,
-        but in the ERROR state: use it with a widened covariance)."""
+        but in the ERROR state: use it with a widened covariance).
+        """
         if not nis > self.settings.nis_max:      # NaN (no prediction) accepts
             return "accept"
         return "reacquire" if self.in_error else "reject"
@@ -230,7 +245,8 @@ class MeasurementGate:
     # ------------------------------------------------------------ the node's steps
     def screen(self, y: np.ndarray | None, stamp_ns: int, now_ns: int,
                last_stamp_ns: int | None, period_ns: int) -> tuple:
-        """Bounds and stamp of a sample read at node-clock ``now_ns``.
+        """
+        Bounds and stamp of a sample read at node-clock ``now_ns``.
 
         Returns ``(y, stamp_ns, kind, reason)``: ``y`` None and ``kind`` one
         of :data:`KINDS` if rejected (``kind`` '' if plausible).  A sample
@@ -254,12 +270,14 @@ class MeasurementGate:
         return None, stamp_ns, kind, "implausible: " + reason
 
     def step(self, kf, u: np.ndarray, y: np.ndarray | None, p_widen: np.ndarray) -> str:
-        """One filter step of a sample that passed :meth:`screen`: predict
+        """
+        One filter step of a sample that passed :meth:`screen`: predict
         with ``u``, then update with ``y`` unless the innovation test
         rejects it; re-acquire (widen by ``p_widen``, then update) in the
         ERROR state.  ``kf`` is a :class:`~microflu_estimator.kalman.KalmanFilter`.
         Returns the verdict (``'accept'`` also for ``y`` None), kept for
-        :meth:`settle`."""
+        :meth:`settle`.
+        """
         kf.predict(u)
         self._verdict = ("accept", float("nan"))
         if y is not None:
@@ -272,9 +290,11 @@ class MeasurementGate:
         return self._verdict[0]
 
     def settle(self, kind: str, reason: str) -> str:
-        """Count the sample whose estimate is due: rejected with ``kind``
+        """
+        Count the sample whose estimate is due: rejected with ``kind``
         (from :meth:`screen`) or by the verdict of the last :meth:`step`, or
-        used.  Returns the final kind ('' = used)."""
+        used.  Returns the final kind ('' = used).
+        """
         verdict, nis = self._verdict
         self._verdict = ("accept", float("nan"))
         if not kind and verdict == "reject":
@@ -286,9 +306,11 @@ class MeasurementGate:
         return kind
 
     def health(self) -> tuple[int, str] | None:
-        """``(level, message)`` for the diagnostics (1 = WARN: rejections
+        """
+        ``(level, message)`` for the diagnostics (1 = WARN: rejections
         since the last call, 2 = ERROR: a run of ``error_run``), None if
-        nothing was rejected since the last call."""
+        nothing was rejected since the last call.
+        """
         new = self.total_rejected - self._reported
         self._reported = self.total_rejected
         if self.in_error:

@@ -1,24 +1,25 @@
-"""The paper's discrete Kalman filter on the simplified model (section
+r"""
+The paper's discrete Kalman filter on the simplified model (section
 "State observer"), as a pure-numpy core (no rclpy).
 
 Model (``microflu_plant.simplified_model``, zero-order hold at ``T``):
 
 .. math::
 
-    x_m(k+1) = F_m x_m(k) + G_m u(k) + w(k), \\qquad
-    y(k) = H_m x_m(k) + v(k), \\qquad
-    w \\sim N(0, Q_{KF}),\\; v \\sim N(0, R_{KF})
+    x_m(k+1) = F_m x_m(k) + G_m u(k) + w(k), \qquad
+    y(k) = H_m x_m(k) + v(k), \qquad
+    w \sim N(0, Q_{KF}),\; v \sim N(0, R_{KF})
 
 One step (the paper's eqs., predict with ``u(k-1)``, update with ``y(k)``):
 
 .. math::
 
-    x'(k) &= F_m \\hat x(k-1) + G_m u(k-1), \\qquad
-    P'(k) = F_m \\hat P(k-1) F_m^T + Q_{KF}, \\\\
-    S(k) &= H_m P'(k) H_m^T + R_{KF}, \\qquad
-    K(k) = P'(k) H_m^T S(k)^{-1}, \\\\
-    \\hat x(k) &= x'(k) + K(k) \\nu(k), \\qquad \\nu(k) = y(k) - H_m x'(k), \\\\
-    \\hat P(k) &= (I - K H_m) P'(k) (I - K H_m)^T + K R_{KF} K^T .
+    x'(k) &= F_m \hat x(k-1) + G_m u(k-1), \qquad
+    P'(k) = F_m \hat P(k-1) F_m^T + Q_{KF}, \\
+    S(k) &= H_m P'(k) H_m^T + R_{KF}, \qquad
+    K(k) = P'(k) H_m^T S(k)^{-1}, \\
+    \hat x(k) &= x'(k) + K(k) \nu(k), \qquad \nu(k) = y(k) - H_m x'(k), \\
+    \hat P(k) &= (I - K H_m) P'(k) (I - K H_m)^T + K R_{KF} K^T .
 
 The covariance update is written in Joseph form (algebraically equal to the
 paper's ``P' - K H P'`` but symmetric and positive semi-definite by
@@ -79,7 +80,8 @@ def _scaled(m: np.ndarray) -> np.ndarray:
 
 
 def is_symmetric_positive_definite(p: np.ndarray, rtol: float = 1.0e-9) -> bool:
-    """Whether ``p`` is symmetric (to ``rtol`` of ``sqrt(p_ii p_jj)``) with a
+    """
+    Whether ``p`` is symmetric (to ``rtol`` of ``sqrt(p_ii p_jj)``) with a
     positive diagonal and a Cholesky-factorisable correlation matrix.
 
     Scale-free: works for covariances whose entries span many decades, where
@@ -103,8 +105,10 @@ def is_symmetric_positive_definite(p: np.ndarray, rtol: float = 1.0e-9) -> bool:
 
 def _covariance(m: np.ndarray | Sequence[float], n: int, name: str, *,
                 definite: bool) -> np.ndarray:
-    """Validate a covariance: a 1-D array is its diagonal, else an ``(n, n)``
-    symmetric positive (semi-)definite matrix."""
+    """
+    Validate a covariance: a 1-D array is its diagonal, else an ``(n, n)``
+    symmetric positive (semi-)definite matrix.
+    """
     arr = np.asarray(m, dtype=float)
     if arr.ndim == 1:
         return np.diag(_diagonal(arr, n, f"{name} diagonal", positive=definite))
@@ -139,13 +143,14 @@ def paper_process_noise(model: SimplifiedModel, beta: float = PAPER_BETA,
                         q_flow_diag: Sequence[float] | np.ndarray | None = None,
                         q_pressure_diag: Sequence[float] | np.ndarray | None = None
                         ) -> np.ndarray:
-    """The paper's block-diagonal process noise ``Q_KF``.
+    r"""
+    The paper's block-diagonal process noise ``Q_KF``.
 
     .. math::
 
-        Q_{KF} = \\mathrm{blkdiag}(Q_Q, Q_P), \\quad
-        Q_Q = \\beta\\,\\mathrm{diag}(1, \\dots, 1, N^2)\\,10^{-18}, \\quad
-        Q_P = \\beta\\,I\\,10^{8}
+        Q_{KF} = \mathrm{blkdiag}(Q_Q, Q_P), \quad
+        Q_Q = \beta\,\mathrm{diag}(1, \dots, 1, N^2)\,10^{-18}, \quad
+        Q_P = \beta\,I\,10^{8}
 
     with ``Q_Q`` on the flows ``Q_1..Q_N, Q_out`` (``model.flow_indices``)
     and ``Q_P`` on ``P_M`` and the regulator states
@@ -178,6 +183,7 @@ def paper_process_noise(model: SimplifiedModel, beta: float = PAPER_BETA,
     ValueError
         ``beta`` not finite and > 0, or a diagonal of the wrong length or with a
         negative or non-finite entry.
+
     """
     n_lines = len(model.flow_indices) - 1
     beta = float(beta)
@@ -197,8 +203,10 @@ def paper_process_noise(model: SimplifiedModel, beta: float = PAPER_BETA,
 
 
 def _block(explicit, beta_form, size: int, name: str) -> np.ndarray:
-    """An explicit diagonal block (checked), or the paper's ``beta_form()``
-    when none (None or empty) is given."""
+    """
+    An explicit diagonal block (checked), or the paper's ``beta_form()``
+    when none (None or empty) is given.
+    """
     if explicit is None or len(explicit) == 0:
         return beta_form()
     return _diagonal(explicit, size, name, positive=False)
@@ -217,8 +225,10 @@ def initial_covariance(model: SimplifiedModel,
                        flow_variance: float = DEFAULT_INITIAL_FLOW_VARIANCE_M6_S2,
                        pressure_variance: float = DEFAULT_INITIAL_PRESSURE_VARIANCE
                        ) -> np.ndarray:
-    """Diagonal ``P_0``: ``flow_variance`` ((m^3/s)^2) on the flow block and
-    ``pressure_variance`` (Pa^2, (Pa/s^k)^2) on the pressure block."""
+    """
+    Diagonal ``P_0``: ``flow_variance`` ((m^3/s)^2) on the flow block and
+    ``pressure_variance`` (Pa^2, (Pa/s^k)^2) on the pressure block.
+    """
     for name, v in (("flow_variance", flow_variance), ("pressure_variance", pressure_variance)):
         if not (np.isfinite(v) and v > 0):
             raise ValueError(f"initial {name} must be finite and > 0, got {v}")
@@ -230,7 +240,8 @@ def initial_covariance(model: SimplifiedModel,
 
 # ----------------------------------------------------------------- filter
 class KalmanFilter:
-    """Discrete Kalman filter ``x(k+1) = F x + G u + w``, ``y = H x + v``
+    """
+    Discrete Kalman filter ``x(k+1) = F x + G u + w``, ``y = H x + v``
     (see the module doc for the equations).
 
     Parameters
@@ -262,6 +273,7 @@ class KalmanFilter:
         ``nu^T S^-1 nu`` of the last update; NaN after a predict-only step.
     steps : int
         Predictions made since the last reset.
+
     """
 
     def __init__(self, model: DiscreteModel, q: np.ndarray, r: np.ndarray,
@@ -286,9 +298,11 @@ class KalmanFilter:
         return self._r.copy()
 
     def set_noise(self, q: np.ndarray, r: np.ndarray) -> None:
-        """Replace ``Q_KF`` and ``R_KF`` (live retuning): used from the next step
+        """
+        Replace ``Q_KF`` and ``R_KF`` (live retuning): used from the next step
         on; the estimate and its covariance are kept.  Both are validated
-        before either is changed."""
+        before either is changed.
+        """
         q = _covariance(q, self.n_states, "Q (process noise)", definite=False)
         r = _covariance(r, self.n_outputs, "R (measurement noise)", definite=True)
         self._q, self._r = q, r
@@ -333,7 +347,7 @@ class KalmanFilter:
         return self.x.copy()
 
     def update(self, y: np.ndarray) -> np.ndarray:
-        """Measurement update (Joseph form) with ``y``; returns ``x_hat``."""
+        """Correct the estimate with the measurement ``y`` (Joseph form); return ``x_hat``."""
         y = self._check_y(y)
         h, p, r = self._h, self.p, self._r
         pht = p @ self._ht
@@ -353,7 +367,8 @@ class KalmanFilter:
         return self.x.copy()
 
     def step(self, u_prev: np.ndarray, y: np.ndarray | None) -> np.ndarray:
-        """One sample: predict with ``u(k-1)``, then update with ``y(k)``.
+        """
+        One sample: predict with ``u(k-1)``, then update with ``y(k)``.
 
         ``y=None`` (a missing or invalid measurement) predicts only.
         Returns the new estimate.
@@ -366,18 +381,22 @@ class KalmanFilter:
         return self.update(y)
 
     def innovation_nis(self, y: np.ndarray) -> float:
-        """The NIS ``nu^T S^-1 nu`` that :meth:`update` with ``y`` would give
+        """
+        The NIS ``nu^T S^-1 nu`` that :meth:`update` with ``y`` would give
         (``nu = y - H x``, ``S = H P H^T + R`` of the current, predicted
-        state), without changing anything."""
+        state), without changing anything.
+        """
         y = self._check_y(y)
         s = self._h @ self.p @ self._ht + self._r
         nu = y - self._h @ self.x
         return float(nu @ np.linalg.solve(0.5 * (s + s.T), nu))
 
     def widen(self, p_add: np.ndarray) -> None:
-        """Add ``p_add`` (n, n, symmetric >= 0) to the covariance: the state
+        """
+        Add ``p_add`` (n, n, symmetric >= 0) to the covariance: the state
         is kept, its uncertainty grows (re-acquisition after a long
-        prediction)."""
+        prediction).
+        """
         p_add = np.asarray(p_add, dtype=float)
         if p_add.shape != self.p.shape:
             raise ValueError(f"p_add must be {self.p.shape}, got {p_add.shape}")

@@ -1,25 +1,22 @@
-"""``kalman_node`` (node name ``kalman``): the paper's Kalman filter on the
-bench's flow meters.
+"""
+``kalman_node`` (node name ``kalman``): the paper's Kalman filter on the flow meters.
 
-Subscribes ``flow_rates`` (sensor-data QoS; ``velocity`` = measured line
-flows, m^3/s) and ``pressure_commands`` (reliable; ``effort`` = pressure
-references, Pa gauge).  Publishes, reliable, stamped with the measurement's
-stamp: ``state_estimate`` (``name`` = the simplified model's state names,
-``position`` = estimate in SI, ``velocity`` = ``sqrt(diag P)``) and
-``flow_estimate`` (``name`` = line names, ``velocity`` = estimated flows,
+Subscribes ``flow_rates`` (sensor-data QoS; ``velocity`` = measured line flows, m^3/s) and
+``pressure_commands`` (reliable; ``effort`` = pressure references, Pa gauge). Publishes,
+reliable, stamped with the measurement's stamp: ``state_estimate`` (``name`` = the
+simplified model's state names, ``position`` = estimate in SI, ``velocity`` = ``sqrt(diag
+P)``) and ``flow_estimate`` (``name`` = line names, ``velocity`` = estimated flows,
 ``effort`` = estimated regulator pressures); ``header.frame_id`` is
-:data:`~microflu_estimator.gate.REJECTED_FRAME_ID` when the sample was
-rejected.  ``/diagnostics`` (~1 Hz on the wall clock, at once on a new
-rejection or ERROR): NIS (last, mean; expected = number of meters), trace(P),
-measurement and command ages, skipped / duplicate / missing / rejected
-counts, resets.
+:data:`~microflu_estimator.gate.REJECTED_FRAME_ID` when the sample was rejected.
+``/diagnostics`` (~1 Hz on the wall clock, at once on a new rejection or ERROR): NIS (last,
+mean; expected = number of meters), trace(P), measurement and command ages, skipped /
+duplicate / missing / rejected counts, resets.
 
-One filter step per measurement, predicted with ``u(k-1)``.  Which command
-applies to which measurement is decided by :mod:`microflu_estimator.timeline`;
-which measurements are used by :mod:`microflu_estimator.gate` (bounds, stamp,
-NIS; a rejected sample is predicted over; after ``rejection_error_count`` in a
-row the node is in ERROR and publishes no estimate, so the MPC's staleness
-supervisor holds, then ramps down).  Parameters:
+One filter step per measurement, predicted with ``u(k-1)``. Which command applies to which
+measurement is decided by :mod:`microflu_estimator.timeline`; which measurements are used by
+:mod:`microflu_estimator.gate` (bounds, stamp, NIS; a rejected sample is predicted over;
+after ``rejection_error_count`` in a row the node is in ERROR and publishes no estimate, so
+the MPC's staleness supervisor holds, then ramps down). Parameters:
 :data:`microflu_estimator.kalman_params.TABLE`.
 """
 
@@ -83,8 +80,7 @@ class KalmanNode(Node):
             f"T = {self.sample_time_s:g} s, beta = {values['beta']:g}")
 
     def _tuning(self, changes=()) -> KalmanTuning:
-        """The tuning of the current parameters with ``changes`` applied;
-        ValueError naming the key and the expected value if invalid."""
+        """The tuning with ``changes`` applied; ValueError naming key and value if invalid."""
         return tuning(self.model, rc.table_values(self, TABLE, changes, self.n_lines))
 
     def _apply_tuning(self, cfg: KalmanTuning) -> None:
@@ -113,8 +109,7 @@ class KalmanNode(Node):
         self._run(self.timeline.command(rc.stamp_to_ns(msg.header.stamp), u))
 
     def _on_measurement(self, msg: JointState) -> None:
-        """Read and screen a sample (:meth:`MeasurementGate.screen`); a
-        rejected one goes on with ``y = None`` (predicted over)."""
+        """Read and screen a sample (``gate.screen``); a rejected one is predicted over."""
         self._last_receipt_wall = time.monotonic()
         try:
             y, reason = rc.joint_state_field(msg, "velocity", self.line_names), ""
@@ -124,7 +119,8 @@ class KalmanNode(Node):
         y, stamp_ns, kind, why = self.gate.screen(
             y, rc.stamp_to_ns(msg.header.stamp), self.get_clock().now().nanoseconds,
             t.last_stamp_ns, t.period_ns)
-        stamp, why = rc.ns_to_stamp(stamp_ns) if kind == gt.STAMP else msg.header.stamp, reason or why
+        stamp = rc.ns_to_stamp(stamp_ns) if kind == gt.STAMP else msg.header.stamp
+        why = reason or why
         self._run(t.measurement(tl.Measurement(stamp_ns, y, why, (stamp, kind, why))))
 
     def _on_wait_timeout(self) -> None:

@@ -1,4 +1,5 @@
-"""``kalman_node``'s parameters, listed once (:data:`TABLE`), and the
+"""
+``kalman_node``'s parameters, listed once (:data:`TABLE`), and the
 cross-parameter rules that turn checked values into the filter's tuning
 (:func:`tuning`).  No rclpy.
 
@@ -109,7 +110,8 @@ TUNING_PARAMETERS = tuple(p.name for p in TABLE if not p.read_only)
 
 @dataclass(frozen=True, eq=False)
 class KalmanTuning:
-    """The filter's tuning built from one consistent set of parameter values.
+    """
+    The filter's tuning built from one consistent set of parameter values.
 
     Attributes
     ----------
@@ -121,7 +123,9 @@ class KalmanTuning:
         The measurement gate's limits (SI).
     initial_command : (m,) ndarray
         Pressure references (Pa gauge) assumed before the first command.
+
     """
+
     q: np.ndarray
     r: np.ndarray
     p0: np.ndarray
@@ -132,7 +136,8 @@ class KalmanTuning:
 
 
 def tuning(model, values: Mapping) -> KalmanTuning:
-    """Build :class:`KalmanTuning` from values checked by :data:`TABLE`.
+    """
+    Build :class:`KalmanTuning` from values checked by :data:`TABLE`.
 
     Parameters
     ----------
@@ -149,6 +154,7 @@ def tuning(model, values: Mapping) -> KalmanTuning:
         measurement_timeout_warn_s <= measurement_timeout_error_s``, one
         initial command per input; the message names the key and the
         expected value.
+
     """
     q = paper_process_noise(model, values["beta"], values["q_flow_diag_m6_s2"],
                             values["q_pressure_diag"])

@@ -1,4 +1,5 @@
-"""The filter's command/measurement timeline: which command each measurement
+"""
+The filter's command/measurement timeline: which command each measurement
 is predicted with, and when (a pure core, no rclpy, no filter).
 
 ``kalman_node`` feeds :class:`FilterTimeline` the stamped commands
@@ -33,6 +34,7 @@ Rules
   is in; the wait timer (``command_wait_s``, run by the node) or more than
   :data:`PENDING_MAX` waiting measurements release the oldest one with the
   held command (``late_commands``).
+
 """
 
 from __future__ import annotations
@@ -66,7 +68,8 @@ STOP_WAIT = "stop_wait"    #: cancel the command-wait timer
 
 @dataclass(frozen=True, eq=False)
 class Measurement:
-    """One ``flow_rates`` sample as the timeline sees it.
+    """
+    One ``flow_rates`` sample as the timeline sees it.
 
     Attributes
     ----------
@@ -78,7 +81,9 @@ class Measurement:
         Why ``y`` is None ('' otherwise).
     tag : object
         Handed back on the :data:`ESTIMATE` event (the node's message stamp).
+
     """
+
     stamp_ns: int
     y: np.ndarray | None
     reason: str = ""
@@ -88,6 +93,7 @@ class Measurement:
 @dataclass(frozen=True, eq=False)
 class Event:
     """Something the node must do; ``kind`` is one of the constants above."""
+
     kind: str
     u: np.ndarray | None = None
     y: np.ndarray | None = None
@@ -96,7 +102,8 @@ class Event:
 
 
 class FilterTimeline:
-    """Orders commands and measurements into filter operations.
+    """
+    Orders commands and measurements into filter operations.
 
     Parameters
     ----------
@@ -125,6 +132,7 @@ class FilterTimeline:
     command_ages_s : list of float
         Age of the command each measurement was predicted with (s), since the
         diagnostics last took them (:meth:`take_command_ages`).
+
     """
 
     def __init__(self, period_ns: int, initial_command: np.ndarray, command_wait_s: float):
@@ -164,8 +172,10 @@ class FilterTimeline:
 
     # ------------------------------------------------------------ inputs
     def command(self, stamp_ns: int, u: np.ndarray) -> list[Event]:
-        """A pressure command (Pa gauge) stamped ``stamp_ns``; releases the
-        measurements that were waiting for it."""
+        """
+        Take a pressure command, in Pa gauge, stamped ``stamp_ns``; releases the
+        measurements that were waiting for it.
+        """
         self.commands_received += 1
         if len(self._commands) >= COMMAND_HISTORY:
             self._command_base_ns, self._command_base = self._commands.popleft()
@@ -192,8 +202,10 @@ class FilterTimeline:
         return events
 
     def wait_timeout(self) -> list[Event]:
-        """The command-wait timer fired: the oldest waiting measurement goes
-        on with the held command."""
+        """
+        The command-wait timer fired: the oldest waiting measurement goes
+        on with the held command.
+        """
         events = [Event(STOP_WAIT)]
         if self.pending:
             self._process_late(events)
@@ -201,15 +213,19 @@ class FilterTimeline:
 
     # ------------------------------------------------------------ rules
     def _command_before(self, stamp_ns: int) -> np.ndarray:
-        """The latest command stamped before ``stamp_ns`` (the one the plant held
-        over the interval that ends at the measurement)."""
+        """
+        The latest command stamped before ``stamp_ns`` (the one the plant held
+        over the interval that ends at the measurement).
+        """
         while self._commands and self._commands[0][0] < stamp_ns:
             self._command_base_ns, self._command_base = self._commands.popleft()
         return self._command_base
 
     def _waiting_for_answer(self, m: Measurement) -> bool:
-        """Whether ``m`` still lacks the command answering the previous
-        measurement although a controller answered every sample so far."""
+        """
+        Whether ``m`` still lacks the command answering the previous
+        measurement although a controller answered every sample so far.
+        """
         if not self._expect_answer or self.last_stamp_ns is None:
             return False
         if m.stamp_ns <= self.last_stamp_ns:
@@ -272,8 +288,10 @@ class FilterTimeline:
         events.append(Event(ESTIMATE, y=m.y, tag=m.tag))
 
     def _bridge(self, stamp_ns: int, events: list[Event]) -> None:
-        """Predictions for the samples missing before ``stamp_ns``, each with
-        its own command."""
+        """
+        Predictions for the samples missing before ``stamp_ns``, each with
+        its own command.
+        """
         n = max(1, int(round((stamp_ns - self.last_stamp_ns) / self.period_ns)))
         if n > 1:
             self.missing_samples += n - 1

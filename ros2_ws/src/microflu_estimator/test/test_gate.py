@@ -1,7 +1,9 @@
-"""The measurement gate core: bounds, stamp and innovation tests, the run of
+"""
+The measurement gate core: bounds, stamp and innovation tests, the run of
 rejections that makes ERROR, re-acquisition, the chi-square threshold against
 closed forms, the false-rejection rate on data of the filter's own model and
-on the full nonlinear plant, the parameters' conversion, and the error paths."""
+on the full nonlinear plant, the parameters' conversion, and the error paths.
+"""
 
 import re
 from pathlib import Path
@@ -72,10 +74,12 @@ def test_on_the_clock_stamps_beyond_the_tolerance_are_implausible(stamp_ns, now_
 
 
 def test_a_stream_on_its_own_time_base_is_only_checked_for_jumps_ahead():
-    """A simulated bag (stamps from 5 s) replayed at 10x into a filter on the
+    """
+    A simulated bag (stamps from 5 s) replayed at 10x into a filter on the
     wall clock: every sample plausible, pauses included; a stamp 1e6 s ahead
     is not, and the stream after it is again; a restart (stamps back) is the
-    timeline's business."""
+    timeline's business.
+    """
     g, wall = _gate(), 1_797_000_000 * S
     assert g.stamp_plausible(5 * S, wall) == "" and g.time_base == "stream"
     stamp = 5 * S
@@ -207,9 +211,11 @@ def test_parameters_convert_to_si():
 
 # ----------------------------------------------------------------- false rejections
 def test_false_rejection_rate_on_the_filters_own_model_is_the_quantiles():
-    """Data of the filter's own model with noises Q, R: the NIS is chi-square
+    """
+    Data of the filter's own model with noises Q, R: the NIS is chi-square
     with 3 dof, so a 0.99 gate rejects 1 % of the samples (binomial, 20000
-    samples: std 0.07 %) and the default 1 - 1e-6 gate none."""
+    samples: std 0.07 %) and the default 1 - 1e-6 gate none.
+    """
     rng = np.random.default_rng(11)
     kf = _filter()
     chol_q = np.sqrt(np.diag(kf.q))
@@ -235,10 +241,12 @@ def test_false_rejection_rate_on_the_filters_own_model_is_the_quantiles():
 
 
 def test_no_false_rejection_on_the_full_plant_with_steps():
-    """The full nonlinear plant (the paper's meter noise, 0.1 uL/s), random
+    """
+    The full nonlinear plant (the paper's meter noise, 0.1 uL/s), random
     0-12 kPa references every 3 s for 600 s (harsher than any of the paper's
     experiments: transient backflow down to -1.3 uL/s), through the default
-    gate: not one sample rejected (model mismatch and steps included)."""
+    gate: not one sample rejected (model mismatch and steps included).
+    """
     values = TABLE.defaults(BENCH)
     g = MeasurementGate(gate_settings(MODEL, values))
     sim = SimulatedBench(FullModel(BENCH), noise_std_m3_s=1e-10, seed=4)

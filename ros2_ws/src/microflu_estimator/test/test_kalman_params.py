@@ -1,6 +1,8 @@
-"""kalman_node's parameter table and the cross-parameter rules (no rclpy):
+"""
+kalman_node's parameter table and the cross-parameter rules (no rclpy):
 the defaults are the paper's simulation tuning, the per-value checks name the
-key, and tuning() builds exactly what the kalman core builds by hand."""
+key, and tuning() builds exactly what the kalman core builds by hand.
+"""
 
 from pathlib import Path
 
@@ -79,8 +81,10 @@ def test_cross_parameter_rules_name_the_key(changes, match):
 
 
 def test_initial_command_must_match_the_inputs():
-    """The core's own check, for values that did not go through the table
-    (one command per model input)."""
+    """
+    The core's own check, for values that did not go through the table
+    (one command per model input).
+    """
     with pytest.raises(ValueError, match=rf"initial_command_pa must be {N} finite pressures"):
         tuning(MODEL, {**_values(), "initial_command_pa": [0.0] * (N - 1)})
 

@@ -1,7 +1,9 @@
-"""The filter timeline without DDS or a filter: stamps, commands and
+"""
+The filter timeline without DDS or a filter: stamps, commands and
 measurements in; what the filter is asked to do, in order, out.  A seeded
 random run is checked against an oracle that recomputes u(k-1) from the
-whole command history."""
+whole command history.
+"""
 
 import numpy as np
 import pytest
@@ -55,8 +57,10 @@ def _timeline(wait_s=0.05, u0=U0):
 
 
 def _answered(t: FilterTimeline, n: int = 3) -> list:
-    """y(0) .. y(n-1), each answered by u(k) stamped at it, as a lockstep
-    controller does: the timeline then expects every answer."""
+    """
+    y(0) .. y(n-1), each answered by u(k) stamped at it, as a lockstep
+    controller does: the timeline then expects every answer.
+    """
     out = []
     for k in range(n):
         out += t.measurement(_m(k))
@@ -169,7 +173,7 @@ def test_a_measurement_overtaking_its_command_waits_for_it():
     assert ops(t.measurement(_m(4))) == [("wait",)]
     assert len(t.pending) == 1 and t.command_waits == 1 and t.measurements == 4
     assert ops(t.command(3 * T, _u(3))) == [("step", _u(3).tolist(), _y(4).tolist()),
-                                           ("estimate", 4), ("stop_wait",)]
+                                            ("estimate", 4), ("stop_wait",)]
     assert not t.pending and t.late_commands == 0
 
 
@@ -180,9 +184,9 @@ def test_several_overtaking_measurements_wait_in_order():
     assert ops(t.measurement(_m(4))) == [("wait",)]  # u(3) missing
     assert ops(t.measurement(_m(5))) == []           # behind y(4)
     assert ops(t.command(3 * T, _u(3))) == [("step", _u(3).tolist(), _y(4).tolist()),
-                                           ("estimate", 4), ("wait",)]
+                                            ("estimate", 4), ("wait",)]
     assert ops(t.command(4 * T, _u(4))) == [("step", _u(4).tolist(), _y(5).tolist()),
-                                           ("estimate", 5), ("stop_wait",)]
+                                            ("estimate", 5), ("stop_wait",)]
     assert t.command_waits == 2 and t.late_commands == 0
 
 
@@ -239,16 +243,20 @@ def test_with_command_wait_zero_nothing_waits():
 
 # ----------------------------------------------------------------- oracle
 def _oracle_command(history, stamp_ns):
-    """u(k-1) from the whole history of received commands: the last one
-    stamped before ``stamp_ns`` (stamps increase), else the initial one."""
+    """
+    u(k-1) from the whole history of received commands: the last one
+    stamped before ``stamp_ns`` (stamps increase), else the initial one.
+    """
     before = [u for s, u in history if s < stamp_ns]
     return before[-1] if before else U0
 
 
 @pytest.mark.parametrize("seed", range(5))
 def test_random_interleaving_matches_the_oracle(seed):
-    """Increasing command stamps, measurements with gaps, duplicates and
-    unreadable samples, in a random order of arrival; no waiting."""
+    """
+    Increasing command stamps, measurements with gaps, duplicates and
+    unreadable samples, in a random order of arrival; no waiting.
+    """
     rng = np.random.default_rng(seed)
     t = _timeline(wait_s=0.0)
     history, last, k, c = [], None, 0, 0
