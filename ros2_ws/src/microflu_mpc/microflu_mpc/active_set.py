@@ -1,4 +1,5 @@
-"""Which constraints the MPC's solution has active (for diagnostics).
+"""
+Which constraints the MPC's solution has active (for diagnostics).
 
 A constraint counts as active when the solution is at it within a small
 tolerance (``1e-6`` of the pressure span, of the move bound, or ``1e-6`` uL/s);
@@ -17,7 +18,8 @@ KINDS = ("u_min", "u_max", "du_min", "du_max", "y_min", "y_max")
 
 
 def active_masks(u_traj: np.ndarray, du: np.ndarray, y_pred: np.ndarray, b: dict) -> dict:
-    """Boolean masks ``kind -> (N, lines)`` of the active constraints.
+    """
+    Boolean masks ``kind -> (N, lines)`` of the active constraints.
 
     Parameters
     ----------
@@ -27,6 +29,7 @@ def active_masks(u_traj: np.ndarray, du: np.ndarray, y_pred: np.ndarray, b: dict
         Predicted flows (uL/s).
     b : dict
         Per-line ``u_min, u_max, du_max`` (Pa), ``y_min, y_max`` (m^3/s).
+
     """
     tol_u = 1e-6 * np.maximum(1.0, b["u_max"] - b["u_min"])
     tol_du = 1e-6 * b["du_max"]
@@ -44,8 +47,10 @@ def active_masks(u_traj: np.ndarray, du: np.ndarray, y_pred: np.ndarray, b: dict
 
 
 def summarize(masks: dict) -> tuple[dict, tuple]:
-    """``(counts, now)``: active constraints over the horizon by kind, and
-    those acting on the first step, e.g. ``'u_max[1]'``."""
+    """
+    ``(counts, now)``: active constraints over the horizon by kind, and
+    those acting on the first step, e.g. ``'u_max[1]'``.
+    """
     counts = {k: int(np.count_nonzero(masks[k])) for k in KINDS}
     now = tuple(f"{k}[{i}]" for k in KINDS for i in np.flatnonzero(masks[k][0]))
     return counts, now

@@ -1,4 +1,5 @@
-"""The shared controller parameters, validated together, in SI.
+"""
+The shared controller parameters, validated together, in SI.
 
 Per value (type, finiteness, range, one value per line) the checks are those
 of :data:`microflu_mpc.controller_params.SHARED`; this module adds the rules
@@ -62,7 +63,8 @@ class ControllerConfig:
 
 
 def config_from_values(values: dict, n_lines: int) -> ControllerConfig:
-    """Check the shared parameters one by one (:data:`SHARED`), then together.
+    """
+    Check the shared parameters one by one (:data:`SHARED`), then together.
 
     Parameters
     ----------
@@ -87,6 +89,7 @@ def config_from_values(values: dict, n_lines: int) -> ControllerConfig:
     >>> v.update(pressure_min_pa=0.0, pressure_max_pa=1.0e5, pressure_rate_max_pa_s=1.0e4)
     >>> config_from_values(v, 2).du_max_pa
     1000.0
+
     """
     v = SHARED.check({name: values[name] for name in SHARED.names}, n_lines)
     sp = np.asarray(v[FLOW_SETPOINTS_PARAM], dtype=float)

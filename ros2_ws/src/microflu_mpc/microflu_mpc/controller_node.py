@@ -1,7 +1,8 @@
-"""``ControllerNode``: what ``mpc_node`` and ``pi_node`` share at the ROS edge.
+"""
+``ControllerNode``: what ``mpc_node`` and ``pi_node`` share at the ROS edge.
 
-A controller node is this base plus a core.  The base translates; the logic
-is in rclpy-free modules:
+A controller node is this base plus a core.  The base translates; the logic is in rclpy-free
+modules:
 
 * **parameters**: the node's table (``TABLE`` = :data:`controller_params.SHARED
   <microflu_mpc.controller_params.SHARED>` + its own) declares the descriptors and checks
@@ -13,18 +14,17 @@ is in rclpy-free modules:
   changes; a valid one takes effect on the next control step.  A setpoint outside the flow
   bounds is accepted but reported (log WARN and diagnostics WARN).
 * **timing, staleness, the final safety clamp, counters**:
-  :class:`~microflu_mpc.supervisor.Supervisor`, driven by the inputs on
-  ``input_topic`` and the node clock.  The control step is event-driven: it
-  runs in the input's callback, as soon as the input arrives (an input sooner
-  than half a period after the last step waits for the next tick).  The timer
-  at ``sample_time_s`` (node clock, so it follows ``/clock`` with
-  ``use_sim_time``) only watches for stale input (hold, ramp down).  In the
-  plant's lockstep sim mode (see :mod:`microflu_common.lockstep`) every input
-  is stepped at once, so the command for ``t`` is stamped ``t``.
-* **publishing** ``pressure_commands`` (JointState ``effort`` = Pa gauge,
-  ``name`` = bench lines, stamp = node clock now, COMMAND_QOS) and
-  ``flow_setpoints`` (JointState ``velocity`` = m^3/s, same stamp), and ``/diagnostics``
-  at ~1 Hz (steady wall clock; with the rate and stamp checks of both topics).
+  :class:`~microflu_mpc.supervisor.Supervisor`, driven by the inputs on ``input_topic`` and
+  the node clock. The control step is event-driven: it runs in the input's callback, as soon
+  as the input arrives (an input sooner than half a period after the last step waits for the
+  next tick). The timer at ``sample_time_s`` (node clock, so it follows ``/clock`` with
+  ``use_sim_time``) only watches for stale input (hold, ramp down). In the plant's lockstep
+  sim mode (see :mod:`microflu_common.lockstep`) every input is stepped at once, so the
+  command for ``t`` is stamped ``t``.
+* **publishing** ``pressure_commands`` (JointState ``effort`` = Pa gauge, ``name`` = bench
+  lines, stamp = node clock now, COMMAND_QOS) and ``flow_setpoints`` (JointState
+  ``velocity`` = m^3/s, same stamp), and ``/diagnostics`` at ~1 Hz (steady wall clock; with
+  the rate and stamp checks of both topics).
 
 Subclass contract (see :class:`microflu_mpc.pi_node.PINode` for a small one): a class
 attribute ``TABLE`` (shared + own parameters) and the hooks below. ``values`` is the dict of
@@ -58,14 +58,14 @@ _SETPOINT_KEYS = {"flow_setpoints_ul_s", "flow_min_ul_s", "flow_max_ul_s"}
 
 
 class ControllerNode(Node):
-    """Base of the flow controllers (see the module docstring for the contract).
+    """
+    Base of the flow controllers (see the module docstring for the contract).
 
     Parameters
     ----------
     node_name : str
     input_topic : str
-        Topic of the controller's input (``state_estimate`` for the MPC,
-        ``flow_rates`` for the PI).
+        The controller's input (``state_estimate`` for the MPC, ``flow_rates`` for the PI).
     input_qos : QoSProfile
     input_type : message class, default JointState
     **kwargs
@@ -78,9 +78,9 @@ class ControllerNode(Node):
     config : ControllerConfig
         The shared parameters in force.
     supervisor : Supervisor
-        State (``state``), counters (``steps``, ``holds``, ``ramps``,
-        ``rejected_inputs``, ``compute_errors``, ``bound_jumps``) and
-        ``last_command``, also readable on the node.
+        State (``state``), counters (``steps``, ``holds``, ``ramps``, ``rejected_inputs``,
+        ``compute_errors``, ``bound_jumps``) and ``last_command``, also on the node.
+
     """
 
     TABLE: ParamTable = SHARED

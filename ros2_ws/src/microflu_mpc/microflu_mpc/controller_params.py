@@ -1,4 +1,5 @@
-"""The parameters every flow controller shares (``mpc_node``, ``pi_node``).
+"""
+The parameters every flow controller shares (``mpc_node``, ``pi_node``).
 
 ``SHARED`` is the part of each controller's parameter table that is the same
 for all of them, so an experiment swaps controllers without other changes.  A

@@ -1,11 +1,12 @@
-"""The output-disturbance filter that makes the MPC offset-free.
+r"""
+The output-disturbance filter that makes the MPC offset-free.
 
 With the measured flows ``y_meas(k)`` and the model's ``H x_hat(k)``,
 
 .. math::
 
-    d(k) = d(k-1) + l \\, (y_{meas}(k) - H \\hat x(k) - d(k-1)),
-    \\qquad l = 1 - e^{-T/\\tau}
+    d(k) = d(k-1) + l \, (y_{meas}(k) - H \hat x(k) - d(k-1)),
+    \qquad l = 1 - e^{-T/\tau}
 
 and the controller predicts from ``y(k) = H x_hat(k) + d(k)`` (``d`` held over
 the horizon: an output disturbance).  In steady state ``y(k)`` is the
@@ -22,7 +23,8 @@ import numpy as np
 
 
 class OutputDisturbanceFilter:
-    """First-order filter of the output residual (module doc).
+    """
+    First-order filter of the output residual (module doc).
 
     Parameters
     ----------
@@ -40,6 +42,7 @@ class OutputDisturbanceFilter:
     >>> f = OutputDisturbanceFilter(1)
     >>> f.update(np.array([2.0]), np.array([1.0]), dt=1.0, tau=1.0).round(4).tolist()
     [0.6321]
+
     """
 
     def __init__(self, n_outputs: int):
@@ -56,7 +59,8 @@ class OutputDisturbanceFilter:
         return 1.0 - math.exp(-dt / tau)
 
     def update(self, y_meas, y_model: np.ndarray, *, dt: float, tau: float):
-        """One filter step; returns ``d(k)`` (``None`` if never measured).
+        """
+        One filter step; returns ``d(k)`` (``None`` if never measured).
 
         Parameters
         ----------
@@ -73,6 +77,7 @@ class OutputDisturbanceFilter:
         ------
         ValueError
             ``y_meas`` of the wrong length or not finite.
+
         """
         if y_meas is None or not math.isfinite(tau):
             return self.value

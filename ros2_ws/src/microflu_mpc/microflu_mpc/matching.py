@@ -1,4 +1,5 @@
-"""Matching each state estimate with the measurement of the same stamp.
+"""
+Matching each state estimate with the measurement of the same stamp.
 
 The MPC's output-disturbance filter (:mod:`microflu_mpc.disturbance`)
 compares the measured flows (``flow_rates``) with the estimate the filter
@@ -34,6 +35,7 @@ Examples
 ['est@100']
 >>> m.measurement(100)
 [1e-09]
+
 """
 
 from __future__ import annotations
@@ -51,13 +53,16 @@ WAIT_S = 0.5
 
 
 def measurement_rejected(item) -> bool:
-    """Whether the estimate ``item`` (a JointState) says its measurement was
-    rejected (``header.frame_id``); items without a header never are."""
+    """
+    Whether the estimate ``item`` (a JointState) says its measurement was
+    rejected (``header.frame_id``); items without a header never are.
+    """
     return getattr(getattr(item, "header", None), "frame_id", "") == REJECTED_FRAME_ID
 
 
 class EstimateMatcher:
-    """Estimates held back until the measurement of their stamp arrives.
+    """
+    Estimates held back until the measurement of their stamp arrives.
 
     Parameters
     ----------
@@ -72,6 +77,7 @@ class EstimateMatcher:
         Steps that found measurements but none of their estimate's stamp.
     rejected : int
         Estimates whose measurement the filter rejected (never matched).
+
     """
 
     def __init__(self, cache_size: int = CACHE_SIZE, wait_s: float = WAIT_S):
@@ -89,9 +95,11 @@ class EstimateMatcher:
         return self._deferred is not None
 
     def on_estimate(self, stamp_ns: int, item, wall_s: float, hold: bool) -> list:
-        """An estimate stamped ``stamp_ns`` arrived; the items to process now,
+        """
+        An estimate stamped ``stamp_ns`` arrived; the items to process now,
         in order.  ``hold``: the filter is on and a measurement publisher
-        exists (otherwise nothing is ever held)."""
+        exists (otherwise nothing is ever held).
+        """
         out = [] if self._deferred is None else self._release()
         if measurement_rejected(item):
             self.rejected += 1
@@ -106,9 +114,11 @@ class EstimateMatcher:
         return out + [item]
 
     def on_measurement(self, stamp_ns: int, y, wall_s: float) -> list:
-        """A valid measurement ``y`` stamped ``stamp_ns`` arrived; the items
+        """
+        A valid measurement ``y`` stamped ``stamp_ns`` arrived; the items
         to process now (the estimate it was waiting for, if any).  A
-        measurement whose estimate said it was rejected is not kept."""
+        measurement whose estimate said it was rejected is not kept.
+        """
         if stamp_ns in self._rejected_stamps:
             return []
         self._measurements[stamp_ns] = y
@@ -129,8 +139,10 @@ class EstimateMatcher:
         return [item]
 
     def measurement(self, stamp_ns: int | None):
-        """The measurement stamped ``stamp_ns`` (None if not in); a miss while
-        measurements are kept counts as :attr:`unmatched`."""
+        """
+        The measurement stamped ``stamp_ns`` (None if not in); a miss while
+        measurements are kept counts as :attr:`unmatched`.
+        """
         y = self._measurements.get(stamp_ns)
         if y is None and self._measurements and stamp_ns not in self._rejected_stamps:
             self.unmatched += 1

@@ -1,4 +1,5 @@
-"""The paper's model predictive flow controller (section "MPC controller").
+"""
+The paper's model predictive flow controller (section "MPC controller").
 
 Pure numpy/scipy and a QP solver: no ROS here.  :class:`MPCController`
 composes
@@ -36,6 +37,7 @@ previous command and counts a fallback.  Whatever the solver returns, the
 command passes the final safety clamp
 (:func:`microflu_common.clamp.clamp_command`): finite, within the move bound
 of ``u(k-1)`` and within ``[u_min, u_max]``.
+
 """
 
 from __future__ import annotations
@@ -60,7 +62,8 @@ __all__ = ["MPCController", "MPCSettings", "MPCStatus"]
 
 
 class MPCController:
-    """Offset-free MPC of the paper on a :class:`DiscreteModel` (see module doc).
+    """
+    Offset-free MPC of the paper on a :class:`DiscreteModel` (see module doc).
 
     Parameters
     ----------
@@ -84,6 +87,7 @@ class MPCController:
     --------
     >>> ctrl = MPCController(SimplifiedModel(bench).discretize(0.1), MPCSettings())
     >>> u = ctrl.step(x_hat, np.array([1e-9, 2e-9, 3e-9]))        # doctest: +SKIP
+
     """
 
     def __init__(self, model: DiscreteModel, settings: MPCSettings | None = None):
@@ -135,14 +139,17 @@ class MPCController:
 
     @property
     def output_disturbance(self) -> np.ndarray | None:
-        """Output-disturbance estimate ``d(k)`` (m^3/s), ``None`` before the
-        first measurement; see ``MPCSettings.offset_filter_time_s``."""
+        """
+        Output-disturbance estimate ``d(k)`` (m^3/s), ``None`` before the
+        first measurement; see ``MPCSettings.offset_filter_time_s``.
+        """
         return self._filter.value
 
     # ------------------------------------------------------------ set-up
     def update_settings(self, settings: MPCSettings | None = None, *,
                         model: DiscreteModel | None = None, **changes) -> bool:
-        """Apply new settings and/or a new model; validated before anything changes.
+        """
+        Apply new settings and/or a new model; validated before anything changes.
 
         ``changes`` are :class:`MPCSettings` fields applied on top of
         ``settings`` (or the current settings).  The prediction matrices and the
@@ -159,6 +166,7 @@ class MPCController:
         ------
         ValueError
             Invalid settings or model; the controller is left unchanged.
+
         """
         new = settings if settings is not None else self._settings
         if new is None:
@@ -181,7 +189,7 @@ class MPCController:
         finite = (np.isfinite(bounds["y_min"]), np.isfinite(bounds["y_max"]))
         rebuild = rebuild or (self._backend is not None
                               and self._backend.drop_infinite_slack and not all(
-            np.array_equal(a, b) for a, b in zip(finite, self._finite)))
+                                  np.array_equal(a, b) for a, b in zip(finite, self._finite)))
         if rebuild:
             self._build(new_model, new, finite)
             self.rebuilds += 1
@@ -207,8 +215,10 @@ class MPCController:
 
     # ------------------------------------------------------------ running
     def reset(self) -> None:
-        """Forget the previous estimate, command and output disturbance (next
-        step starts at rest)."""
+        """
+        Forget the previous estimate, command and output disturbance (next
+        step starts at rest).
+        """
         self._x_prev = None
         self._u_last = None
         if self._filter is not None:
@@ -216,13 +226,16 @@ class MPCController:
 
     def augmented_state(self, x_hat: np.ndarray, x_prev: np.ndarray | None = None,
                         disturbance: np.ndarray | None = None) -> np.ndarray:
-        """``x(k) = [x_hat - x_prev; H_m x_hat + d]`` with the output in uL/s
-        (``d`` in m^3/s, default 0)."""
+        """
+        ``x(k) = [x_hat - x_prev; H_m x_hat + d]`` with the output in uL/s
+        (``d`` in m^3/s, default 0).
+        """
         return self._pred.augmented_state(x_hat, x_prev, disturbance)
 
     def problem(self, x_hat: np.ndarray, y_ref, u_prev: np.ndarray,
                 x_prev: np.ndarray | None = None) -> dict:
-        """The QP of one step in physical units, for independent checks.
+        """
+        The QP of one step in physical units, for independent checks.
 
         Minimise ``dU^T H dU / 2 + f^T dU + rho 1^T s + w s^T s`` subject to the
         bounds below, ``dU`` in Pa, ``s`` in uL/s::
@@ -251,7 +264,8 @@ class MPCController:
 
     def step(self, x_hat: np.ndarray, y_ref, u_prev: np.ndarray | None = None,
              y_meas: np.ndarray | None = None) -> np.ndarray:
-        """One control step: estimate in, clamped pressure references out.
+        """
+        One control step: estimate in, clamped pressure references out.
 
         Parameters
         ----------
@@ -273,6 +287,7 @@ class MPCController:
         (m,) ndarray
             ``u(k) = u(k-1) + du(k)`` (Pa gauge), finite, within the move bound
             and ``[u_min, u_max]``.  On a solver failure: ``u(k-1)`` (clamped).
+
         """
         x_hat, u_prev = self._check_inputs(x_hat, u_prev)
         yd = self._pred.reference(y_ref)
@@ -324,9 +339,11 @@ class MPCController:
         return u_prev + du[:self._m]
 
     def safety_clamp(self, u: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
-        """Finite, within ``du_max`` of ``u_prev``, then within ``[u_min, u_max]``
+        """
+        Finite, within ``du_max`` of ``u_prev``, then within ``[u_min, u_max]``
         (the pressure bounds win if they moved past ``u_prev``); a non-finite
-        entry holds ``u_prev`` on that line (:func:`clamp_command`)."""
+        entry holds ``u_prev`` on that line (:func:`clamp_command`).
+        """
         b = self._bounds
         return clamp_command(u, u_prev, u_min_pa=b["u_min"], u_max_pa=b["u_max"],
                              du_max_pa=b["du_max"])

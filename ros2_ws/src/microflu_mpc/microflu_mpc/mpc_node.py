@@ -1,4 +1,5 @@
-"""``mpc_node`` (node name ``mpc``): the paper's MPC on the ROS graph.
+"""
+``mpc_node`` (node name ``mpc``): the paper's MPC on the ROS graph.
 
 Subscribes ``state_estimate`` (JointState from ``kalman_node``: ``name`` =
 the simplified model's state names, ``position`` = ``x_hat`` in SI;
@@ -108,8 +109,10 @@ class MPCNode(ControllerNode):
 
     # ------------------------------------------------------------ control
     def _on_input(self, msg) -> None:
-        """Estimates go through the matcher (held back until their measurement
-        is in while the offset filter is on and something publishes them)."""
+        """
+        Estimates go through the matcher (held back until their measurement
+        is in while the offset filter is on and something publishes them).
+        """
         hold = (math.isfinite(self.controller.settings.offset_filter_time_s)
                 and self.count_publishers(rc.FLOW_RATES) > 0)
         self._forward(self.matcher.on_estimate(rc.stamp_to_ns(msg.header.stamp), msg,

@@ -1,4 +1,5 @@
-"""``mpc_node``'s parameters: the shared controller ones and the MPC's own.
+"""
+``mpc_node``'s parameters: the shared controller ones and the MPC's own.
 
 Defaults are the paper's tuning (N = 10, alpha = 1e-7, T = 0.1 s) and
 :class:`~microflu_mpc.mpc.MPCSettings`' defaults for the soft-bound penalty

@@ -1,11 +1,12 @@
-"""The QP of one MPC step: matrices built once, vectors per step.
+r"""
+The QP of one MPC step: matrices built once, vectors per step.
 
 Cost and scaling
 ----------------
 .. math::
 
-    J = (Y - Y_d)^T W_y (Y - Y_d) + dU^T W_u dU + \\rho \\, 1^T s + w \\, s^T s,
-    \\qquad W_y = I,\\; W_u = \\alpha I
+    J = (Y - Y_d)^T W_y (Y - Y_d) + dU^T W_u dU + \rho \, 1^T s + w \, s^T s,
+    \qquad W_y = I,\; W_u = \alpha I
 
 **Units of the cost:** the tracking error is in **uL/s** and the moves ``dU``
 in **Pa**.  This is the scaling under which the paper's ``alpha = 1e-7`` gives
@@ -48,6 +49,7 @@ If the previous command lies outside a bound that was just tightened beyond
 one move, the first move's rate bound is widened just enough to reach the
 bound (the pressure bounds have priority over the rate limit), so the QP stays
 feasible.
+
 """
 
 from __future__ import annotations
@@ -68,8 +70,10 @@ def _invertible(a: np.ndarray) -> bool:
 
 
 def move_scale(pred: Prediction) -> float:
-    """``u_scale`` (Pa): the move giving ~1 uL/s on the most sensitive output
-    at DC (the last impulse-response block if ``I - F_m`` is singular)."""
+    """
+    ``u_scale`` (Pa): the move giving ~1 uL/s on the most sensitive output
+    at DC (the last impulse-response block if ``I - F_m`` is singular).
+    """
     fm, gm, hm = pred.fm, pred.gm, pred.hm
     n = fm.shape[0]
     dc = np.abs(hm @ np.linalg.solve(np.eye(n) - fm, gm)) if _invertible(np.eye(n) - fm) \
@@ -79,7 +83,8 @@ def move_scale(pred: Prediction) -> float:
 
 
 class CondensedQP:
-    """The scaled QP of the MPC on a :class:`Prediction` (module doc).
+    """
+    The scaled QP of the MPC on a :class:`Prediction` (module doc).
 
     Parameters
     ----------
@@ -105,6 +110,7 @@ class CondensedQP:
         ``N m`` and ``N p`` (the physical slack, one per output and step).
     n_lo, n_hi : int
         Slack variables kept for the lower and the upper bounds.
+
     """
 
     def __init__(self, pred: Prediction, alpha: float, soft_penalty_quadratic: float,
@@ -147,7 +153,8 @@ class CondensedQP:
 
     def bounds(self, free: np.ndarray, yd: np.ndarray, u_prev: np.ndarray,
                b: dict) -> dict:
-        """The step's bounds in physical units (``dU`` in Pa, flows in uL/s).
+        """
+        The step's bounds in physical units (``dU`` in Pa, flows in uL/s).
 
         Parameters
         ----------
@@ -167,6 +174,7 @@ class CondensedQP:
             ``u_lo, u_hi`` (for ``C_2 dU``), ``du_lo, du_hi``, ``y_lo, y_hi``
             (for ``Phi dU``), ``free_response``, ``tracking_error`` (``free -
             yd``).
+
         """
         big_n, m = self.pred.horizon, self.pred.n_inputs
         err = free - yd
@@ -196,8 +204,10 @@ class CondensedQP:
         return q, lo, hi
 
     def set_bounds(self, b: dict, soft_penalty: float) -> None:
-        """Tile the bounds ``b`` (see :meth:`bounds`) and the constant parts of
-        ``q, l, u`` once, for :meth:`step_vectors`."""
+        """
+        Tile the bounds ``b`` (see :meth:`bounds`) and the constant parts of
+        ``q, l, u`` once, for :meth:`step_vectors`.
+        """
         big_n, nv, nsl = self.pred.horizon, self.n_moves, self.n_lo + self.n_hi
         ny = len(self._rows)
         q = np.empty(nv + nsl)
@@ -217,9 +227,11 @@ class CondensedQP:
         }
 
     def step_vectors(self, free: np.ndarray, yd: np.ndarray, u_prev: np.ndarray):
-        """``(q, l, u)`` of one step, the same numbers as :meth:`vectors` of
+        """
+        ``(q, l, u)`` of one step, the same numbers as :meth:`vectors` of
         :meth:`bounds` with the bounds of :meth:`set_bounds`, filled into
-        arrays kept between steps (copy them to keep them)."""
+        arrays kept between steps (copy them to keep them).
+        """
         t, nv, m, us = self._tiled, self.n_moves, self.pred.n_inputs, self.u_scale
         b, q, lo, hi, ny = t["b"], t["q"], t["lo"], t["hi"], t["ny"]
         q[:nv] = self._grad @ (free - yd)
@@ -232,8 +244,10 @@ class CondensedQP:
         return q, lo, hi
 
     def split(self, z: np.ndarray):
-        """``(dU in Pa (N m,), slack in uL/s (N p,))`` from a solution ``z``
-        (0 where a slack was dropped)."""
+        """
+        ``(dU in Pa (N m,), slack in uL/s (N p,))`` from a solution ``z``
+        (0 where a slack was dropped).
+        """
         nv, n_lo = self.n_moves, self.n_lo
         du = z[:nv] * self.u_scale
         slack = np.zeros(self.n_slack)
@@ -242,8 +256,10 @@ class CondensedQP:
         return du, slack
 
     def physical(self, prob: dict) -> dict:
-        """``prob`` plus the unscaled ``hessian`` and ``gradient`` of ``dU`` (Pa),
-        ``c2`` and ``phi`` (uL/s per Pa), for independent checks."""
+        """
+        ``prob`` plus the unscaled ``hessian`` and ``gradient`` of ``dU`` (Pa),
+        ``c2`` and ``phi`` (uL/s per Pa), for independent checks.
+        """
         phi = self.pred.phi
         out = dict(prob)
         out["hessian"] = 2.0 * (phi.T @ phi + self.alpha * np.eye(self.n_moves))

@@ -20,7 +20,8 @@ STRUCTURAL = ("horizon", "alpha", "soft_penalty", "soft_penalty_quadratic", "eps
 
 @dataclass(frozen=True)
 class MPCSettings:
-    """Tuning and limits of :class:`~microflu_mpc.mpc.MPCController` (SI except where noted).
+    """
+    Tuning and limits of :class:`~microflu_mpc.mpc.MPCController` (SI except where noted).
 
     Parameters
     ----------
@@ -69,6 +70,7 @@ class MPCSettings:
         pass.
     solver : str
         QP back-end, a key of :data:`microflu_mpc.qp.BACKENDS` (``'osqp'``).
+
     """
 
     horizon: int = 10
@@ -125,7 +127,8 @@ def _is_int(v) -> bool:
 
 
 def resolve_bounds(s: MPCSettings, m: int, p: int) -> dict:
-    """Per-line bounds of ``s``: ``u_min, u_max, du_max`` ((m,), Pa) and
+    """
+    Per-line bounds of ``s``: ``u_min, u_max, du_max`` ((m,), Pa) and
     ``y_min, y_max`` ((p,), m^3/s).
 
     Raises
@@ -133,6 +136,7 @@ def resolve_bounds(s: MPCSettings, m: int, p: int) -> dict:
     ValueError
         A bound of the wrong length, non-finite (flows may be infinite), or
         ``min >= max`` on a line, or ``du_max <= 0``.
+
     """
     b = {
         "u_min": per_line_array(s.u_min, m, "u_min", unit="Pa"),
@@ -155,7 +159,8 @@ def resolve_bounds(s: MPCSettings, m: int, p: int) -> dict:
 
 @dataclass
 class MPCStatus:
-    """What the last :meth:`~microflu_mpc.mpc.MPCController.step` did (for diagnostics).
+    """
+    What the last :meth:`~microflu_mpc.mpc.MPCController.step` did (for diagnostics).
 
     ``status`` is the QP status (:class:`microflu_mpc.qp.QPStatus` text, or
     ``'not run'``), ``status_val`` the back-end's own code; ``used`` tells
@@ -186,9 +191,11 @@ class MPCStatus:
     _diagnosis: tuple | None = field(default=None, repr=False, compare=False)
 
     def on_demand(self, diagnose) -> None:
-        """Set how :attr:`active`, :attr:`active_now` and :attr:`slack_max_ul_s`
+        """
+        Set how :attr:`active`, :attr:`active_now` and :attr:`slack_max_ul_s`
         are computed for the last step (a callable returning the three; ``None``:
-        no solution), so the per-step cost is only paid when diagnostics ask."""
+        no solution), so the per-step cost is only paid when diagnostics ask.
+        """
         self._diagnose, self._diagnosis = diagnose, None
 
     def _diagnosed(self) -> tuple:
@@ -198,8 +205,10 @@ class MPCStatus:
 
     @property
     def clamped(self) -> bool:
-        """The safety clamp changed the last command (beyond 1e-6 relative), or
-        it was not finite; from ``clamp_pair`` = (proposed, clamped)."""
+        """
+        The safety clamp changed the last command (beyond 1e-6 relative), or
+        it was not finite; from ``clamp_pair`` = (proposed, clamped).
+        """
         if self.clamp_pair is None:
             return False
         u, safe = self.clamp_pair
@@ -224,7 +233,8 @@ class MPCStatus:
 
 
 def settings_from_values(base: "MPCSettings | None", config, values: dict) -> "MPCSettings":
-    """The MPC settings of ``mpc_node``'s parameters: ``base`` (the settings in
+    """
+    The MPC settings of ``mpc_node``'s parameters: ``base`` (the settings in
     force, or the defaults) with the node's own values (``horizon``,
     ``alpha``, ``flow_bound_penalty``, ``offset_filter_time_s``,
     ``qp_solver``) and the shared limits of ``config`` (a
@@ -235,6 +245,7 @@ def settings_from_values(base: "MPCSettings | None", config, values: dict) -> "M
     ------
     ValueError
         A value MPCSettings refuses (its message names it).
+
     """
     return (base if base is not None else MPCSettings()).replace(
         horizon=int(values["horizon"]), alpha=float(values["alpha"]),

@@ -1,15 +1,16 @@
-"""The PI baseline: one independent discrete PI loop per line on the measured flow.
+r"""
+The PI baseline: one independent discrete PI loop per line on the measured flow.
 
 For line ``i`` at sample ``k`` (sample time ``T``), with the setpoint ``r`` and
 the measured flow ``y`` in m^3/s and the command ``u`` in Pa gauge:
 
 .. math::
 
-    e_k &= r_k - y_k \\\\
-    I_k &= \\operatorname{clip}(I_{k-1} + k_i T e_k,\\; u_{min},\\; u_{max}) \\\\
-    v_k &= k_p e_k + I_k \\\\
-    u_k &= \\operatorname{clip}(v_k,\\; \\max(u_{min}, u_{k-1} - \\dot u_{max} T),\\;
-                                 \\min(u_{max}, u_{k-1} + \\dot u_{max} T))
+    e_k &= r_k - y_k \\
+    I_k &= \operatorname{clip}(I_{k-1} + k_i T e_k,\; u_{min},\; u_{max}) \\
+    v_k &= k_p e_k + I_k \\
+    u_k &= \operatorname{clip}(v_k,\; \max(u_{min}, u_{k-1} - \dot u_{max} T),\;
+                                 \min(u_{max}, u_{k-1} + \dot u_{max} T))
 
 (the integral is discretised by backward Euler, so the current error acts at
 once).  Anti-windup limits the integral term, as the paper's controllers do:
@@ -42,7 +43,8 @@ from . import pi_params
 
 
 class PIController:
-    """N independent discrete PI controllers with anti-windup and limits.
+    """
+    N independent discrete PI controllers with anti-windup and limits.
 
     Parameters
     ----------
@@ -65,6 +67,7 @@ class PIController:
     -----
     Changing gains or limits keeps the integral (it is stored in Pa, not as
     the integral of the error), so a change is bumpless in the integral part.
+
     """
 
     def __init__(self, kp_pa_s_m3, ki_pa_m3, sample_time_s: float,
@@ -83,7 +86,8 @@ class PIController:
     @classmethod
     def from_bench(cls, bench: Bench, kp_pa_s_m3=None, ki_pa_m3=None,
                    sample_time_s: float | None = None, **kwargs) -> "PIController":
-        """A PI on ``bench``: what ``pi_node`` runs without overrides.
+        """
+        A PI on ``bench``: what ``pi_node`` runs without overrides.
 
         Gains and sample time default to :data:`microflu_mpc.pi_params.TABLE`'s
         defaults (pass ``**PAPER_GAINS`` for the paper's per-line gains), the
@@ -119,8 +123,10 @@ class PIController:
 
     def set_limits(self, pressure_min_pa, pressure_max_pa,
                    pressure_rate_max_pa_s=math.inf) -> None:
-        """Replace the limits (checked first: on error nothing changes).  The
-        integral is brought inside the new pressure range."""
+        """
+        Replace the limits (checked first: on error nothing changes).  The
+        integral is brought inside the new pressure range.
+        """
         lo = per_line_array(pressure_min_pa, self.n_lines, "pressure_min_pa", unit="Pa")
         hi = per_line_array(pressure_max_pa, self.n_lines, "pressure_max_pa", unit="Pa")
         rate = per_line_array(pressure_rate_max_pa_s, self.n_lines, "pressure_rate_max_pa_s",
@@ -144,7 +150,8 @@ class PIController:
 
     # ------------------------------------------------------------ step
     def step(self, flow_m3_s, setpoint_m3_s) -> np.ndarray:
-        """One sample: measured flows and setpoints in, pressure command out.
+        """
+        One sample: measured flows and setpoints in, pressure command out.
 
         Parameters
         ----------
@@ -157,6 +164,7 @@ class PIController:
             Pressure command, Pa gauge, within the pressure limits and the rate
             limit around the previous command.  ``self.limited`` tells which
             lines were clamped.
+
         """
         y = finite_vector(flow_m3_s, self.n_lines, "flow_m3_s", "one flow per line, m^3/s")
         r = finite_vector(setpoint_m3_s, self.n_lines, "setpoint_m3_s",

@@ -1,4 +1,5 @@
-"""``pi_node`` (node name ``pi``): the PI baseline, one loop per line.
+"""
+``pi_node`` (node name ``pi``): the PI baseline, one loop per line.
 
 Subscribes ``flow_rates`` (sensor-data QoS; ``velocity`` = measured flows,
 m^3/s) and runs :class:`microflu_mpc.pi.PIController` on each new sample.
@@ -65,8 +66,10 @@ class PINode(ControllerNode):
         return self.pi.step(inp, setpoints)
 
     def reset_controller(self) -> None:
-        """Inputs are back after a stale period: restart bumplessly from the
-        command in force."""
+        """
+        Inputs are back after a stale period: restart bumplessly from the
+        command in force.
+        """
         self.pi.reset(np.clip(self.last_command, self.config.pressure_min_pa,
                               self.config.pressure_max_pa))
 

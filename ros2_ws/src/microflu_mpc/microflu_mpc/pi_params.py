@@ -1,4 +1,5 @@
-"""``pi_node``'s parameters: the shared controller ones and the PI gains.
+"""
+``pi_node``'s parameters: the shared controller ones and the PI gains.
 
 The table default of each gain is the paper's line-1 gain on every line;
 ``config/pi.yaml`` (generated with ``TABLE.yaml(PAPER_GAINS, bench=...)``)

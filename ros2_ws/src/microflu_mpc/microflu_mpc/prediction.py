@@ -1,4 +1,5 @@
-"""Prediction matrices of the MPC (Wang 2009), from a :class:`DiscreteModel`.
+r"""
+Prediction matrices of the MPC (Wang 2009), from a :class:`DiscreteModel`.
 
 Pure numpy: no solver and no ROS here.
 
@@ -11,10 +12,10 @@ output so that the input is the move ``du(k) = u(k) - u(k-1)``:
 
 .. math::
 
-    x(k) = \\begin{bmatrix} x_m(k) - x_m(k-1) \\\\ y(k) \\end{bmatrix},\\quad
-    F = \\begin{bmatrix} F_m & 0 \\\\ H_m F_m & I_p \\end{bmatrix},\\quad
-    G = \\begin{bmatrix} G_m \\\\ H_m G_m \\end{bmatrix},\\quad
-    H = [0 \\;\\; I_p]
+    x(k) = \begin{bmatrix} x_m(k) - x_m(k-1) \\ y(k) \end{bmatrix},\quad
+    F = \begin{bmatrix} F_m & 0 \\ H_m F_m & I_p \end{bmatrix},\quad
+    G = \begin{bmatrix} G_m \\ H_m G_m \end{bmatrix},\quad
+    H = [0 \;\; I_p]
 
 With prediction = control horizon ``N``:
 ``Y = Psi x(k) + Phi dU``, ``Psi = [HF; HF^2; ...; HF^N]``,
@@ -22,6 +23,7 @@ With prediction = control horizon ``N``:
 
 Outputs are in **uL/s** (``H_m`` is scaled by ``UL_S_PER_M3_S``), states SI,
 moves in Pa: the units of the cost, see :mod:`microflu_mpc.mpc_qp`.
+
 """
 
 from __future__ import annotations
@@ -40,13 +42,15 @@ def is_number(v) -> bool:
 
 
 def check_model(model: DiscreteModel) -> tuple[int, int, int]:
-    """Shapes ``(n, m, p)`` of ``model`` (states, inputs, controlled outputs).
+    """
+    Shapes ``(n, m, p)`` of ``model`` (states, inputs, controlled outputs).
 
     Raises
     ------
     ValueError
         ``F``, ``G``, ``H`` (= ``h_ctrl``) of mismatched shapes or with
         non-finite entries, or ``dt`` not > 0.
+
     """
     f, g, h = check_discrete_model(model, "h_ctrl")
     n = f.shape[0]
@@ -76,7 +80,8 @@ def augmented_model(fm: np.ndarray, gm: np.ndarray, hm: np.ndarray):
 
 @dataclass(frozen=True)
 class Prediction:
-    """``Y = Psi x(k) + Phi dU`` over ``horizon`` steps (module doc).
+    """
+    ``Y = Psi x(k) + Phi dU`` over ``horizon`` steps (module doc).
 
     Attributes
     ----------
@@ -92,6 +97,7 @@ class Prediction:
         ``H_m`` (``model.h_ctrl``) in uL/s per SI state.
     horizon : int
         ``N`` (steps).
+
     """
 
     psi: np.ndarray
@@ -140,7 +146,8 @@ class Prediction:
 
     def augmented_state(self, x_hat: np.ndarray, x_prev: np.ndarray | None = None,
                         disturbance: np.ndarray | None = None) -> np.ndarray:
-        """``x(k) = [x_hat - x_prev; H_m x_hat + d]``, the output in uL/s.
+        """
+        ``x(k) = [x_hat - x_prev; H_m x_hat + d]``, the output in uL/s.
 
         Parameters
         ----------
@@ -149,6 +156,7 @@ class Prediction:
             (``dx = 0``).
         disturbance : (p,) ndarray, optional
             Output disturbance ``d`` (m^3/s), default 0.
+
         """
         dx = np.zeros(self.n_states) if x_prev is None else x_hat - x_prev
         y = self.hm @ x_hat
@@ -157,7 +165,8 @@ class Prediction:
         return np.concatenate([dx, y])
 
     def reference(self, y_ref) -> np.ndarray:
-        """The setpoints over the horizon as one (N p,) vector in uL/s.
+        """
+        The setpoints over the horizon as one (N p,) vector in uL/s.
 
         Parameters
         ----------
@@ -169,6 +178,7 @@ class Prediction:
         ------
         ValueError
             Another shape, or a non-finite entry.
+
         """
         r = np.asarray(y_ref, dtype=float)
         big_n, p = self.horizon, self.n_outputs

@@ -1,4 +1,5 @@
-"""Setpoint profiles: the flow references of an experiment, as a function of time.
+"""
+Setpoint profiles: the flow references of an experiment, as a function of time.
 
 A profile file (``config/profiles.yaml``) is a YAML mapping from profile names
 to profiles::
@@ -47,7 +48,8 @@ class ProfileError(ValueError):
 
 @dataclass(frozen=True)
 class Profile:
-    """A validated setpoint profile.
+    """
+    A validated setpoint profile.
 
     Attributes
     ----------
@@ -60,6 +62,7 @@ class Profile:
         from 0.
     pressure_max_pa : float or None
         The experiment's pressure cap (Pa gauge), if it has one.
+
     """
 
     name: str
@@ -73,11 +76,13 @@ class Profile:
         return len(self.breakpoints)
 
     def setpoints_ul_s(self, t: float | np.ndarray) -> np.ndarray:
-        """Setpoints at time(s) ``t`` (s, profile time).
+        """
+        Setpoints at time(s) ``t`` (s, profile time).
 
         Parameters
         ----------
         t : float or array of shape (m,)
+            Profile time, s.
 
         Returns
         -------
@@ -85,6 +90,7 @@ class Profile:
             Shape ``(n_lines,)`` for a scalar ``t``, ``(m, n_lines)`` for an array;
             uL/s.  Before 0 the first values hold, after the last breakpoint the
             last ones.
+
         """
         ts = np.asarray(t, dtype=float)
         if ts.ndim > 1:
@@ -102,8 +108,10 @@ class Profile:
         return out[0] if ts.ndim == 0 else out
 
     def change_times(self) -> np.ndarray:
-        """Sorted times (s) where some line's setpoint changes value (steps) or
-        slope (ramp), within ``[0, duration]``; always includes 0."""
+        """
+        Sorted times (s) where some line's setpoint changes value (steps) or
+        slope (ramp), within ``[0, duration]``; always includes 0.
+        """
         times = {0.0}
         for bp in self.breakpoints:
             if self.kind == "steps":
@@ -114,7 +122,8 @@ class Profile:
         return np.array(sorted(t for t in times if t <= self.duration_s))
 
     def update_times(self, period_s: float) -> np.ndarray:
-        """Times (s) at which a player sends setpoints.
+        """
+        Times (s) at which a player sends setpoints.
 
         ``steps``: the change times.  ``ramp``: every ``period_s`` from 0 to
         ``duration`` (``k * period_s``, so no drift), plus the breakpoints so a
@@ -168,7 +177,8 @@ def _line(node: Any, path: str, duration: float) -> np.ndarray:
 
 
 def profile_from_dict(name: str, data: Any, n_lines: int | None = None) -> Profile:
-    """Validate one parsed profile and build a :class:`Profile`.
+    """
+    Validate one parsed profile and build a :class:`Profile`.
 
     Parameters
     ----------
@@ -183,6 +193,7 @@ def profile_from_dict(name: str, data: Any, n_lines: int | None = None) -> Profi
     ------
     ProfileError
         Naming the offending key and what is expected.
+
     """
     if not isinstance(data, Mapping):
         raise ProfileError(f"'{name}' must be a mapping with keys kind, duration, lines "
@@ -219,13 +230,15 @@ def profile_from_dict(name: str, data: Any, n_lines: int | None = None) -> Profi
 
 
 def load_profiles(path: str | Path, n_lines: int | None = None) -> dict[str, Profile]:
-    """Read and validate every profile of a profile file.
+    """
+    Read and validate every profile of a profile file.
 
     Raises
     ------
     ProfileError
         If the file is missing, is not YAML, or any profile fails validation;
         the message starts with the file's path.
+
     """
     path = Path(path)
     data = read_yaml(path, "profile", ProfileError)
@@ -240,13 +253,15 @@ def load_profiles(path: str | Path, n_lines: int | None = None) -> dict[str, Pro
 
 
 def load_profile(path: str | Path, name: str, n_lines: int | None = None) -> Profile:
-    """Read one profile by name (the whole file is validated).
+    """
+    Read one profile by name (the whole file is validated).
 
     Raises
     ------
     ProfileError
         As :func:`load_profiles`, or if ``name`` is not in the file (the
         message lists the names that are).
+
     """
     profiles = load_profiles(path, n_lines)
     if name not in profiles:

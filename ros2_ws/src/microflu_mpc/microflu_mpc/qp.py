@@ -1,10 +1,11 @@
-"""The QP back-end interface of the MPC: set up once, update per step.
+r"""
+The QP back-end interface of the MPC: set up once, update per step.
 
 A back-end solves
 
 .. math::
 
-    \\min_z \\; \\tfrac12 z^T P z + q^T z \\quad \\text{s.t.} \\quad l \\le A z \\le u
+    \min_z \; \tfrac12 z^T P z + q^T z \quad \text{s.t.} \quad l \le A z \le u
 
 with the sparsity of ``P`` and ``A`` fixed at :meth:`QPBackend.setup`; each
 step changes ``q``, ``l``, ``u`` (and, where the problem changes, the values of
@@ -27,6 +28,7 @@ Examples
 >>> res = qp.solve()
 >>> res.status is QPStatus.SOLVED, round(float(res.x[0]), 6)
 (True, 0.5)
+
 """
 
 from __future__ import annotations
@@ -62,7 +64,8 @@ class QPStatus(str, enum.Enum):
 
 @dataclass(frozen=True)
 class QPSettings:
-    """Solver settings every back-end understands (it ignores what it lacks).
+    """
+    Solver settings every back-end understands (it ignores what it lacks).
 
     The MPC's defaults are those of :class:`microflu_mpc.mpc_settings.MPCSettings`
     (``MPCSettings().qp_settings()``).
@@ -81,6 +84,7 @@ class QPSettings:
         Polish (solve the KKT system of the identified active set).
     time_limit_s : float
         Time limit per solve (s), 0 for none.
+
     """
 
     eps_abs: float
@@ -93,7 +97,8 @@ class QPSettings:
 
 @dataclass
 class QPResult:
-    """What :meth:`QPBackend.solve` found.
+    """
+    What :meth:`QPBackend.solve` found.
 
     Attributes
     ----------
@@ -113,6 +118,7 @@ class QPResult:
         for an exact active-set solver).
     refined : bool
         The solve needed the second, tight pass.
+
     """
 
     x: np.ndarray | None
@@ -126,7 +132,8 @@ class QPResult:
 
 
 class QPBackend(abc.ABC):
-    """A QP solver set up once and updated per step (module doc).
+    """
+    A QP solver set up once and updated per step (module doc).
 
     Attributes
     ----------
@@ -135,18 +142,21 @@ class QPBackend(abc.ABC):
         of infinite flow bounds (:class:`microflu_mpc.mpc_qp.CondensedQP`).
         False for OSQP, whose runs then stay bit-identical to those recorded
         before the reduction; True for DAQP.
+
     """
 
     drop_infinite_slack: bool = False
 
     @abc.abstractmethod
-    def setup(self, p, q: np.ndarray, a, l: np.ndarray, u: np.ndarray,
+    def setup(self, p, q: np.ndarray, a, l: np.ndarray, u: np.ndarray,  # noqa: E741 (OSQP's l)
               settings: QPSettings) -> None:
-        """Set up the problem; ``p`` (n, n, full symmetric) and ``a`` (k, n)
-        are scipy sparse matrices whose sparsity stays fixed from now on."""
+        """
+        Set up the problem; ``p`` (n, n, full symmetric) and ``a`` (k, n)
+        are scipy sparse matrices whose sparsity stays fixed from now on.
+        """
 
     @abc.abstractmethod
-    def update(self, *, q: np.ndarray | None = None, l: np.ndarray | None = None,
+    def update(self, *, q: np.ndarray | None = None, l: np.ndarray | None = None,  # noqa: E741
                u: np.ndarray | None = None) -> None:
         """Replace the vectors given (same lengths as at set-up)."""
 
@@ -171,12 +181,14 @@ BACKENDS: dict[str, str | type[QPBackend]] = {
 
 
 def make_backend(name: str) -> QPBackend:
-    """A new, not yet set up back-end ``name`` (a key of :data:`BACKENDS`).
+    """
+    A new, not yet set up back-end ``name`` (a key of :data:`BACKENDS`).
 
     Raises
     ------
     ValueError
         Unknown ``name``.
+
     """
     if name not in BACKENDS:
         raise ValueError(f"solver must be one of {sorted(BACKENDS)}, got {name!r}")

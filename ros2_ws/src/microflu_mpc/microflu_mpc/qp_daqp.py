@@ -1,4 +1,5 @@
-"""DAQP (a dense dual active-set solver) as a :class:`~microflu_mpc.qp.QPBackend`.
+"""
+DAQP (a dense dual active-set solver) as a :class:`~microflu_mpc.qp.QPBackend`.
 
 The MPC's QP is small and dense (a few tens of variables), which is where an
 active-set method shines: DAQP solves it exactly on the working set it
@@ -32,6 +33,7 @@ Examples
 >>> res = qp.solve()
 >>> res.status is QPStatus.SOLVED, round(float(res.x[0]), 6)
 (True, 0.5)
+
 """
 
 from __future__ import annotations
@@ -63,8 +65,10 @@ def _bounded(v: np.ndarray) -> np.ndarray:
 
 
 def simple_bound_rows(a) -> np.ndarray:
-    """For each column of ``a``, the first row that is a plain bound on it (one
-    entry, equal to 1), or -1."""
+    """
+    For each column of ``a``, the first row that is a plain bound on it (one
+    entry, equal to 1), or -1.
+    """
     a = sparse.csr_matrix(a)
     counts = np.diff(a.indptr)
     rows = np.full(a.shape[1], -1)
@@ -77,12 +81,14 @@ def simple_bound_rows(a) -> np.ndarray:
 
 
 class DAQPBackend(QPBackend):
-    """DAQP on the dense problem; plain bound rows as simple bounds (module doc).
+    """
+    DAQP on the dense problem; plain bound rows as simple bounds (module doc).
 
     Attributes
     ----------
     model : daqp.Model or None
         The DAQP workspace (``None`` before :meth:`setup`).
+
     """
 
     drop_infinite_slack = True
@@ -94,7 +100,7 @@ class DAQPBackend(QPBackend):
         self._general: np.ndarray | None = None  # rows handed to DAQP as A
         self._l = self._u = None
 
-    def setup(self, p, q, a, l, u, settings: QPSettings) -> None:
+    def setup(self, p, q, a, l, u, settings: QPSettings) -> None:  # noqa: E741 (OSQP's l)
         n = p.shape[0]
         rows = simple_bound_rows(a)
         self._simple = rows
@@ -128,8 +134,10 @@ class DAQPBackend(QPBackend):
         return model
 
     def _stacked(self) -> tuple[np.ndarray, np.ndarray]:
-        """DAQP's (lower, upper): one simple bound per variable (+-1e30 for a
-        variable without), then the general rows; filled in place."""
+        """
+        The (lower, upper) of DAQP: one simple bound per variable (+-1e30 for a
+        variable without), then the general rows; filled in place.
+        """
         lo, hi = self._lo_buf, self._hi_buf
         lo[self._dst] = self._l[self._src]
         hi[self._dst] = self._u[self._src]
@@ -137,7 +145,7 @@ class DAQPBackend(QPBackend):
         np.clip(hi, -DAQP_INF, DAQP_INF, out=hi)
         return lo, hi
 
-    def update(self, *, q=None, l=None, u=None) -> None:
+    def update(self, *, q=None, l=None, u=None) -> None:  # noqa: E741 (OSQP's l)
         kw = {}
         if q is not None:
             self._q = np.asarray(q, dtype=float).copy()
@@ -153,7 +161,8 @@ class DAQPBackend(QPBackend):
             self.model.update(**kw)
 
     def update_matrices(self, *, p=None, a=None) -> None:
-        """Replace ``P`` and/or ``A`` (same shapes; the rows that were plain
+        """
+        Replace ``P`` and/or ``A`` (same shapes; the rows that were plain
         bounds must stay plain bounds).
 
         Raises
@@ -161,6 +170,7 @@ class DAQPBackend(QPBackend):
         ValueError
             A shape that differs from the one at set-up, or plain bound rows
             that changed.
+
         """
         if p is not None:
             if p.shape != self._shape_p:
@@ -177,8 +187,10 @@ class DAQPBackend(QPBackend):
             self.model = self._new_model(self._settings)
 
     def warm_start(self, x: np.ndarray) -> None:
-        """DAQP starts from the last working set; a given ``x`` seeds a new
-        working set (the constraints nearly active at ``x``)."""
+        """
+        DAQP starts from the last working set; a given ``x`` seeds a new
+        working set (the constraints nearly active at ``x``).
+        """
         lo, hi = self._stacked()
         self.model.setup(self._p, self._q, self._a, hi, lo,
                          primal_start=np.asarray(x, dtype=float))

@@ -1,4 +1,5 @@
-"""OSQP as a :class:`~microflu_mpc.qp.QPBackend`.
+"""
+OSQP as a :class:`~microflu_mpc.qp.QPBackend`.
 
 Set up once (``P`` upper triangle, ``A``, warm starting on, polish with 10
 refinement iterations); each :meth:`OSQPBackend.solve` first solves to the
@@ -44,12 +45,14 @@ def _bounded(v: np.ndarray) -> np.ndarray:
 
 
 class OSQPBackend(QPBackend):
-    """OSQP, loose solve + polish, tight second pass when the polish fails.
+    """
+    OSQP, loose solve + polish, tight second pass when the polish fails.
 
     Attributes
     ----------
     solver : osqp.OSQP or None
         The OSQP object (``None`` before :meth:`setup`).
+
     """
 
     def __init__(self):
@@ -57,7 +60,7 @@ class OSQPBackend(QPBackend):
         self._settings: QPSettings | None = None
         self._p_pattern = self._a_pattern = None
 
-    def setup(self, p, q, a, l, u, settings: QPSettings) -> None:
+    def setup(self, p, q, a, l, u, settings: QPSettings) -> None:  # noqa: E741 (OSQP's l)
         p_triu = sparse.triu(p, format="csc")
         a = sparse.csc_matrix(a)
         extra = {"time_limit": float(settings.time_limit_s)} if settings.time_limit_s > 0 else {}
@@ -70,18 +73,20 @@ class OSQPBackend(QPBackend):
         self._p_pattern = (p_triu.shape, p_triu.indices.copy(), p_triu.indptr.copy())
         self._a_pattern = (a.shape, a.indices.copy(), a.indptr.copy())
 
-    def update(self, *, q=None, l=None, u=None) -> None:
+    def update(self, *, q=None, l=None, u=None) -> None:  # noqa: E741 (OSQP's l)
         self.solver.update(q=q, l=None if l is None else _bounded(l),
                            u=None if u is None else _bounded(u))
 
     def update_matrices(self, *, p=None, a=None) -> None:
-        """Replace the values of ``P`` and/or ``A``.
+        """
+        Replace the values of ``P`` and/or ``A``.
 
         Raises
         ------
         ValueError
             A matrix whose sparsity (of ``P``: its upper triangle) differs
             from the one at set-up.
+
         """
         kw = {}
         if p is not None:

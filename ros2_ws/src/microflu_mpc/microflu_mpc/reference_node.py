@@ -1,4 +1,5 @@
-"""``reference_node``: plays a setpoint profile into a controller.
+"""
+``reference_node``: plays a setpoint profile into a controller.
 
 It sets the controller's ``flow_setpoints_ul_s`` (and first its
 ``pressure_max_pa`` when the profile has ``pressure_max``) through the
@@ -160,8 +161,10 @@ class ReferenceNode(Node):
             self._play_at(self._now_s() - self.t0_s)
 
     def _play_at(self, t: float) -> int | None:
-        """Send the setpoints due at profile time ``t`` if they are new;
-        return the request id, or None if nothing was sent."""
+        """
+        Send the setpoints due at profile time ``t`` if they are new;
+        return the request id, or None if nothing was sent.
+        """
         self.last_play_time_s = self._now_s()
         rid = None
         update = self.player.due(t)
@@ -179,8 +182,10 @@ class ReferenceNode(Node):
         return rid
 
     def _send(self, parameter: Parameter, what: str) -> int | None:
-        """Call the controller's set_parameters; the request id, or None if
-        the service is gone (counted as a failure)."""
+        """
+        Call the controller's set_parameters; the request id, or None if
+        the service is gone (counted as a failure).
+        """
         self.requests.count()
         if not self.client.service_is_ready():
             self._fail(what, f"{self.service_name} is not available")

@@ -1,4 +1,5 @@
-"""``reference_node``'s parameters.  This module is rclpy-free.
+"""
+``reference_node``'s parameters.  This module is rclpy-free.
 
 ``profile_file`` defaults to '' = microflu_mpc's installed
 ``share/config/profiles.yaml`` (resolved by the node); ``controller_node`` is

@@ -1,4 +1,5 @@
-"""What ``reference_node`` decides, without ROS: when a profile starts, which
+"""
+What ``reference_node`` decides, without ROS: when a profile starts, which
 setpoints fall due, which requests are pending, and which lockstep
 acknowledgements wait for an answer.
 
@@ -35,6 +36,7 @@ Examples
 ((1.0, [2.0]), 'playing')
 >>> player.due(player.profile_time_s(2.5)), player.state
 (None, 'finished')
+
 """
 
 from __future__ import annotations
@@ -54,7 +56,8 @@ WAITING, PLAYING, FINISHED = "waiting", "playing", "finished"
 
 
 class ReferencePlayer:
-    """The schedule of one profile and where playing it has got to.
+    """
+    The schedule of one profile and where playing it has got to.
 
     Parameters
     ----------
@@ -77,6 +80,7 @@ class ReferencePlayer:
     next_index : int
         Index of the first update of ``schedule`` not sent yet.
     last_setpoints_ul_s : list of float
+
     """
 
     def __init__(self, profile: Profile, ramp_period_s: float, start_time_s: float,
@@ -91,8 +95,10 @@ class ReferencePlayer:
         self.last_setpoints_ul_s: list[float] = []
 
     def start(self, found_s: float) -> float:
-        """The service was found at node-clock ``found_s``: the profile starts.
-        Returns how late it starts after ``start_time_s`` (s, 0 if not late)."""
+        """
+        The service was found at node-clock ``found_s``: the profile starts.
+        Returns how late it starts after ``start_time_s`` (s, 0 if not late).
+        """
         self.t0_s = max(self.start_time_s, found_s)
         self.state = PLAYING
         if self.start_time_s > 0 and found_s > self.start_time_s + TIME_EPS_S:
@@ -104,15 +110,19 @@ class ReferencePlayer:
         return None if self.t0_s is None else now_s - self.t0_s
 
     def step_time_s(self, stamp_ns: int) -> float:
-        """lockstep: the profile time of the controller's step after the one
-        stamped ``stamp_ns``."""
+        """
+        lockstep: the profile time of the controller's step after the one
+        stamped ``stamp_ns``.
+        """
         return ns_to_s(stamp_ns) + self.sample_time_s - self.t0_s
 
     def due(self, t: float) -> tuple[float, list[float]] | None:
-        """The update due at profile time ``t`` if it was not sent yet:
+        """
+        The update due at profile time ``t`` if it was not sent yet:
         ``(scheduled time, setpoints in uL/s)``, else None.  Sets
         :attr:`state` to ``finished`` once the last update is out and the
-        duration has passed."""
+        duration has passed.
+        """
         out = None
         due = int(np.searchsorted(self.schedule, t + TIME_EPS_S, side="right"))
         if due > self.next_index:
@@ -127,12 +137,14 @@ class ReferencePlayer:
 
 
 class RequestBook:
-    """Requests in flight, failures and the acknowledgements they hold.
+    """
+    Requests in flight, failures and the acknowledgements they hold.
 
     Attributes
     ----------
     sent, failures : int
     last_failure : str
+
     """
 
     def __init__(self):
@@ -157,14 +169,18 @@ class RequestBook:
         return self._next_id
 
     def answered(self, rid: int) -> str | None:
-        """The answer to ``rid`` came: what it asked for, or None if it had
-        already timed out."""
+        """
+        The answer to ``rid`` came: what it asked for, or None if it had
+        already timed out.
+        """
         entry = self._pending.pop(rid, None)
         return None if entry is None else entry[2]
 
     def expired(self, wall_s: float, timeout_s: float) -> list[tuple[int, Any, str]]:
-        """Requests older than ``timeout_s`` at ``wall_s``, removed:
-        ``(id, handle, what)``."""
+        """
+        Requests older than ``timeout_s`` at ``wall_s``, removed:
+        ``(id, handle, what)``.
+        """
         out = [(rid, handle, what) for rid, (handle, sent, what) in self._pending.items()
                if wall_s - sent > timeout_s]
         for rid, _, _ in out:
@@ -186,8 +202,10 @@ class RequestBook:
 
 def reference_status(player: ReferencePlayer, book: RequestBook, *, profile_name: str,
                      service_name: str, now_s: float) -> tuple[int, str, dict]:
-    """(level, message, key-values) of ``reference_node``'s diagnostics:
-    ERROR after any failed request, WARN while waiting for the service."""
+    """
+    (level, message, key-values) of ``reference_node``'s diagnostics:
+    ERROR after any failed request, WARN while waiting for the service.
+    """
     if book.failures:
         level, message = ERROR, f"{book.failures} requests failed; last: {book.last_failure}"
     elif player.state == WAITING:

@@ -1,4 +1,5 @@
-"""The flow controllers' supervisor: when to step, hold or ramp down, and the
+"""
+The flow controllers' supervisor: when to step, hold or ramp down, and the
 final safety clamp of every command.
 
 A controller node (:mod:`microflu_mpc.controller_node`) feeds a
@@ -58,6 +59,7 @@ False
 (False, [2000.0])
 >>> sup.input_arrived(190_000_000)    # the next input: at once, before the tick at 0.2 s
 True
+
 """
 
 from __future__ import annotations
@@ -84,7 +86,8 @@ MIN_STEP_SPACING = 0.5
 
 @dataclass(frozen=True)
 class Action:
-    """What a tick asks of the node.
+    """
+    What a tick asks of the node.
 
     Attributes
     ----------
@@ -96,6 +99,7 @@ class Action:
     log : str
         A line to log when the state was just entered ('' otherwise): a
         warning for ``hold``, an error for ``ramp``.
+
     """
 
     kind: str
@@ -104,7 +108,8 @@ class Action:
 
 
 class Supervisor:
-    """Stale-input handling, safety clamp and counters of one controller.
+    """
+    Stale-input handling, safety clamp and counters of one controller.
 
     Parameters
     ----------
@@ -128,6 +133,7 @@ class Supervisor:
     last_compute_error : str
     input_time_ns : int or None
         Node-clock time of the last valid input.
+
     """
 
     def __init__(self, config: ControllerConfig, input_topic: str, line_names: Sequence[str]):
@@ -148,10 +154,12 @@ class Supervisor:
 
     # ------------------------------------------------------------ events
     def input_arrived(self, now_ns: int) -> bool:
-        """A valid input arrived at ``now_ns``; True if the step is due now:
+        """
+        A valid input arrived at ``now_ns``; True if the step is due now:
         always, unless the input is early (sooner than :data:`MIN_STEP_SPACING`
         periods after the arrival of the last stepped input; a clock that jumped
-        back is not early), then the next tick steps it."""
+        back is not early), then the next tick steps it.
+        """
         self.input_time_ns = now_ns
         self._fresh = True
         last = self._last_step_ns
@@ -163,8 +171,10 @@ class Supervisor:
         return True
 
     def input_rejected(self, wall_s: float) -> bool:
-        """Count a rejected input; True if it should be logged (at most once
-        per :data:`REJECT_LOG_PERIOD_S` of wall time ``wall_s``)."""
+        """
+        Count a rejected input; True if it should be logged (at most once
+        per :data:`REJECT_LOG_PERIOD_S` of wall time ``wall_s``).
+        """
         self.rejected_inputs += 1
         if wall_s - self._last_reject_log_s > REJECT_LOG_PERIOD_S:
             self._last_reject_log_s = wall_s
@@ -172,8 +182,10 @@ class Supervisor:
         return False
 
     def tick(self, now_ns: int) -> Action:
-        """The control timer fired at ``now_ns``: step (an early input is
-        waiting), hold, ramp or wait."""
+        """
+        The control timer fired at ``now_ns``: step (an early input is
+        waiting), hold, ramp or wait.
+        """
         if self._fresh:
             self._last_step_ns = self.input_time_ns
             return Action("step")
@@ -207,16 +219,20 @@ class Supervisor:
 
     # ------------------------------------------------------------ control step
     def begin_step(self) -> bool:
-        """A control step on the fresh input starts; True if it resumes after
-        a stale period (the node resets its controller first)."""
+        """
+        A control step on the fresh input starts; True if it resumes after
+        a stale period (the node resets its controller first).
+        """
         self._fresh = False
         resumed, self._stale = self._stale, False
         self.state = RUNNING
         return resumed
 
     def compute_failed(self, reason: str) -> np.ndarray:
-        """The controller could not compute a command: count it; the last
-        command is held (returned)."""
+        """
+        The controller could not compute a command: count it; the last
+        command is held (returned).
+        """
         self.compute_errors += 1
         self.last_compute_error = reason
         return self.last_command
@@ -245,9 +261,11 @@ class Supervisor:
 
     def status(self, now_ns: int, controller: tuple[int, str, dict] = (OK, "", {})
                ) -> tuple[int, str, dict]:
-        """(level, message, key-values) for diagnostics, merged with the
+        """
+        (level, message, key-values) for diagnostics, merged with the
         controller's own ``(level, message, values)``: the worse level wins,
-        the messages are joined with '; ', the controller's values come last."""
+        the messages are joined with '; ', the controller's values come last.
+        """
         cfg = self.config
         level, message = OK, self.state
         if self.state == HOLDING:

@@ -1,7 +1,9 @@
-"""Estimate/measurement matching of mpc_node, without ROS: whatever order
+"""
+Estimate/measurement matching of mpc_node, without ROS: whatever order
 estimates and measurements arrive in, each estimate goes on exactly once, in
 stamp order, and finds its measurement whenever that measurement came
-before the estimate was released."""
+before the estimate was released.
+"""
 
 from __future__ import annotations
 
@@ -43,8 +45,10 @@ def test_a_newer_estimate_releases_the_waiting_one():
 
 
 def test_a_lost_measurement_does_not_reorder_the_estimates():
-    """Best-effort flow_rates may lose a sample: the estimate waiting for it
-    goes on before the next estimate, even when that one is matched at once."""
+    """
+    Best-effort flow_rates may lose a sample: the estimate waiting for it
+    goes on before the next estimate, even when that one is matched at once.
+    """
     m = EstimateMatcher()
     assert m.on_estimate(100, "x100", 0.0, hold=True) == []    # y100 is lost
     assert m.on_measurement(200, "y200", 0.1) == []
@@ -72,10 +76,12 @@ def test_the_cache_keeps_the_last_measurements_and_clear_forgets_them():
 
 @pytest.mark.parametrize("seed", range(8))
 def test_any_delivery_order_processes_each_estimate_once_and_matched(seed):
-    """The executor delivers the two streams in a random interleaving (each
+    """
+    The executor delivers the two streams in a random interleaving (each
     stream in order).  Oracle: every estimate is released once, in stamp
     order, and -- since no estimate waits longer than its measurement takes
-    here -- every step finds its own measurement."""
+    here -- every step finds its own measurement.
+    """
     rng = np.random.default_rng(seed)
     stamps = [k * 100 for k in range(60)]
     est = np.maximum.accumulate(np.array(stamps) + rng.uniform(0, 150, len(stamps)))
@@ -96,7 +102,7 @@ def test_any_delivery_order_processes_each_estimate_once_and_matched(seed):
     # an estimate overtaken by the next estimate before its measurement goes on unmatched
     overtaken = {s for s in stamps if any(
         k == "est" and st > s and w < next(w2 for w2, k2, s2 in events
-                                          if k2 == "meas" and s2 == s)
+                                           if k2 == "meas" and s2 == s)
         for w, k, st in events)}
     assert set(released) == set(stamps)
     assert {x for x, ok in zip(released, matched) if not ok} <= overtaken

@@ -1,6 +1,8 @@
-"""The matcher never hands the offset filter a measurement the Kalman
+"""
+The matcher never hands the offset filter a measurement the Kalman
 filter rejected: an estimate marked rejected (``header.frame_id``) goes on at
-once, unmatched, whether its measurement came before or after it."""
+once, unmatched, whether its measurement came before or after it.
+"""
 
 from __future__ import annotations
 

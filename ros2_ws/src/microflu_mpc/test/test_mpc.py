@@ -1,4 +1,5 @@
-"""MPC core against independent oracles.
+"""
+MPC core against independent oracles.
 
 * Prediction: ``Psi x + Phi dU`` against a plain forward simulation of the
   discrete model with ``u = u(k-1) + cumsum(dU)``.
@@ -68,11 +69,13 @@ def test_prediction_matrices_match_forward_simulation(horizon):
 
 # ------------------------------------------------------------------ QP vs CVXPY
 def _cvxpy_move(x_hat, x_prev, u_prev, y_ref, s: MPCSettings, *, hard=False):
-    """The same step, written from the model recurrence, solved by Clarabel.
+    """
+    The same step, written from the model recurrence, solved by Clarabel.
 
     For the interior-point solver's sake the oracle works with flows in uL/s
     (state scaled by ``D``) and moves in kPa: a change of variables only.
-    Returns (dU (N, m) in Pa or None, status)."""
+    Returns (dU (N, m) in Pa or None, status).
+    """
     n_h, m, p = s.horizon, DM.g.shape[1], DM.h_ctrl.shape[0]
     d = np.where(np.isin(np.arange(SM.n_states), SM.flow_indices), 1.0 / UL, 1.0)
     f = DM.f * d[:, None] / d[None, :]             # D F D^-1
@@ -170,9 +173,11 @@ def test_cases_exercise_the_constraints_they_name():
 @pytest.mark.parametrize("solver", SOLVERS)
 @pytest.mark.parametrize("du_max, flow_ul_s", [(200.0, -0.05), (10000.0, -0.3), (200.0, -0.2)])
 def test_negative_estimated_flow_is_infeasible_hard_but_solved_soft(du_max, flow_ul_s, solver):
-    """Estimated flows slightly below y_min = 0 (flow-meter noise is 0.1 uL/s):
+    """
+    Estimated flows slightly below y_min = 0 (flow-meter noise is 0.1 uL/s):
     u(k) moves y(k+1) only through the regulator lag, so hard output bounds
-    make the QP infeasible (Clarabel says so) -- the soft ones do not."""
+    make the QP infeasible (Clarabel says so) -- the soft ones do not.
+    """
     s = _settings(du_max=du_max, solver=solver)
     x = SM.steady_state(np.zeros(3))
     x[:3] = flow_ul_s * UL
@@ -190,9 +195,11 @@ def test_negative_estimated_flow_is_infeasible_hard_but_solved_soft(du_max, flow
 
 
 def test_failed_polish_is_refined_to_the_exact_solution():
-    """Setpoint 0 = y_min with flows below it and the 2 kPa/s rate limit binding
+    """
+    Setpoint 0 = y_min with flows below it and the 2 kPa/s rate limit binding
     over the whole horizon: degenerate, OSQP's polish at the loose tolerance
-    fails; the warm-started tight pass still gives the interior-point solution."""
+    fails; the warm-started tight pass still gives the interior-point solution.
+    """
     s = _settings(du_max=200.0)
     x = SM.steady_state(np.zeros(3))
     x[:3] = -0.2 * UL
@@ -224,8 +231,10 @@ def test_exact_penalty_gives_the_hard_solution_when_that_exists(solver):
 
 @pytest.mark.parametrize("seed", range(5))
 def test_any_estimate_gives_a_safe_command(seed):
-    """Wild but finite estimates, bounds and previous commands: the QP stays
-    feasible and the command is finite, within bounds and the rate limit."""
+    """
+    Wild but finite estimates, bounds and previous commands: the QP stays
+    feasible and the command is finite, within bounds and the rate limit.
+    """
     rng = np.random.default_rng(seed)
     s = _settings(u_max=20000.0, du_max=500.0, y_max=np.array([1.0, 2.0, 3.0]) * UL)
     ctrl = MPCController(DM, s)
@@ -289,9 +298,11 @@ def test_rebuild_only_when_structure_changes():
 
 
 def test_daqp_drops_infinite_slack_and_rebuilds_when_a_bound_becomes_finite():
-    """DAQP's QP has no slack for y_max = inf (N p = 30 fewer variables);
+    """
+    DAQP's QP has no slack for y_max = inf (N p = 30 fewer variables);
     a finite y_max on one line brings that line's slack back (a rebuild), a
-    new finite value does not; the commands equal OSQP's full problem."""
+    new finite value does not; the commands equal OSQP's full problem.
+    """
     ctrl = MPCController(DM, _settings(solver="daqp"))
     full = MPCController(DM, _settings(solver="osqp"))
     assert ctrl._qp.n_variables == 30 + 30 and full._qp.n_variables == 30 + 60
@@ -388,8 +399,10 @@ def test_paper_tuning_settles_like_the_reference_implementation():
 
 
 def test_integral_action_removes_a_gain_error():
-    """The plant's flows are 25 % below the model's (its state fed back as the
-    estimate): the dU formulation still reaches the setpoints exactly."""
+    """
+    The plant's flows are 25 % below the model's (its state fed back as the
+    estimate): the dU formulation still reaches the setpoints exactly.
+    """
     plant = DiscreteModel(f=DM.f, g=DM.g, h_ctrl=DM.h_ctrl * 0.75, dt=0.1,
                           state_names=DM.state_names)
     ctrl = MPCController(DM, _settings())

@@ -1,7 +1,9 @@
-"""The MPC gives today's commands: a closed-loop trace recorded with the code
+"""
+The MPC gives today's commands: a closed-loop trace recorded with the code
 before the QP rework (``scripts/record_mpc_trace.py``, OSQP, N = 10, 20, 50,
 the different_steps profile with noise, offset filter on) is replayed into a
-fresh controller; every command agrees to 1e-6 Pa, with each QP back-end."""
+fresh controller; every command agrees to 1e-6 Pa, with each QP back-end.
+"""
 
 from pathlib import Path
 

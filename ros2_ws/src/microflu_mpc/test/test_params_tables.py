@@ -1,6 +1,8 @@
-"""The parameter tables of mpc_node, pi_node and reference_node keep every
+"""
+The parameter tables of mpc_node, pi_node and reference_node keep every
 name, default, range and read-only flag the nodes declared before the tables,
-and the params files in config/ are what the tables write."""
+and the params files in config/ are what the tables write.
+"""
 
 from __future__ import annotations
 

@@ -1,7 +1,9 @@
-"""pi.py: the PI baseline core.  Unsaturated, it is the discrete transfer
+"""
+pi.py: the PI baseline core.  Unsaturated, it is the discrete transfer
 function kp + ki T z/(z - 1) (checked with scipy.signal); saturated, the
 integral is limited and the command never leaves the pressure and rate
-limits; on the full plant it tracks steps with zero steady-state error."""
+limits; on the full plant it tracks steps with zero steady-state error.
+"""
 
 import math
 from pathlib import Path
@@ -64,9 +66,11 @@ def test_command_never_leaves_the_pressure_and_rate_limits(seed):
 
 
 def test_anti_windup_leaves_saturation_at_once():
-    """Hold an unreachable setpoint against the cap for a long time, then ask
+    """
+    Hold an unreachable setpoint against the cap for a long time, then ask
     for less than the flow: the command drops below the cap on the first step,
-    whereas an unlimited integral would stay wound up for seconds."""
+    whereas an unlimited integral would stay wound up for seconds.
+    """
     cap = 9500.0
     pi = PIController.from_bench(BENCH, pressure_max_pa=cap, pressure_rate_max_pa_s=math.inf)
     flow = np.full(3, 1.0 * UL)           # the flow the cap allows (a stand-in plant)
@@ -155,8 +159,10 @@ def test_bad_gain_update_changes_nothing():
 
 
 def test_from_bench_defaults_are_the_node_table_defaults():
-    """Without gains, from_bench runs what pi_node runs without a params
-    file: the table's defaults (the paper's line-1 gains on every line)."""
+    """
+    Without gains, from_bench runs what pi_node runs without a params
+    file: the table's defaults (the paper's line-1 gains on every line).
+    """
     pi = PIController.from_bench(BENCH)
     np.testing.assert_array_equal(pi.kp, [5.0e11] * 3)
     np.testing.assert_array_equal(pi.ki, [2.5e12] * 3)
@@ -165,10 +171,12 @@ def test_from_bench_defaults_are_the_node_table_defaults():
 
 @pytest.mark.parametrize("seed", range(6))
 def test_rate_then_bound_window_is_the_former_inline_window(seed):
-    """The step's window is microflu_common.clamp.clamp_command; it gives
+    """
+    The step's window is microflu_common.clamp.clamp_command; it gives
     bit for bit what the former inline window (rate window around the last
     command, intersected with the bounds, bounds winning) gave, also when new
-    limits leave the last command outside them."""
+    limits leave the last command outside them.
+    """
     rng = np.random.default_rng(seed)
     pi = PIController(rng.uniform(1e10, 1e12, 3), rng.uniform(1e11, 1e13, 3), 0.1,
                       0.0, 20000.0, 30000.0)
@@ -189,8 +197,10 @@ def test_rate_then_bound_window_is_the_former_inline_window(seed):
 
 
 def test_reset_to_a_running_command_is_bumpless():
-    """pi_node resets to the command in force when inputs come back after a
-    stale period: with zero error the next command is that command."""
+    """
+    pi_node resets to the command in force when inputs come back after a
+    stale period: with zero error the next command is that command.
+    """
     pi = PIController.from_bench(BENCH)
     u0 = np.array([4000.0, 9000.0, 7000.0])
     pi.reset(u0)

@@ -1,5 +1,7 @@
-"""Prediction matrices against an independent oracle: the discrete model
-simulated step by step (not the augmented recurrence the module builds on)."""
+"""
+Prediction matrices against an independent oracle: the discrete model
+simulated step by step (not the augmented recurrence the module builds on).
+"""
 
 from pathlib import Path
 

@@ -1,6 +1,8 @@
-"""profiles.py: the project's profile file loads, evaluates like an independent
+"""
+profiles.py: the project's profile file loads, evaluates like an independent
 interpolator (scipy), lists its change times, and every bad file is refused
-with an error naming the key."""
+with an error naming the key.
+"""
 
 from pathlib import Path
 

@@ -1,4 +1,5 @@
-"""The QP seam: a second back-end is one class and one BACKENDS entry.
+"""
+The QP seam: a second back-end is one class and one BACKENDS entry.
 
 * A Clarabel (interior-point) back-end written here against the interface
   drives the same MPC to the same commands as OSQP.
@@ -28,13 +29,13 @@ REF = np.array([1.0, 2.0, 3.0]) * 1e-9
 class ClarabelBackend(QPBackend):
     """l <= A z <= u as A z + s = u, -A z + s = -l, s >= 0 (finite rows only)."""
 
-    def setup(self, p, q, a, l, u, settings):
+    def setup(self, p, q, a, l, u, settings):  # noqa: E741 (OSQP's l)
         self.p, self.a = sparse.triu(p, format="csc"), sparse.csr_matrix(a)
         self.q, self.l, self.u = q, l, u
 
-    def update(self, *, q=None, l=None, u=None):
+    def update(self, *, q=None, l=None, u=None):  # noqa: E741 (OSQP's l)
         self.q = self.q if q is None else q
-        self.l = self.l if l is None else l
+        self.l = self.l if l is None else l  # noqa: E741 (OSQP's l)
         self.u = self.u if u is None else u
 
     def update_matrices(self, *, p=None, a=None):
@@ -64,10 +65,10 @@ class ScriptedBackend(QPBackend):
 
     SCRIPT: list = []
 
-    def setup(self, p, q, a, l, u, settings):
+    def setup(self, p, q, a, l, u, settings):  # noqa: E741 (OSQP's l)
         self.n = p.shape[0]
 
-    def update(self, *, q=None, l=None, u=None):
+    def update(self, *, q=None, l=None, u=None):  # noqa: E741 (OSQP's l)
         pass
 
     def update_matrices(self, *, p=None, a=None):

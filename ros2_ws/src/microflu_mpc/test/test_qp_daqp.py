@@ -1,5 +1,7 @@
-"""The DAQP back-end on its own: random dense QPs against CVXPY/Clarabel,
-plain-bound rows as simple bounds, updates, statuses, bad matrices."""
+"""
+The DAQP back-end on its own: random dense QPs against CVXPY/Clarabel,
+plain-bound rows as simple bounds, updates, statuses, bad matrices.
+"""
 
 import cvxpy as cp
 import numpy as np

@@ -1,7 +1,9 @@
-"""reference_node's decisions without ROS: profile time 0, which update is
+"""
+reference_node's decisions without ROS: profile time 0, which update is
 due (against an oracle that scans the schedule), the lockstep preview,
 requests in flight with their time-outs and held acknowledgements, and the
-diagnostics."""
+diagnostics.
+"""
 
 from __future__ import annotations
 
@@ -44,8 +46,10 @@ def test_profile_time_zero(start, found, t0, late):
 @pytest.mark.parametrize("profile, period", [(STEPS, 0.1), (RAMP, 0.1), (RAMP, 0.2)])
 @pytest.mark.parametrize("seed", range(3))
 def test_due_updates_follow_the_schedule_oracle(profile, period, seed):
-    """Checks at random profile times: an update is sent iff a scheduled time
-    passed since the last one; it is the latest passed, valued there."""
+    """
+    Checks at random profile times: an update is sent iff a scheduled time
+    passed since the last one; it is the latest passed, valued there.
+    """
     rng = np.random.default_rng(seed)
     p = player(profile, period)
     p.start(0.0)

@@ -1,7 +1,9 @@
-"""The controllers' supervisor and shared configuration, without ROS: when a
+"""
+The controllers' supervisor and shared configuration, without ROS: when a
 step is due, hold / ramp-down on stale input against an oracle that
 classifies ages with exact rational arithmetic, the final clamp, counters,
-diagnostics; and the shared parameter rules with the reasons they give."""
+diagnostics; and the shared parameter rules with the reasons they give.
+"""
 
 from __future__ import annotations
 
@@ -69,13 +71,15 @@ def test_every_input_steps_at_once_and_an_early_one_waits_for_the_tick():
 @pytest.mark.parametrize("input_phase", [0.0, 0.002, 0.4, 0.95, 0.9999])
 @pytest.mark.parametrize("stall", [False, True])
 def test_no_lock_onto_the_timer_at_any_phase(timer_phase, input_phase, stall):
-    """The bug of issue 14: inputs every period with jitter, ticks at another
+    """
+    The bug of issue 14: inputs every period with jitter, ticks at another
     phase.  Events in time order; an input is answered when it arrives, never
     at a later tick, whatever the two phases (the old rule locked at the
     tick, up to a period late, once one input came while not waiting).  With
     ``stall`` the node is blocked for 2.5 periods once: the inputs of the stall
     come as a burst at its end (all but the first early, the next tick steps
-    the last of them); after that every input is answered at once again."""
+    the last of them); after that every input is answered at once again.
+    """
     rng = np.random.default_rng(int(1000 * timer_phase + 10 * input_phase))
     sup = supervisor()
     inputs = [round((k + input_phase) * T_NS + rng.normal(0, 0.01 * T_NS))
@@ -122,10 +126,12 @@ def _oracle_kind(fresh: bool, input_ns, now_ns: int, warn: float, error: float) 
 
 @pytest.mark.parametrize("seed", range(5))
 def test_tick_kinds_commands_and_resets_follow_the_oracle(seed):
-    """Random inputs (bursts and gaps) against an oracle written from the
+    """
+    Random inputs (bursts and gaps) against an oracle written from the
     rules: an input steps at once unless it comes less than half a period after
     the last step; a tick steps on such an early input, else holds / ramps /
-    waits by the input's age."""
+    waits by the input's age.
+    """
     rng = np.random.default_rng(seed)
     warn, error = [(3.0, 10.0), (1.0, 2.0), (2.5, 4.0), (1.0, 12.0), (3.0, 3.5)][seed]
     sup = supervisor(stale_periods_warn=warn, stale_periods_error=error)
