@@ -1,4 +1,5 @@
-"""The driver's configuration from its parameter values, with the rules that
+"""
+The driver's configuration from its parameter values, with the rules that
 tie several parameters together (rclpy-free).
 
 :data:`microflu_fluigent_driver.fluigent_params.TABLE` checks each value on its
@@ -31,7 +32,8 @@ class SimulatedInstrument:
 
 
 def parse_simulated_instrument(spec: str) -> tuple[str, int, int, list[int]]:
-    """``'TYPE:SERIAL:VERSION:c1,c2,...'`` -> (type name, serial, version, config).
+    """
+    ``'TYPE:SERIAL:VERSION:c1,c2,...'`` -> (type name, serial, version, config).
 
     Raises
     ------
@@ -42,6 +44,7 @@ def parse_simulated_instrument(spec: str) -> tuple[str, int, int, list[int]]:
     --------
     >>> parse_simulated_instrument("MFCS_EZ:12:0:4,0")
     ('MFCS_EZ', 12, 0, [4, 0])
+
     """
     parts = str(spec).split(":")
     if len(parts) != 4 or not parts[0]:
@@ -58,12 +61,14 @@ def parse_simulated_instrument(spec: str) -> tuple[str, int, int, list[int]]:
 
 
 def check_channels(name: str, values: Sequence[int], lines: Sequence[str]) -> tuple[int, ...]:
-    """One distinct, non-negative SDK channel index per line.
+    """
+    One distinct, non-negative SDK channel index per line.
 
     Raises
     ------
     ValueError
         Naming the parameter, what it holds and what is expected.
+
     """
     vals = list(values)
     if len(vals) != len(lines):
@@ -78,7 +83,8 @@ def check_channels(name: str, values: Sequence[int], lines: Sequence[str]) -> tu
 
 @dataclass(frozen=True)
 class DriverConfig:
-    """Everything the driver core needs, checked.
+    """
+    Everything the driver core needs, checked.
 
     Attributes
     ----------
@@ -94,6 +100,7 @@ class DriverConfig:
         The envelope asked for; the instruments' own ranges may narrow it.
     reconnect_initial_s, reconnect_max_s : float
         Back-off between reconnect attempts (``max`` at least ``initial``).
+
     """
 
     line_names: tuple[str, ...]
@@ -108,12 +115,14 @@ class DriverConfig:
 
     @classmethod
     def from_values(cls, values: Mapping, line_names: Sequence[str]) -> "DriverConfig":
-        """Build from the table's checked values (``TABLE.check`` output).
+        """
+        Build from the table's checked values (``TABLE.check`` output).
 
         Raises
         ------
         ValueError
             A rule across parameters is broken; the message names them.
+
         """
         lines = tuple(line_names)
         pressure = check_channels("pressure_channels", values["pressure_channels"], lines)
@@ -150,7 +159,8 @@ class DriverConfig:
 
 
 def with_tuning(limits: EnvelopeLimits, values: Mapping, n: int) -> EnvelopeLimits:
-    """``limits`` with the live-settable parameters of ``values`` applied
+    """
+    ``limits`` with the live-settable parameters of ``values`` applied
     (``pressure_rate_max_pa_s``, ``watchdog_timeout_s``; others are ignored),
     checked for ``n`` channels.
 
@@ -158,6 +168,7 @@ def with_tuning(limits: EnvelopeLimits, values: Mapping, n: int) -> EnvelopeLimi
     ------
     ValueError
         The envelope refuses the result (see :meth:`EnvelopeLimits.check`).
+
     """
     if "pressure_rate_max_pa_s" in values:
         limits = replace(limits, rate_max_pa_s=float(values["pressure_rate_max_pa_s"]))

@@ -1,4 +1,5 @@
-"""The driver's logic without ROS: commands through the safety envelope, the
+"""
+The driver's logic without ROS: commands through the safety envelope, the
 set-point / read-back round of each tick, the USB link (loss, safe hold,
 reconnect with back-off), live tuning and the safe shutdown (rclpy-free).
 
@@ -39,9 +40,11 @@ def _to_stderr(text: str) -> None:
 
 @dataclass(frozen=True)
 class Sample:
-    """One round of readings to publish: flows (m^3/s) and regulator pressures
+    """
+    One round of readings to publish: flows (m^3/s) and regulator pressures
     (Pa gauge; empty when one is missing), stamped by the caller's ``stamp()``
-    between the flow and the pressure reads."""
+    between the flow and the pressure reads.
+    """
 
     stamp: Any
     flows_m3_s: np.ndarray
@@ -85,7 +88,8 @@ class Link:
 
 
 class FluigentDriver:
-    """The hardware bench: open the SDK session, then run the loop.
+    """
+    The hardware bench: open the SDK session, then run the loop.
 
     Parameters
     ----------
@@ -103,6 +107,7 @@ class FluigentDriver:
     ------
     SessionError
         The session cannot be opened; it was closed safely first.
+
     """
 
     def __init__(self, adapter: FluigentAdapter, config: DriverConfig, *,
@@ -128,8 +133,10 @@ class FluigentDriver:
 
     # ------------------------------------------------------------ commands
     def command(self, values) -> np.ndarray:
-        """A valid command (Pa gauge, one per line): into the envelope; return
-        it clamped to the bounds (a clamp is counted and logged)."""
+        """
+        Take a valid command, in Pa gauge, one per line, into the envelope; return
+        it clamped to the bounds (a clamp is counted and logged).
+        """
         values = np.asarray(values, dtype=float)
         clamped = self.envelope.command(values, self.clock())
         if np.any(clamped != values):
@@ -146,8 +153,10 @@ class FluigentDriver:
 
     # ------------------------------------------------------------ tuning
     def check_tuning(self, changes: Mapping) -> EnvelopeLimits:
-        """The envelope limits with the live-settable ``changes``; ValueError
-        if the envelope refuses them (nothing changes)."""
+        """
+        The envelope limits with the live-settable ``changes``; ValueError
+        if the envelope refuses them (nothing changes).
+        """
         return with_tuning(self.envelope.limits, changes, self.envelope.n)
 
     def apply_tuning(self, changes: Mapping) -> None:
@@ -160,8 +169,10 @@ class FluigentDriver:
 
     # ------------------------------------------------------------ the loop
     def tick(self, stamp: Callable[[], Any] = lambda: None) -> Sample | None:
-        """One round: the envelope's set points out, flows and pressures in.
-        Returns the sample to publish, or None (link down, a flow missing)."""
+        """
+        One round: the envelope's set points out, flows and pressures in.
+        Returns the sample to publish, or None (link down, a flow missing).
+        """
         now = self.clock()
         if not self.link.connected:
             if self.link.due(now):
@@ -237,8 +248,10 @@ class FluigentDriver:
 
     # ------------------------------------------------------------ status, shutdown
     def status(self) -> tuple[int, str, dict]:
-        """``(level, message, values)`` for ``/diagnostics``; level 0 OK,
-        1 WARN, 2 ERROR (see :mod:`.status`)."""
+        """
+        ``(level, message, values)`` for ``/diagnostics``; level 0 OK,
+        1 WARN, 2 ERROR (see :mod:`.status`).
+        """
         return self._status.report(self, self.clock())
 
     @property
@@ -247,8 +260,10 @@ class FluigentDriver:
         return self._closed
 
     def shutdown(self, reason: str) -> None:
-        """Safe pressure on every channel, then ``fgt_close``; report it.
-        Idempotent; needs no ROS."""
+        """
+        Safe pressure on every channel, then ``fgt_close``; report it.
+        Idempotent; needs no ROS.
+        """
         if self._closed:
             return
         self._closed = True

@@ -1,4 +1,5 @@
-"""``fluigent_node``: the Fluigent pressure controllers and flow units in place
+"""
+``fluigent_node``: the Fluigent pressure controllers and flow units in place
 of ``plant_node``, behind a safety envelope.
 
 Same topic contract as the simulated bench (see ``microflu_common.topics``):
@@ -58,12 +59,14 @@ _LEVELS = (rc.OK, rc.WARN, rc.ERROR)
 
 
 class FluigentNode(Node):
-    """The hardware bench (see the module docstring).
+    """
+    The hardware bench (see the module docstring).
 
     Parameters
     ----------
     sdk : module, optional
         A ``Fluigent.SDK``-like module; default: import the vendor's.
+
     """
 
     def __init__(self, *, sdk=None, **kwargs):
@@ -109,8 +112,10 @@ class FluigentNode(Node):
             f"{lim.safe_pressure_pa:g} Pa; {self.config.sensor_rate_hz:g} Hz")
 
     def _log(self, level: str, text: str) -> None:
-        """The driver core's log lines (it throttles them itself).  One call
-        per severity: rclpy ties a severity to the line that logs."""
+        """
+        The driver core's log lines (it throttles them itself).  One call
+        per severity: rclpy ties a severity to the line that logs.
+        """
         if level == "error":
             self.get_logger().error(text)
         elif level == "warning":
@@ -145,9 +150,11 @@ class FluigentNode(Node):
                                                  effort=sample.pressures_pa))
 
     def _poll_failed(self, exc: BaseException) -> None:
-        """The polling thread died: re-raise its exception on the executor, so
+        """
+        The polling thread died: re-raise its exception on the executor, so
         the node stops as it would on a callback's (``run_node``: safe
-        pressure, close, the traceback, a non-zero exit)."""
+        pressure, close, the traceback, a non-zero exit).
+        """
         self._poll_error = exc
         self.create_timer(0.0, self._raise_poll_error)
 
@@ -162,8 +169,10 @@ class FluigentNode(Node):
 
     # ------------------------------------------------------------ shutdown
     def _shutdown_hardware(self, reason: str) -> None:
-        """Stop polling, safe pressure on every channel, then fgt_close.
-        Idempotent; needs no ROS."""
+        """
+        Stop polling, safe pressure on every channel, then fgt_close.
+        Idempotent; needs no ROS.
+        """
         if self._poll is not None:
             self._poll.stop()
         if self.driver is not None:
@@ -180,7 +189,8 @@ class FluigentNode(Node):
 
 
 def _on_signal(signum, frame) -> None:
-    """SIGINT/SIGTERM: stop spinning, never interrupt the safe-state code.
+    """
+    SIGINT/SIGTERM: stop spinning, never interrupt the safe-state code.
 
     rclpy's own handler (installed by ``rclpy.init`` on top of this one) shuts
     the context down, so ``spin`` returns and ``run_node`` calls

@@ -1,4 +1,5 @@
-"""``fluigent_node``'s parameters: the one table (rclpy-free).
+"""
+``fluigent_node``'s parameters: the one table (rclpy-free).
 
 The node declares its descriptors from :data:`TABLE`
 (``ros_edge.declare_table``) and checks every proposed value with it;
@@ -11,6 +12,7 @@ is ``TABLE.yaml(values, bench=load_bench("config/bench.yaml"))``.
 from __future__ import annotations
 
 from microflu_common.params import FromBench, Param, ParamTable
+
 
 def _line_order(bench) -> list[int]:
     return list(range(bench.n_lines))

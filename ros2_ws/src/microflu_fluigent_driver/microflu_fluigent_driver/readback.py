@@ -1,4 +1,5 @@
-"""Bookkeeping of what the instruments answer (rclpy-free): the latest
+"""
+Bookkeeping of what the instruments answer (rclpy-free): the latest
 readings, NaN counts, skipped samples, the hardware clocks and their
 freshness, and the SDK error codes by name.
 """
@@ -20,7 +21,8 @@ ERROR_MEMORY_S = 2.0
 
 
 class SdkErrors:
-    """Non-OK SDK codes: a count per name, and the recent ones per call.
+    """
+    Non-OK SDK codes: a count per name, and the recent ones per call.
 
     Parameters
     ----------
@@ -28,6 +30,7 @@ class SdkErrors:
         Code -> the SDK's name (``'Overpressure'`` ...).
     memory_s : float
         How long (s) an error stays in :meth:`recent`.
+
     """
 
     def __init__(self, error_name: Callable[[int], str], memory_s: float = ERROR_MEMORY_S):
@@ -46,8 +49,10 @@ class SdkErrors:
         return name
 
     def recent(self, now_s: float) -> list[tuple[str, int, str]]:
-        """``(function, index, name)`` of the errors of the last ``memory_s``,
-        sorted; older ones are forgotten."""
+        """
+        ``(function, index, name)`` of the errors of the last ``memory_s``,
+        sorted; older ones are forgotten.
+        """
         for key in [k for k, (_, t) in self._recent.items() if now_s - t > self.memory_s]:
             del self._recent[key]
         return [(fn, idx, name) for (fn, idx), (name, _) in sorted(self._recent.items())]
@@ -58,7 +63,8 @@ class SdkErrors:
 
 
 class ReadBack:
-    """The readings of ``n`` lines and what was wrong with them.
+    """
+    The readings of ``n`` lines and what was wrong with them.
 
     Parameters
     ----------
@@ -66,6 +72,7 @@ class ReadBack:
         Number of lines.
     now_s : float
         Current time (s, monotonic): the hardware clocks count as fresh.
+
     """
 
     def __init__(self, n: int, now_s: float):
@@ -95,9 +102,11 @@ class ReadBack:
             self._last_change[k] = now_s
 
     def take(self, flows: np.ndarray, pressures: np.ndarray):
-        """Keep one round of readings; return ``(flows, effort)`` to publish,
+        """
+        Keep one round of readings; return ``(flows, effort)`` to publish,
         or None when a flow is missing (the sample is skipped and counted).
-        ``effort`` is empty when a pressure is missing, never NaN."""
+        ``effort`` is empty when a pressure is missing, never NaN.
+        """
         self.last_flows, self.last_pressures = flows, pressures
         bad_p = ~np.isfinite(pressures)
         self.nan_pressure += bad_p

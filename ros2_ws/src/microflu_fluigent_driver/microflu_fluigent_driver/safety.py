@@ -1,4 +1,5 @@
-"""The driver's safety envelope, hardware-counter unwrapping and reconnect
+r"""
+The driver's safety envelope, hardware-counter unwrapping and reconnect
 back-off: pure Python (numpy only, no rclpy, no SDK), SI units, explicit time.
 
 The envelope sits between whatever arrives on ``pressure_commands`` and the
@@ -6,15 +7,15 @@ pressure regulators.  Per channel ``i`` and step ``k`` at time ``t_k``:
 
 .. math::
 
-    r_i(k) = \\begin{cases}
-        \\mathrm{clip}(c_i, p^{min}_i, p^{max}_i) & t_k - t_c \\le T_{wd}
-            \\text{ (valid command } c \\text{ received at } t_c) \\\\
-        p^{safe} & \\text{otherwise (watchdog, or no command yet)}
-    \\end{cases}
+    r_i(k) = \begin{cases}
+        \mathrm{clip}(c_i, p^{min}_i, p^{max}_i) & t_k - t_c \le T_{wd}
+            \text{ (valid command } c \text{ received at } t_c) \\
+        p^{safe} & \text{otherwise (watchdog, or no command yet)}
+    \end{cases}
 
-    u_i(k) = \\mathrm{clip}\\big(\\mathrm{clip}(r_i(k), u_i(k-1) - \\dot p^{max} \\Delta t_k,
-             u_i(k-1) + \\dot p^{max} \\Delta t_k), p^{min}_i, p^{max}_i\\big),
-    \\qquad \\Delta t_k = \\min(t_k - t_{k-1}, \\Delta t^{max})
+    u_i(k) = \mathrm{clip}\big(\mathrm{clip}(r_i(k), u_i(k-1) - \dot p^{max} \Delta t_k,
+             u_i(k-1) + \dot p^{max} \Delta t_k), p^{min}_i, p^{max}_i\big),
+    \qquad \Delta t_k = \min(t_k - t_{k-1}, \Delta t^{max})
 
 so the regulator set point ``u`` never leaves ``[p_min, p_max]`` (the hard
 maximum, default 150 kPa for the glass reservoirs), never moves faster than
@@ -43,7 +44,8 @@ from microflu_common.clamp import clamp_command
 
 @dataclass(frozen=True)
 class EnvelopeLimits:
-    """Bounds of the envelope (SI).
+    """
+    Bounds of the envelope (SI).
 
     Attributes
     ----------
@@ -59,6 +61,7 @@ class EnvelopeLimits:
     max_step_s : float
         Longest interval one step may use for the rate limit (s, > 0), so a
         stalled caller cannot earn a large jump.
+
     """
 
     pressure_min_pa: np.ndarray | float
@@ -69,12 +72,14 @@ class EnvelopeLimits:
     max_step_s: float = 0.25
 
     def check(self, n: int) -> "EnvelopeLimits":
-        """Validate for ``n`` channels; return a copy with (n,) bound arrays.
+        """
+        Validate for ``n`` channels; return a copy with (n,) bound arrays.
 
         Raises
         ------
         ValueError
             Naming the bound that is wrong and what is expected.
+
         """
         lo = np.array(self.pressure_min_pa, dtype=float)
         hi = np.array(self.pressure_max_pa, dtype=float)
@@ -117,7 +122,8 @@ class EnvelopeCounters:
 
 
 class SafetyEnvelope:
-    """Clamp, rate limit and watchdog for ``n`` pressure channels.
+    """
+    Clamp, rate limit and watchdog for ``n`` pressure channels.
 
     Parameters
     ----------
@@ -134,6 +140,7 @@ class SafetyEnvelope:
     [150000.0]
     >>> env.step(0.1).tolist()                        # rate limited: 100 kPa/s
     [10000.0]
+
     """
 
     def __init__(self, n_channels: int, limits: EnvelopeLimits, now_s: float):
@@ -154,20 +161,24 @@ class SafetyEnvelope:
         return self._limits
 
     def set_limits(self, limits: EnvelopeLimits) -> None:
-        """Replace the limits (validated first; nothing changes on error).
-        The held command is re-clamped to the new bounds."""
+        """
+        Replace the limits (validated first; nothing changes on error).
+        The held command is re-clamped to the new bounds.
+        """
         checked = limits.check(self.n)
         self._limits = checked
         self._command = np.clip(self._command, checked.pressure_min_pa, checked.pressure_max_pa)
 
     # ------------------------------------------------------------ inputs
     def command(self, values, now_s: float) -> np.ndarray:
-        """Accept a command (Pa gauge, one per channel); return it clamped.
+        """
+        Accept a command, in Pa gauge, one per channel; return it clamped.
 
         Raises
         ------
         ValueError
             Wrong length or a non-finite value; the envelope is unchanged.
+
         """
         c = finite_vector(values, self.n, "command", "one pressure per channel, Pa gauge")
         lim = self._limits
@@ -183,8 +194,10 @@ class SafetyEnvelope:
         return clamped.copy()
 
     def hold_safe(self, now_s: float) -> np.ndarray:
-        """Jump to the safe pressure and forget the command (lost connection,
-        shutdown).  A new command is needed to leave the safe state."""
+        """
+        Jump to the safe pressure and forget the command (lost connection,
+        shutdown).  A new command is needed to leave the safe state.
+        """
         self.counters.safe_holds += 1
         self._output = np.full(self.n, self._limits.safe_pressure_pa)
         self._command = self._output.copy()
@@ -245,7 +258,8 @@ class SafetyEnvelope:
 
 
 class CounterUnwrapper:
-    """Unwrap a free-running ``bits``-bit hardware counter into a growing count.
+    """
+    Unwrap a free-running ``bits``-bit hardware counter into a growing count.
 
     The Fluigent time stamp is a 16-bit millisecond counter: it wraps every
     65.536 s.  Reading it at least once per half period makes the unwrapped
@@ -291,7 +305,8 @@ class CounterUnwrapper:
 
 @dataclass
 class Backoff:
-    """Exponential back-off between reconnect attempts.
+    """
+    Exponential back-off between reconnect attempts.
 
     Delays: ``initial_s, factor*initial_s, ...`` capped at ``max_s``;
     :meth:`reset` after a success.

@@ -1,4 +1,5 @@
-"""The one place that talks to the vendor's ``Fluigent.SDK`` (and the unit edge).
+"""
+The one place that talks to the vendor's ``Fluigent.SDK`` (and the unit edge).
 
 Everything above this module is SI (Pa gauge, m^3/s); everything below it is
 the SDK's world: pressures in mbar, flows in ul/min, float32 values, error codes
@@ -38,7 +39,7 @@ def pa_to_mbar(p_pa: float) -> float:
 
 
 def mbar_to_pa(p_mbar: float) -> float:
-    """mbar (gauge) -> Pa (gauge)."""
+    """Convert mbar (gauge) to Pa (gauge)."""
     return p_mbar * PA_PER_MBAR
 
 
@@ -95,8 +96,10 @@ def load_sdk(module_name: str = "Fluigent.SDK") -> Any:
 
 
 class Reading(NamedTuple):
-    """One SDK read, converted to SI: ``value`` is NaN unless ``code`` is OK
-    and the SDK gave a finite number."""
+    """
+    One SDK read, converted to SI: ``value`` is NaN unless ``code`` is OK
+    and the SDK gave a finite number.
+    """
 
     code: int
     value: float
@@ -119,7 +122,8 @@ class ChannelInfo:
 
 
 class FluigentAdapter:
-    """A thin, SI-unit view of one SDK session.
+    """
+    A thin, SI-unit view of one SDK session.
 
     Parameters
     ----------
@@ -131,6 +135,7 @@ class FluigentAdapter:
     No method raises on an SDK error: codes are returned as ints, values as
     NaN, exactly as the SDK does, so the caller decides.  Python exceptions
     from the SDK itself (a bug, a crashed native call) do propagate.
+
     """
 
     def __init__(self, sdk: Any | None = None):
@@ -190,7 +195,8 @@ class FluigentAdapter:
 
     def use_edge_units(self, pressure_indices: Sequence[int],
                        sensor_indices: Sequence[int]) -> list[str]:
-        """Put the session in mbar and the sensors in ul/min, and read them back.
+        """
+        Put the session in mbar and the sensors in ul/min, and read them back.
 
         Returns a list of problems (empty when every channel uses the units
         this module converts from).

@@ -1,4 +1,5 @@
-"""Opening and closing one SDK session, with every check on the way
+"""
+Opening and closing one SDK session, with every check on the way
 (rclpy-free; talks to the SDK only through :class:`.sdk_adapter.FluigentAdapter`).
 
 Opening: (create the simulated instruments) -> detect -> ``fgt_init`` -> the
@@ -30,7 +31,8 @@ class SessionError(ValueError):
 
 
 class SdkSession:
-    """One SDK session for the configured lines.
+    """
+    One SDK session for the configured lines.
 
     Parameters
     ----------
@@ -47,6 +49,7 @@ class SdkSession:
     hardware_id : str
         The serial numbers of the instruments detected at the last open
         (``"1001, 1002"``; ``"none"`` before), the diagnostics' hardware id.
+
     """
 
     def __init__(self, adapter: FluigentAdapter, config: DriverConfig):
@@ -58,13 +61,15 @@ class SdkSession:
 
     # ------------------------------------------------------------ open
     def open(self, requested: EnvelopeLimits) -> EnvelopeLimits:
-        """Open the session; return the envelope limits it allows.
+        """
+        Open the session; return the envelope limits it allows.
 
         Raises
         ------
         SessionError
             Naming the step that failed and what to check; the session may be
             half open (:attr:`is_open`), :meth:`close_safely` cleans up.
+
         """
         found = self._detect()
         self.hardware_id = ", ".join(str(s) for s in sorted({s for s, _ in found}))
@@ -178,8 +183,10 @@ class SdkSession:
             self.adapter.set_pressure_pa(idx, self.config.safe_pressure_pa)
 
     def close_safely(self) -> str:
-        """The safe pressure on every channel (if open), then ``fgt_close``;
-        never raises.  Returns what happened, one line for the log."""
+        """
+        The safe pressure on every channel (if open), then ``fgt_close``;
+        never raises.  Returns what happened, one line for the log.
+        """
         results = []
         if self.is_open:
             for idx in self.config.pressure_channels:

@@ -1,4 +1,5 @@
-"""What the driver reports on ``/diagnostics`` (rclpy-free): the level, one
+"""
+What the driver reports on ``/diagnostics`` (rclpy-free): the level, one
 message and the key-values, from the state of a
 :class:`~microflu_fluigent_driver.driver.FluigentDriver`.
 
@@ -20,8 +21,10 @@ OK, WARN, ERROR = 0, 1, 2
 
 
 class DriverStatus:
-    """Builds the reports; remembers the counts of the previous one, so that a
-    warning says what happened since then."""
+    """
+    Builds the reports; remembers the counts of the previous one, so that a
+    warning says what happened since then.
+    """
 
     def __init__(self):
         self._prev_counts = (0, 0, 0)

@@ -1,6 +1,8 @@
-"""The driver's package tests run against the fake ``Fluigent.SDK`` in
+"""
+The driver's package tests run against the fake ``Fluigent.SDK`` in
 ``fake_sdk/`` (test-only, never installed): it goes first on ``sys.path``, so
-that even with the vendor's SDK installed no test can reach real hardware."""
+that even with the vendor's SDK installed no test can reach real hardware.
+"""
 
 import sys
 from pathlib import Path

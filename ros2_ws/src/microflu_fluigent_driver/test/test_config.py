@@ -1,6 +1,8 @@
-"""The driver's parameter table and configuration rules: the table keeps every
+"""
+The driver's parameter table and configuration rules: the table keeps every
 name, default, range and read-only flag the node had; its params file is what
-the table writes; the cross-parameter rules refuse with the key and the reason."""
+the table writes; the cross-parameter rules refuse with the key and the reason.
+"""
 
 import math
 from pathlib import Path

@@ -1,9 +1,11 @@
-"""The driver core without ROS, on the fake SDK with a clock of the test's
+"""
+The driver core without ROS, on the fake SDK with a clock of the test's
 own: session set-up and refusals, channel mapping both ways, the envelope on
 every write, the watchdog, USB loss and reconnect with back-off, NaN readings,
 SDK error codes, the hardware counter, diagnostics content, live tuning and
 the safe shutdown.  Time only moves when the test moves it, so every timing
-check is exact."""
+check is exact.
+"""
 
 import math
 import time

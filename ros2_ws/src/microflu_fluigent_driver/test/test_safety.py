@@ -1,6 +1,8 @@
-"""The safety envelope (clamp, rate limit, watchdog ramp, counters), 16-bit
+"""
+The safety envelope (clamp, rate limit, watchdog ramp, counters), 16-bit
 counter unwrapping and the reconnect back-off.  Time is passed explicitly, so
-the timing checks are exact, not wall-clock."""
+the timing checks are exact, not wall-clock.
+"""
 
 import math
 

@@ -1,6 +1,8 @@
-"""The SDK adapter against the fake SDK: the unit edge both ways, error codes
+"""
+The SDK adapter against the fake SDK: the unit edge both ways, error codes
 returned (not raised), NaN, the hardware counter, install help; and the fake
-itself against the real wrapper's signatures (fgt-SDK 23.0.0)."""
+itself against the real wrapper's signatures (fgt-SDK 23.0.0).
+"""
 
 import inspect
 import logging

@@ -1,8 +1,10 @@
-"""Shared helpers of the driver tests (test-only, no ROS): the fake SDK and its
+"""
+Shared helpers of the driver tests (test-only, no ROS): the fake SDK and its
 rig, the environment of a subprocess that must load the fake, journal reading.
 
 The package tests get this folder on ``sys.path`` from ``test/conftest.py``,
-the graph tests from the repository's ``conftest.py``."""
+the graph tests from the repository's ``conftest.py``.
+"""
 
 from __future__ import annotations
 

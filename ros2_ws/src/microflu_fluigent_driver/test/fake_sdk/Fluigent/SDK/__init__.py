@@ -1,4 +1,5 @@
-"""Fake ``Fluigent.SDK`` for tests: the public surface of the vendor's Python
+"""
+Fake ``Fluigent.SDK`` for tests: the public surface of the vendor's Python
 wrapper (fgt-SDK 23.0.0), backed by ``_rig.Rig`` instead of the native library.
 
 Conventions kept from the real wrapper:
@@ -294,8 +295,10 @@ def fgt_set_pressure(pressure_index, pressure):
 
 
 def _read(function, what, index, channel, reading, include_timestamp, get_error):
-    """A read as the wrapper returns it: ``reading(channel, sample)`` in the
-    channel's unit, NaN on any error, the hardware counter of the sample."""
+    """
+    A read as the wrapper returns it: ``reading(channel, sample)`` in the
+    channel's unit, NaN on any error, the hardware counter of the sample.
+    """
     fault = _fault(function, index)
     ch, code = channel(index)
     value, stamp = _NAN, 0

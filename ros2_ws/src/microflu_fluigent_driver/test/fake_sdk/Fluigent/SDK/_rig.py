@@ -1,4 +1,5 @@
-"""The fake's hardware: instruments and their channels, an optional plant
+"""
+The fake's hardware: instruments and their channels, an optional plant
 behind them, fault injection and a journal of what the driver commanded.
 
 Everything here is test machinery.  ``Fluigent.SDK`` (the fake wrapper) calls
@@ -169,9 +170,11 @@ class Rig:
     def attach_plant(self, bench, noise_std_m3_s: float = 0.0, seed: int = 0,
                      pressure_wiring: list[int] | None = None,
                      sensor_wiring: list[int] | None = None) -> None:
-        """Put the project's plant model behind the channels: pressure channel
+        """
+        Put the project's plant model behind the channels: pressure channel
         ``k`` drives line ``pressure_wiring[k]`` (default: line k), sensor
-        channel ``k`` measures line ``sensor_wiring[k]``."""
+        channel ``k`` measures line ``sensor_wiring[k]``.
+        """
         from microflu_plant.full_model import FullModel
         from microflu_plant.simulator import SimulatedBench
         self.plant = SimulatedBench(FullModel(bench), noise_std_m3_s, seed)
@@ -231,8 +234,10 @@ class Rig:
         return None
 
     def _origin(self, entry: dict) -> float | None:
-        """Scheduled times count from the first fgt_init, or with
-        ``"after": "first_nonzero_set"`` from the first non-zero set point."""
+        """
+        Scheduled times count from the first fgt_init, or with
+        ``"after": "first_nonzero_set"`` from the first non-zero set point.
+        """
         if entry.get("after") == "first_nonzero_set":
             return self.first_nonzero_set
         return self.session_start
@@ -353,8 +358,10 @@ class Rig:
         return u
 
     def _advance_plant(self, t: float) -> None:
-        """Advance the plant to ``t`` in whole ``PLANT_STEP_S`` steps (one
-        step length, so the integrator discretises once)."""
+        """
+        Advance the plant to ``t`` in whole ``PLANT_STEP_S`` steps (one
+        step length, so the integrator discretises once).
+        """
         if self.plant is None:
             return
         steps = int((t - self.plant_t) / PLANT_STEP_S + 1e-9)
