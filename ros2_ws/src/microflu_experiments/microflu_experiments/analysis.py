@@ -1,4 +1,5 @@
-"""Offline analysis of a recorded experiment: the paper's metrics from a bag.
+"""
+Offline analysis of a recorded experiment: the paper's metrics from a bag.
 
 Library use (the experiment runner builds Table 1 from this)::
 
@@ -69,13 +70,15 @@ BOUND_REL_TOL = 1.0e-9
 
 # ===================================================================== core
 def zero_order_hold(t_query: np.ndarray, t_src: np.ndarray, v_src: np.ndarray) -> np.ndarray:
-    """Value of the last source sample stamped ``<= t`` for every ``t`` in
+    """
+    Value of the last source sample stamped ``<= t`` for every ``t`` in
     ``t_query`` (NaN before the first).  ``v_src`` is ``(M,)`` or ``(M, n)``.
 
     Raises
     ------
     ValueError
         If ``t_src`` is not sorted or its length differs from ``v_src``'s.
+
     """
     t_query = np.asarray(t_query, dtype=float)
     t_src = np.asarray(t_src, dtype=float)
@@ -102,8 +105,10 @@ def rmse(error: np.ndarray) -> float:
 
 @dataclass
 class StepMetrics:
-    """Response of one line to one setpoint change (times relative to the
-    analysis start, flows in m^3/s)."""
+    """
+    Response of one line to one setpoint change (times relative to the
+    analysis start, flows in m^3/s).
+    """
 
     line: str
     t_change_s: float
@@ -121,7 +126,8 @@ class StepMetrics:
 
 def setpoint_changes(t: np.ndarray, r: np.ndarray, t_end: float, *, min_hold_s: float = 1.0,
                      tol: float = 0.0) -> list[tuple[float, float, float | None, float]]:
-    """Runs of equal setpoints lasting at least ``min_hold_s``.
+    """
+    Runs of equal setpoints lasting at least ``min_hold_s``.
 
     Returns ``(t_change, t_next, r_from, r_to)`` per run: ``t_next`` is the
     start of the next run (or ``t_end``), ``r_from`` the setpoint before
@@ -149,9 +155,11 @@ def setpoint_changes(t: np.ndarray, r: np.ndarray, t_end: float, *, min_hold_s: 
 def step_response(t: np.ndarray, y: np.ndarray, t0: float, t1: float, r_from: float,
                   r_to: float, *, band: float = 0.02, abs_tol: float = 0.0
                   ) -> tuple[float, float, float]:
-    """Settling time (s after ``t0``), overshoot (% of the step) and the
+    """
+    Settling time (s after ``t0``), overshoot (% of the step) and the
     band (m^3/s) of the response ``y(t)`` on ``[t0, t1)`` to a step from
-    ``r_from`` to ``r_to`` (see the module docstring)."""
+    ``r_from`` to ``r_to`` (see the module docstring).
+    """
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
     sel = (t >= t0) & (t < t1) & np.isfinite(y)
@@ -175,8 +183,10 @@ def step_response(t: np.ndarray, y: np.ndarray, t0: float, t1: float, r_from: fl
 
 @dataclass
 class Limits:
-    """Pressure limits, each a step function of time: ``(times, values)``
-    sorted; the first value also holds before its time."""
+    """
+    Pressure limits, each a step function of time: ``(times, values)``
+    sorted; the first value also holds before its time.
+    """
 
     pressure_min_pa: tuple[np.ndarray, np.ndarray]
     pressure_max_pa: tuple[np.ndarray, np.ndarray]
@@ -229,8 +239,10 @@ class Violations:
 
 def pressure_violations(t: np.ndarray, u: np.ndarray, limits: Limits,
                         t_ref: float = 0.0) -> list[Violations]:
-    """Per column of ``u`` (``(N, n)`` commands stamped ``t``), the commands
-    outside ``limits`` (see the module docstring); times relative to ``t_ref``."""
+    """
+    Per column of ``u`` (``(N, n)`` commands stamped ``t``), the commands
+    outside ``limits`` (see the module docstring); times relative to ``t_ref``.
+    """
     t = np.asarray(t, dtype=float)
     u = np.asarray(u, dtype=float)
     if u.ndim != 2 or len(t) != len(u):
@@ -431,7 +443,8 @@ def _bench_limits(bench_file: str | None):
 
 def resolve_limits(data: BagData, node: str | None = None, bench_file: str | None = None
                    ) -> tuple[Limits | None, str]:
-    """The pressure limits in effect over the run (see the module docstring).
+    """
+    The pressure limits in effect over the run (see the module docstring).
 
     Each of ``pressure_min_pa``, ``pressure_max_pa``, ``pressure_rate_max_pa_s``
     follows the recorded ``/parameter_events`` of the controller node (``node``,
@@ -486,7 +499,8 @@ def analyze_bag(path, *, source: str = FLOW_RATES, t_start_s: float | None = Non
                 bench_file: str | None = None, namespace: str | None = None,
                 progress: Callable[[float], None] | None = None,
                 data: BagData | None = None) -> BagAnalysis:
-    """Analyse a recorded experiment (see the module docstring).
+    """
+    Analyse a recorded experiment (see the module docstring).
 
     Parameters
     ----------
@@ -502,6 +516,14 @@ def analyze_bag(path, *, source: str = FLOW_RATES, t_start_s: float | None = Non
     limits : Limits, optional
         Pressure limits; default from the parameter events of ``limits_node``
         (any single node that has them), else from ``bench_file``.
+    limits_node : str, optional
+        The node whose parameter events give the limits.
+    bench_file : str, optional
+        Bench file for the limits when no parameter event has them.
+    namespace : str, optional
+        Namespace of the bag's topics.
+    progress : callable, optional
+        Called with the fraction of the bag read.
     data : BagData, optional
         Already loaded data (to analyse one bag with several sources).
 
@@ -512,6 +534,7 @@ def analyze_bag(path, *, source: str = FLOW_RATES, t_start_s: float | None = Non
         the chosen source); the message says which topic is missing.
     ValueError
         Unknown source or bad option values.
+
     """
     _check_options(source, settling_band, settling_abs_tol_m3_s, min_hold_s)
     if data is None:
@@ -595,8 +618,10 @@ def _window(sp, t_all, y_all, t_start_s, t_end_s):
 
 def _line_metrics(sp, i: int, name: str, t_w, y_w, r_w, window, windowed: bool,
                   options) -> LineMetrics:
-    """RMSE and steps of line ``i``; ``options`` = (settling band, its floor,
-    minimum hold)."""
+    """
+    RMSE and steps of line ``i``; ``options`` = (settling band, its floor,
+    minimum hold).
+    """
     err = y_w[:, i] - r_w[:, i]
     return LineMetrics(name, rmse(err), int(np.isfinite(err).sum()),
                        _line_steps(sp, i, name, t_w, y_w[:, i], window, windowed, *options))
@@ -649,9 +674,11 @@ def _check_commands(data: BagData, limits, line_names, window, lines, warnings) 
 
 
 def _solve_window_stats(data: BagData) -> list[SolveTimeStats]:
-    """Per status name, the last report's statistics of every solve in the
+    """
+    Per status name, the last report's statistics of every solve in the
     node's window (``solve_time_p99_ms``, ...: microflu_common.diagnostics
-    .solve_time_values); empty for a bag without them."""
+    .solve_time_values); empty for a bag without them.
+    """
     last: dict[str, dict] = {}
     for d in data.diagnostics:
         if d.values.get("solve_time_p99_ms", ""):

@@ -1,4 +1,5 @@
-"""``analyze``: the paper's metrics and figure from a bag.
+"""
+``analyze``: the paper's metrics and figure from a bag.
 
     analyze BAG [--source flow_rates|plant_state|flow_estimate] [--png FILE]
                 [--json FILE] [--start S] [--end S] [--settling-band 0.02]

@@ -1,4 +1,5 @@
-"""rosbag2-layout MCAP bags: a writer, a reader that also recovers crashed
+"""
+rosbag2-layout MCAP bags: a writer, a reader that also recovers crashed
 recordings, and a repair command.
 
 Layout (what ``ros2 bag record -s mcap`` writes in Jazzy)::
@@ -74,8 +75,10 @@ class BagError(Exception):
 
 
 class BagWriteError(BagError):
-    """Writing failed (disk full, file removed, I/O error); the bag stays
-    readable up to the last flushed chunk."""
+    """
+    Writing failed (disk full, file removed, I/O error); the bag stays
+    readable up to the last flushed chunk.
+    """
 
 
 # ------------------------------------------------------------------- QoS
@@ -88,8 +91,10 @@ def qos_profile_dict(*, history: int, depth: int, reliability: int, durability: 
                      deadline_ns: int = INFINITE_NS, lifespan_ns: int = INFINITE_NS,
                      liveliness: int = 1, liveliness_lease_duration_ns: int = INFINITE_NS,
                      avoid_ros_namespace_conventions: bool = False) -> dict:
-    """One offered QoS profile as rosbag2 metadata version 9 writes it (enum
-    names, durations as sec/nsec, infinite = 9223372036 s 854775807 ns)."""
+    """
+    One offered QoS profile as rosbag2 metadata version 9 writes it (enum
+    names, durations as sec/nsec, infinite = 9223372036 s 854775807 ns).
+    """
     return {
         "history": HISTORY.get(int(history), "unknown"),
         "depth": int(depth),
@@ -156,7 +161,8 @@ class BagMessage(NamedTuple):
 
 # ------------------------------------------------------------------- writer
 class BagWriter:
-    """Write a rosbag2-layout MCAP bag (see the module docstring).
+    """
+    Write a rosbag2-layout MCAP bag (see the module docstring).
 
     Parameters
     ----------
@@ -180,6 +186,7 @@ class BagWriter:
     BagError
         The directory exists and is not empty, cannot be created, or the file
         cannot be opened; the message names the path and the OS reason.
+
     """
 
     def __init__(self, path, *, chunk_size_bytes: int = DEFAULT_CHUNK_SIZE,
@@ -252,13 +259,15 @@ class BagWriter:
 
     # -------------------------------------------------------------- writing
     def add_topic(self, info: TopicInfo) -> None:
-        """Register a topic (its schema once per type, then its channel).
+        """
+        Register a topic (its schema once per type, then its channel).
 
         Raises
         ------
         BagError
             The topic is already registered with another type, or the
             definition is empty.
+
         """
         old = self.topics.get(info.name)
         if old is not None:
@@ -287,7 +296,8 @@ class BagWriter:
 
     def write(self, topic: str, data: bytes, log_time_ns: int,
               publish_time_ns: int | None = None) -> None:
-        """Append one serialized message; flushes when the flush period is due.
+        """
+        Append one serialized message; flushes when the flush period is due.
 
         Raises
         ------
@@ -295,6 +305,7 @@ class BagWriter:
             Unknown topic (call :meth:`add_topic` first) or a negative time.
         BagWriteError
             The file could not be written (the bag is then closed for writing).
+
         """
         cid = self._channel_ids.get(topic)
         if cid is None:
@@ -322,8 +333,10 @@ class BagWriter:
         return False
 
     def flush(self) -> None:
-        """Close the current chunk and push everything to the file (and disk
-        with ``fsync``)."""
+        """
+        Close the current chunk and push everything to the file (and disk
+        with ``fsync``).
+        """
         def do():
             self._writer.flush()
             if self.fsync:
@@ -342,7 +355,7 @@ class BagWriter:
 
     # -------------------------------------------------------------- metadata
     def metadata(self) -> dict:
-        """The bag metadata (the ``rosbag2_bagfile_information`` mapping)."""
+        """Return the bag's ``rosbag2_bagfile_information`` mapping."""
         start = self.t_min_ns or 0
         duration = (self.t_max_ns - self.t_min_ns) if self.message_count else 0
         name = self.mcap_path.name
@@ -365,7 +378,8 @@ class BagWriter:
         }
 
     def close(self) -> dict:
-        """Finish the MCAP file (rosbag2 metadata record, summary, footer) and
+        """
+        Finish the MCAP file (rosbag2 metadata record, summary, footer) and
         write ``metadata.yaml``.  Returns the metadata.  Idempotent.
 
         Raises
@@ -373,6 +387,7 @@ class BagWriter:
         BagWriteError
             If the file cannot be finished (it stays readable up to the last
             flushed chunk).
+
         """
         if self.closed:
             return self.metadata()
@@ -399,8 +414,10 @@ class BagWriter:
         return meta
 
     def abort(self) -> None:
-        """Stop writing after an error: close the file without a summary (the
-        reader recovers it up to the last complete chunk)."""
+        """
+        Stop writing after an error: close the file without a summary (the
+        reader recovers it up to the last complete chunk).
+        """
         self.closed = True
         try:
             self._file.close()
@@ -432,8 +449,10 @@ class _Entry(NamedTuple):
 
 
 class _McapFile:
-    """Pass 1 over one file: the top-level records, the summary if present,
-    else (crashed file) the schemas, channels and counts from the chunks."""
+    """
+    Pass 1 over one file: the top-level records, the summary if present,
+    else (crashed file) the schemas, channels and counts from the chunks.
+    """
 
     def __init__(self, path: Path):
         self.path = path
@@ -471,9 +490,11 @@ class _McapFile:
         self.readable = f.tell()
 
     def _scan_records(self, f):
-        """The top-level records up to the footer, or up to where the file
+        """
+        The top-level records up to the footer, or up to where the file
         stops (crash: :attr:`problem` says where); returns the statistics
-        record, if any."""
+        record, if any.
+        """
         stats = None
         while True:
             pos = f.tell()
@@ -542,8 +563,10 @@ class _McapFile:
         self.t_max = t if self.t_max is None else max(self.t_max, t)
 
     def _scan_chunks(self) -> None:
-        """No summary: read every chunk for schemas, channels and counts; stop
-        at the first chunk that fails its CRC or does not decode."""
+        """
+        No summary: read every chunk for schemas, channels and counts; stop
+        at the first chunk that fails its CRC or does not decode.
+        """
         self.counts = {}
         kept = []
         with open(self.path, "rb") as f:
@@ -593,8 +616,10 @@ def _entry_records(f, entry: _Entry) -> list:
 
 
 def _selected(records, chans: dict, wanted, start_ns, end_ns) -> Iterator[BagMessage]:
-    """The messages of ``records`` on ``wanted`` topics (all if None) within
-    ``[start_ns, end_ns]``; channel records met on the way join ``chans``."""
+    """
+    The messages of ``records`` on ``wanted`` topics (all if None) within
+    ``[start_ns, end_ns]``; channel records met on the way join ``chans``.
+    """
     for r in records:
         if isinstance(r, Message):
             ch = chans.get(r.channel_id)
@@ -612,7 +637,8 @@ def _selected(records, chans: dict, wanted, start_ns, end_ns) -> Iterator[BagMes
 
 
 class BagReader:
-    """Read a bag directory (``metadata.yaml`` + ``.mcap`` files), a directory
+    """
+    Read a bag directory (``metadata.yaml`` + ``.mcap`` files), a directory
     left without ``metadata.yaml`` by a crashed recorder, or a lone ``.mcap``.
 
     Attributes
@@ -631,6 +657,7 @@ class BagReader:
     BagError
         The path does not exist, is not MCAP (sqlite3 bags are not supported:
         ``ros2 bag convert`` them), or a listed file is missing.
+
     """
 
     def __init__(self, path):
@@ -724,7 +751,8 @@ class BagReader:
     def messages(self, topics: Iterable[str] | None = None, *, start_ns: int | None = None,
                  end_ns: int | None = None,
                  progress: Callable[[float], None] | None = None) -> Iterator[BagMessage]:
-        """Messages in log-time order (file order among equal times).
+        """
+        Messages in log-time order (file order among equal times).
 
         Parameters
         ----------
@@ -734,6 +762,7 @@ class BagReader:
             Only messages with ``start_ns <= log time <= end_ns``.
         progress : callable, optional
             Called with the fraction of the data read (0..1) after each chunk.
+
         """
         wanted = None if topics is None else set(topics)
         plan = [(fi, e) for fi, m in enumerate(self._files) for e in m.entries]
@@ -782,9 +811,11 @@ class BagReader:
 
 
 def repair_bag(src, dst, *, compression: str = "none") -> BagReader:
-    """Rewrite the readable part of ``src`` (e.g. a recording whose recorder
+    """
+    Rewrite the readable part of ``src`` (e.g. a recording whose recorder
     was killed) into a complete bag at ``dst``; returns the reader of ``src``
-    (its :attr:`BagReader.recovery` says what was lost)."""
+    (its :attr:`BagReader.recovery` says what was lost).
+    """
     reader = BagReader(src)
     with BagWriter(dst, compression=compression, custom_data=reader.custom_data,
                    flush_period_s=1.0e9) as out:
@@ -800,8 +831,10 @@ def repair_bag(src, dst, *, compression: str = "none") -> BagReader:
 
 # ------------------------------------------------------------------- progress
 class Progress:
-    """Console progress for long runs: prints at most every ``period_s``
-    (nothing at all for runs shorter than that)."""
+    """
+    Console progress for long runs: prints at most every ``period_s``
+    (nothing at all for runs shorter than that).
+    """
 
     def __init__(self, label: str, period_s: float = 2.0, stream=None,
                  clock: Callable[[], float] = time.monotonic):

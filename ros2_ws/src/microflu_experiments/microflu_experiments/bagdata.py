@@ -1,4 +1,5 @@
-"""Time series of a microflu bag, decoded from the bag itself.
+"""
+Time series of a microflu bag, decoded from the bag itself.
 
 Messages are decoded with the bag's own ``ros2msg`` schemas
 (mcap-ros2-support's dynamic decoder), so a bag opens on a machine without
@@ -35,9 +36,11 @@ _FIELDS = ("position", "velocity", "effort")
 
 @dataclass
 class JointSeries:
-    """One JointState topic: ``t`` (s, header stamps), ``log_t`` (s), and per
+    """
+    One JointState topic: ``t`` (s, header stamps), ``log_t`` (s), and per
     field an ``(N, n)`` array over ``names`` (NaN where a message left the
-    field empty)."""
+    field empty).
+    """
 
     topic: str
     names: list[str]
@@ -54,12 +57,14 @@ class JointSeries:
         return getattr(self, name)
 
     def columns(self, field_name: str, names) -> np.ndarray:
-        """``(N, len(names))`` array of ``field_name`` for the given names.
+        """
+        ``(N, len(names))`` array of ``field_name`` for the given names.
 
         Raises
         ------
         KeyError
             A name is not in the series (the message lists what it has).
+
         """
         idx = {n: i for i, n in enumerate(self.names)}
         missing = [n for n in names if n not in idx]
@@ -169,7 +174,8 @@ def _parameter_value(v):
 
 
 def match_topics(reader: BagReader, namespace: str | None = None) -> dict[str, str]:
-    """Map the contract's base names to the bag's topics.
+    """
+    Map the contract's base names to the bag's topics.
 
     Without ``namespace`` a base name matches a topic whose last name part is
     that base (``/flow_rates``, ``/rig_a/flow_rates``).
@@ -178,6 +184,7 @@ def match_topics(reader: BagReader, namespace: str | None = None) -> dict[str, s
     ------
     BagError
         Several topics match one base name (pass ``namespace``).
+
     """
     out = {}
     ns = None if namespace is None else "/" + namespace.strip("/")
@@ -201,12 +208,14 @@ def match_topics(reader: BagReader, namespace: str | None = None) -> dict[str, s
 
 def load_bag(path, *, namespace: str | None = None,
              progress: Callable[[float], None] | None = None) -> BagData:
-    """Read and decode the contract topics of a bag (see the module docstring).
+    """
+    Read and decode the contract topics of a bag (see the module docstring).
 
     Raises
     ------
     BagError
         The bag cannot be opened, or a topic has no ``ros2msg`` schema.
+
     """
     reader = BagReader(path)
     topics = match_topics(reader, namespace)

@@ -1,4 +1,5 @@
-"""Which topics the recorder subscribes, with which QoS, and what it does when
+"""
+Which topics the recorder subscribes, with which QoS, and what it does when
 publishers appear (the recorder's discovery, rclpy-free).
 
 A topic is subscribed once a publisher is discovered; its type, type hash
@@ -23,8 +24,10 @@ from .msgdefs import DefinitionError, full_definition, message_class, starts_wit
 
 
 def taps_node_name(recorder_name: str) -> str:
-    """Name of the helper node that holds a recorder's non-wake subscriptions
-    (hidden: a leading underscore); ``ros2 topic info -v`` shows it."""
+    """
+    Name of the helper node that holds a recorder's non-wake subscriptions
+    (hidden: a leading underscore); ``ros2 topic info -v`` shows it.
+    """
     return f"_{recorder_name}_taps"
 
 
@@ -44,8 +47,10 @@ TRANSIENT_LOCAL = 1
 
 
 def offer(info) -> Offer:
-    """A graph endpoint (rclpy's ``TopicEndpointInfo``: ``topic_type``,
-    ``topic_type_hash``, ``qos_profile``) as an :class:`Offer`."""
+    """
+    A graph endpoint (rclpy's ``TopicEndpointInfo``: ``topic_type``,
+    ``topic_type_hash``, ``qos_profile``) as an :class:`Offer`.
+    """
     q = info.qos_profile
     return Offer(info.topic_type, str(info.topic_type_hash),
                  int(q.reliability) == RELIABLE, int(q.durability) == TRANSIENT_LOCAL,
@@ -67,15 +72,19 @@ class Request(NamedTuple):
 
 
 def request_for_offers(offers: Sequence[Offer]) -> Request:
-    """rosbag2's adapt_request_to_offers: reliable / transient-local only if
-    every publisher offers it."""
+    """
+    rosbag2's adapt_request_to_offers: reliable / transient-local only if
+    every publisher offers it.
+    """
     return Request(reliable=all(o.reliable for o in offers),
                    latched=all(o.latched for o in offers))
 
 
 def weaker(current: Request, wanted: Request) -> bool:
-    """Whether ``wanted`` drops a guarantee that ``current`` asks for (a
-    subscription asking for more than a publisher offers never matches it)."""
+    """
+    Whether ``wanted`` drops a guarantee that ``current`` asks for (a
+    subscription asking for more than a publisher offers never matches it).
+    """
     return ((current.reliable and not wanted.reliable)
             or (current.latched and not wanted.latched))
 
@@ -111,7 +120,8 @@ class Unrecordable(NamedTuple):
 
 
 class Discovery:
-    """The recorded topics and the state of their subscriptions.
+    """
+    The recorded topics and the state of their subscriptions.
 
     Parameters
     ----------
@@ -120,6 +130,7 @@ class Discovery:
     wake_topics : iterable of str
         The subset whose messages start a batch (checked by
         :class:`~microflu_experiments.recording.RecorderConfig`).
+
     """
 
     def __init__(self, topics: Sequence[str], wake_topics=()):
@@ -139,9 +150,11 @@ class Discovery:
                 and t not in self.unrecordable]
 
     def plan(self, topic: str, offers: Sequence[Offer]):
-        """What to do about ``topic`` now that the graph shows ``offers``:
+        """
+        What to do about ``topic`` now that the graph shows ``offers``:
         None (nothing), :class:`Subscribe`, :class:`Resubscribe` or
-        :class:`Unrecordable` (recorded here at once)."""
+        :class:`Unrecordable` (recorded here at once).
+        """
         if not offers:
             return None
         current = self.subscribed.get(topic)

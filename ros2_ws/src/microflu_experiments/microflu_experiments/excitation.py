@@ -1,4 +1,5 @@
-"""Identification excitation: the open-loop pressure schedule that drives
+"""
+Identification excitation: the open-loop pressure schedule that drives
 ``pressure_commands`` so that a recorded bag can be fitted (issue 12, part 1).
 
 The schedule is sampled at ``sample_time_s`` (the flow-meter period) and has
@@ -28,14 +29,15 @@ pressure bounds, so every sample respects both; the last sample is the safe
 pressure.  Pure numpy, no rclpy: ``excitation_node`` plays a
 :class:`Schedule`.
 
-Example
--------
+Examples
+--------
 >>> d = ExcitationDesign(n_lines=2, pressure_max_pa=20e3, step_levels_pa=(0.0, 10e3, 20e3),
 ...                      step_cycles=1, operating_points_pa=(10e3,), prbs_amplitude_pa=2e3,
 ...                      prbs_duration_s=2.0, hold_s=1.0)
 >>> s = design_schedule(d)
 >>> s.commands_pa.shape[1], float(s.commands_pa[-1].max()), [p.name for p in s.phases]
 (2, 0.0, ['steps', 'prbs', 'end'])
+
 """
 
 from __future__ import annotations
@@ -54,7 +56,8 @@ PAPER_LEVELS_PA = (0.0, 28.0e3, 56.0e3, 84.0e3, 112.0e3, 140.0e3)
 
 @dataclass(frozen=True)
 class ExcitationDesign:
-    """What the schedule is made of (see the module docstring).
+    """
+    What the schedule is made of (see the module docstring).
 
     Parameters
     ----------
@@ -87,6 +90,7 @@ class ExcitationDesign:
         Pressure (Pa gauge) at the end, within the bounds.
     seed : int
         Seed of the level orders and the PRBS, >= 0.
+
     """
 
     n_lines: int
@@ -164,6 +168,7 @@ def check_design(d: ExcitationDesign) -> None:
 @dataclass(frozen=True)
 class Phase:
     """A phase of the schedule: samples ``[start, stop)``."""
+
     name: str
     start: int
     stop: int
@@ -171,7 +176,8 @@ class Phase:
 
 @dataclass(frozen=True)
 class Schedule:
-    """The designed commands: row ``k`` is the command for ``t = k T``.
+    """
+    The designed commands: row ``k`` is the command for ``t = k T``.
 
     Attributes
     ----------
@@ -182,6 +188,7 @@ class Schedule:
     targets_pa : (K, n) ndarray
         The piecewise-constant targets before the rate limit.
     phases : tuple of Phase
+
     """
 
     sample_time_s: float
@@ -269,8 +276,10 @@ def design_schedule(d: ExcitationDesign) -> Schedule:
 
 
 def shape_commands(targets: np.ndarray, d: ExcitationDesign) -> np.ndarray:
-    """Rate-limit and bound ``targets`` sample by sample with the one command
-    clamp, starting from the safe pressure (what the source holds before)."""
+    """
+    Rate-limit and bound ``targets`` sample by sample with the one command
+    clamp, starting from the safe pressure (what the source holds before).
+    """
     du = d.pressure_rate_max_pa_s * d.sample_time_s
     last = np.full(d.n_lines, d.safe_pressure_pa)
     out = np.empty_like(targets, dtype=float)

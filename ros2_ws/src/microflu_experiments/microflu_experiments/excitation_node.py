@@ -1,4 +1,5 @@
-"""``excitation_node`` (node name ``excitation``): plays the identification
+"""
+``excitation_node`` (node name ``excitation``): plays the identification
 schedule (:mod:`microflu_experiments.excitation`) on ``pressure_commands``
 in place of a controller, open loop.
 

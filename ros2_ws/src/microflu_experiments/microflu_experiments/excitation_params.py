@@ -1,4 +1,5 @@
-"""``excitation_node``'s parameters, and the design they describe.
+"""
+``excitation_node``'s parameters, and the design they describe.
 
 Every value shapes the schedule, which is designed once at start-up, so all
 are read-only.  The pressure bounds and the rate limit default to the bench's
@@ -76,12 +77,14 @@ TABLE = ParamTable(
 
 
 def design_from_values(values: dict, n_lines: int) -> ExcitationDesign:
-    """The :class:`ExcitationDesign` of checked table ``values``.
+    """
+    The :class:`ExcitationDesign` of checked table ``values``.
 
     Raises
     ------
     ValueError
         The values do not make a valid design; the message names the parameter.
+
     """
     return ExcitationDesign(
         n_lines=n_lines, sample_time_s=values["sample_time_s"],

@@ -1,4 +1,5 @@
-"""Table 1, settling times, constraint checks, figures and the Markdown report
+"""
+Table 1, settling times, constraint checks, figures and the Markdown report
 of a set of experiment runs (see ``run_experiments``).  Everything is read
 back from the recorded bags through :func:`analysis.analyze_bag`.
 
@@ -52,8 +53,10 @@ def _steady_state_errors(analysis) -> dict[str, list[float]]:
 
 
 def analyse_runs(results, bench_file: Path, args) -> int:
-    """Analyse every successful run in place; return the number of
-    constraint violations found (commands out of bounds or too fast)."""
+    """
+    Analyse every successful run in place; return the number of
+    constraint violations found (commands out of bounds or too fast).
+    """
     source = PLANT_STATE if args.flow_source == "true" else FLOW_RATES
     violations = 0
     for r in results:
@@ -83,16 +86,20 @@ def _cell(x: float) -> str:
 
 
 def controllers_of(results) -> list[str]:
-    """The controllers of ``results``: the graph's first, in its order, then
-    the others in the order of the runs."""
+    """
+    The controllers of ``results``: the graph's first, in its order, then
+    the others in the order of the runs.
+    """
     present = list(dict.fromkeys(r.controller for r in results))
     known = [c for c in GRAPH.controllers() if c in present]
     return known + [c for c in present if c not in known]
 
 
 def table1(results) -> tuple[list[str], list[tuple[str, str, int, int]]]:
-    """Rows of the paper's Table 1 and, for the first controller against each
-    other one, ``(first, other, cells where first < other, cells compared)``."""
+    """
+    Rows of the paper's Table 1 and, for the first controller against each
+    other one, ``(first, other, cells where first < other, cells compared)``.
+    """
     done = {(r.profile, r.controller): r for r in results if r.ok and r.metrics}
     profiles = list(dict.fromkeys(r.profile for r in results))
     controllers = controllers_of(results)
@@ -126,8 +133,10 @@ def _mean_settling(run, line: str) -> list[float]:
 
 
 def settling_rows(results) -> list[str]:
-    """Mean 2 % settling time per line of every run, and the ratios of every
-    other controller's to the first's."""
+    """
+    Mean 2 % settling time per line of every run, and the ratios of every
+    other controller's to the first's.
+    """
     rows = []
     by = {(r.profile, r.controller): r for r in results
           if r.ok and r.metrics and r.kind == "steps"}
@@ -191,8 +200,10 @@ def _run_line(r) -> str:
 
 
 def report_text(results, runs_wall_s: float, args) -> tuple[list[str], list]:
-    """The printed report (Table 1, settling, one line per run) and the
-    comparisons of :func:`table1`."""
+    """
+    The printed report (Table 1, settling, one line per run) and the
+    comparisons of :func:`table1`.
+    """
     rows, comparisons = table1(results)
     text = ["", f"Table 1: RMSE of the {_source_text(args)} against the setpoints, uL/s",
             *rows]
@@ -227,8 +238,10 @@ def _markdown(results, results_dir: Path, text: list[str], args) -> str:
 
 
 def _summary(results, runs_wall_s: float, comparisons, args) -> dict:
-    """``results.json``: the runs with their analyses, and the comparisons
-    (the first also as ``<first>_better_cells`` / ``cells``)."""
+    """
+    ``results.json``: the runs with their analyses, and the comparisons
+    (the first also as ``<first>_better_cells`` / ``cells``).
+    """
     summary = {
         "machine": _machine(), "runs_wall_s": runs_wall_s, "flow_source": args.flow_source,
         "plant_bench": str(args.plant_bench) if args.plant_bench else None,

@@ -1,4 +1,5 @@
-"""The paper's experiment figure from a bag: pressures left, flows right,
+"""
+The paper's experiment figure from a bag: pressures left, flows right,
 setpoints dashed (one colour per line), time from the analysis start.
 
 Left: the pressure references sent (``pressure_commands``, solid) and, where
@@ -28,12 +29,14 @@ DEFAULT_DPI = 100
 
 def plot_analysis(analysis: BagAnalysis, path, *, size_px: tuple[int, int] = DEFAULT_SIZE_PX,
                   dpi: int = DEFAULT_DPI, title: str | None = None) -> Path:
-    """Write the figure of ``analysis`` as a PNG of exactly ``size_px`` pixels.
+    """
+    Write the figure of ``analysis`` as a PNG of exactly ``size_px`` pixels.
 
     Raises
     ------
     ValueError
         If ``size_px`` is not two positive integers.
+
     """
     w, h = size_px
     if w <= 0 or h <= 0:

@@ -1,8 +1,10 @@
-"""The experiment runner's eyes on the ROS graph: a small rclpy node in the
+"""
+The experiment runner's eyes on the ROS graph: a small rclpy node in the
 runner's process (``experiment_runner``, a private context) that follows the
 simulated time on ``/clock``, counts subscribers, tells whether the recorder
 has subscribed to a topic, and reads a remote parameter.  It only observes:
-it publishes nothing and sets nothing."""
+it publishes nothing and sets nothing.
+"""
 
 from __future__ import annotations
 
@@ -49,8 +51,10 @@ class GraphWatch:
                 return
 
     def present(self, node_names, recorder: str = "recorder") -> list[str]:
-        """Those of ``node_names`` (and the recorder's taps node) that are in
-        the ROS graph."""
+        """
+        Those of ``node_names`` (and the recorder's taps node) that are in
+        the ROS graph.
+        """
         wanted = set(node_names) | {taps_node_name(recorder)}
         return sorted(wanted & set(self.node.get_node_names()))
 

@@ -1,4 +1,5 @@
-"""``host_node``: a long-lived process that runs graph nodes one after the
+"""
+``host_node``: a long-lived process that runs graph nodes one after the
 other, each exactly as its own process would (its ``main()`` on its command
 line), so that a series of experiments pays Python's and rclpy's start-up
 once per node instead of once per run.
@@ -45,19 +46,23 @@ def _load(target: str):
 
 
 def _forget_run(context) -> None:
-    """What a process exit would end: rclpy keeps the global executor of
+    """
+    What a process exit would end: rclpy keeps the global executor of
     ``rclpy.spin`` (which ``run_node`` uses) bound to the run's context (a
     later run would spin a shut down executor and return at once), and a
     shut down context keeps its DDS participant, whose last node list the
-    other participants would go on seeing.  Both go; the next run gets new ones."""
+    other participants would go on seeing.  Both go; the next run gets new ones.
+    """
     setattr(rclpy, "__executor", None)
     context.destroy()
     gc.collect()
 
 
 def run_one(request: dict) -> int:
-    """Run one node's ``main()`` as described by ``request`` (see the module
-    docstring); returns its exit code."""
+    """
+    Run one node's ``main()`` as described by ``request`` (see the module
+    docstring); returns its exit code.
+    """
     main = _load(request["main"])
     sys.stdout.flush()
     sys.stderr.flush()

@@ -1,4 +1,5 @@
-"""identify: the one identification command (issue 12, part 4).
+"""
+identify: the one identification command (issue 12, part 4).
 
     identify [--plant-bench FILE] [--results DIR] [--set node.param=value ...]
              [--config-dir DIR] [--profiles a,b] [--duration S] [--seed N]
@@ -85,12 +86,14 @@ def _parse_args(argv):
 
 
 def config_file(config_dir: Path | None, package: str, name: str) -> Path:
-    """``config_dir/name`` or the installed ``share/<package>/config/name``.
+    """
+    ``config_dir/name`` or the installed ``share/<package>/config/name``.
 
     Raises
     ------
     IdentifyError
         The file does not exist.
+
     """
     if config_dir is not None:
         path = (Path(config_dir) / name).resolve()
@@ -103,12 +106,14 @@ def config_file(config_dir: Path | None, package: str, name: str) -> Path:
 
 
 def split_overrides(texts) -> dict:
-    """``["node.param=value", ...]`` -> ``{node: {param: value}}``.
+    """
+    ``["node.param=value", ...]`` -> ``{node: {param: value}}``.
 
     Raises
     ------
     IdentifyError
         A text that is not ``node.param=value``; the message quotes it.
+
     """
     out: dict = {}
     for text in texts:
@@ -125,13 +130,15 @@ def split_overrides(texts) -> dict:
 
 
 def excitation_duration_s(params_file: Path, bench, overrides: dict) -> tuple[float, float]:
-    """(schedule duration, sample time) of the excitation the node will play:
+    """
+    (schedule duration, sample time) of the excitation the node will play:
     its table's defaults, the params file, then the overrides.
 
     Raises
     ------
     ValueError
         A value the table or the design refuses (the message names it).
+
     """
     from microflu_common.param_docs import file_values
 
@@ -147,10 +154,12 @@ def excitation_duration_s(params_file: Path, bench, overrides: dict) -> tuple[fl
 def identification_specs(comp: Composition, *, bag: Path, nominal: Path, plant_bench: Path,
                          duration_s: float, seed: int, params_file, overrides: dict
                          ) -> dict[str, NodeSpec]:
-    """The processes of the simulated identification graph, by role: recorder
+    """
+    The processes of the simulated identification graph, by role: recorder
     (the bag), excitation (lockstep, nominal bench for the lines and limits),
     plant (lockstep on the rig's bench, stops at the schedule's end, waits for
-    every flow_rates and plant_state listener)."""
+    every flow_rates and plant_state listener).
+    """
     sim = {"use_sim_time": True}
     by_role = {
         "recorder": {"bag_path": str(bag), **sim},
@@ -171,8 +180,10 @@ def identification_specs(comp: Composition, *, bag: Path, nominal: Path, plant_b
 
 def _wait_for(predicate, procs: ProcessGraph, timeout_s: float, what: str,
               allowed_exit: str = "") -> None:
-    """Poll ``predicate`` until true; IdentifyError if a node other than
-    ``allowed_exit`` exits or ``timeout_s`` wall seconds pass."""
+    """
+    Poll ``predicate`` until true; IdentifyError if a node other than
+    ``allowed_exit`` exits or ``timeout_s`` wall seconds pass.
+    """
     deadline = time.monotonic() + timeout_s
     while not predicate():
         dead = {k: v for k, v in procs.failed().items() if k != allowed_exit}
@@ -184,13 +195,15 @@ def _wait_for(predicate, procs: ProcessGraph, timeout_s: float, what: str,
 
 
 def run_excitation(comp: Composition, specs: dict, log_dir: Path, duration_s: float) -> float:
-    """Start the identification graph, wait until the excitation has played
+    """
+    Start the identification graph, wait until the excitation has played
     its schedule and exited 0, stop the rest; returns the wall seconds.
 
     Raises
     ------
     IdentifyError
         A node failed or the run took too long; the log tails are in the message.
+
     """
     procs = ProcessGraph(log_dir)
     (exc,) = comp.role("excitation")
@@ -221,9 +234,11 @@ def run_excitation(comp: Composition, specs: dict, log_dir: Path, duration_s: fl
 
 
 def check_announced_duration(log_text: str, duration_s: float) -> None:
-    """The excitation's ready line says how long its schedule is; the plant
+    """
+    The excitation's ready line says how long its schedule is; the plant
     was set to stop then.  IdentifyError if they differ (a parameter the node
-    did not take as this command read it), before time starts."""
+    did not take as this command read it), before time starts.
+    """
     found = re.search(r"excitation ready: \d+ commands over ([0-9.eE+-]+) s", log_text)
     if found is None or abs(float(found.group(1)) - duration_s) > 1e-5:
         said = found.group(1) if found else "nothing"
@@ -241,13 +256,15 @@ def _tail_text(path: Path) -> str:
 
 
 def fit_bench(bag: Path, nominal: Path, out_dir: Path) -> Path:
-    """Fit the bag against the nominal bench and write the identified bench,
+    """
+    Fit the bag against the nominal bench and write the identified bench,
     the report and the figure into ``out_dir``; the bench file's path.
 
     Raises
     ------
     IdentificationError
         The data cannot support a fit (nothing is written).
+
     """
     from .identification import fit_bags
     t0 = time.monotonic()
@@ -259,8 +276,10 @@ def fit_bench(bag: Path, nominal: Path, out_dir: Path) -> Path:
 
 
 def fit_summary(result) -> dict:
-    """The fitted numbers of an ``IdentificationResult`` as plain JSON
-    (``DIR/identification.json``, what scripts compare against a rig's truth)."""
+    """
+    The fitted numbers of an ``IdentificationResult`` as plain JSON
+    (``DIR/identification.json``, what scripts compare against a rig's truth).
+    """
     hyd = result.hydraulics
     return {
         "lines": list(result.line_names),
@@ -296,13 +315,15 @@ def experiment_argv(args, results: Path, controllers: str, overrides: list[str])
 
 
 def run_paper_experiments(args, identified: Path, graph: Graph = GRAPH) -> dict[str, Path]:
-    """Table-1 runs on the rig's bench: MPC (and filter) on the nominal file
+    """
+    Table-1 runs on the rig's bench: MPC (and filter) on the nominal file
     and the PI, then MPC and filter on the identified file; their folders.
 
     Raises
     ------
     IdentifyError
         A set of runs failed (run_experiments said why).
+
     """
     from .run_experiments import main as run_main
     passed = [t for t in args.overrides if not t.startswith("excitation.")]
@@ -325,9 +346,11 @@ def run_paper_experiments(args, identified: Path, graph: Graph = GRAPH) -> dict[
 
 
 def rmse_table(folders: dict[str, Path]) -> dict:
-    """``{profile: {label: [rmse per line, uL/s]}}`` from the results.json of
+    """
+    ``{profile: {label: [rmse per line, uL/s]}}`` from the results.json of
     the runs, labels 'MPC nominal file', 'MPC identified file', 'PI'; and
-    the line names under the key ``None``."""
+    the line names under the key ``None``.
+    """
     rows: dict = {}
     labels = {("nominal", MODEL_CONTROLLER): "MPC nominal file",
               ("identified", MODEL_CONTROLLER): "MPC identified file",
@@ -345,8 +368,10 @@ def rmse_table(folders: dict[str, Path]) -> dict:
 
 
 def table_text(rows: dict, plant_bench: Path) -> list[str]:
-    """Table 1 with the controllers side by side, and who beats PI (rows in
-    this order: nominal file, identified file, any other label, PI)."""
+    """
+    Table 1 with the controllers side by side, and who beats PI (rows in
+    this order: nominal file, identified file, any other label, PI).
+    """
     names = rows.get(None, [])
     order = ["MPC nominal file", "MPC identified file"]
     order += sorted({lb for p, by in rows.items() if p is not None for lb in by}
@@ -359,7 +384,7 @@ def table_text(rows: dict, plant_bench: Path) -> list[str]:
     for profile, by_label in rows.items():
         if profile is None:
             continue
-        for i, label in enumerate(l for l in order if l in by_label):
+        for i, label in enumerate(x for x in order if x in by_label):
             out.append(f"{profile if i == 0 else '':18s}{label:22s}"
                        + "".join(f"{v:14.3f}" for v in by_label[label]))
         pi = by_label.get("PI")
@@ -372,8 +397,10 @@ def table_text(rows: dict, plant_bench: Path) -> list[str]:
 
 
 def _prepare(args, graph: Graph):
-    """Check everything before anything starts; returns (composition,
-    specs, schedule duration).  IdentifyError with the reason otherwise."""
+    """
+    Check everything before anything starts; returns (composition,
+    specs, schedule duration).  IdentifyError with the reason otherwise.
+    """
     import datetime as _dt
 
     from microflu_plant.bench import BenchError, load_bench
@@ -419,8 +446,10 @@ def _prepare(args, graph: Graph):
 
 
 def main(argv=None, graph: Graph = GRAPH) -> int:
-    """The command (see the module docstring): 0 when every step worked, 2
-    when the fit refuses the data (one line, no bench file), 1 otherwise."""
+    """
+    The command (see the module docstring): 0 when every step worked, 2
+    when the fit refuses the data (one line, no bench file), 1 otherwise.
+    """
     from .identification import IdentificationError
     args = _parse_args(sys.argv[1:] if argv is None else argv)
     t0 = time.monotonic()

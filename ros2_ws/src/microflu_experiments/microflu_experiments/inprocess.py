@@ -1,4 +1,5 @@
-"""The lockstep loop in one process: the node graph's cores stepped in the
+"""
+The lockstep loop in one process: the node graph's cores stepped in the
 order the lockstep protocol (:mod:`microflu_common.lockstep`) imposes, with
 no DDS in between, written to the same bag layout as the recorder's.
 
@@ -77,12 +78,14 @@ _EVENT_PARAMETERS = ("pressure_min_pa", "pressure_max_pa", "pressure_rate_max_pa
 
 
 def params_file_values(path: Path | None, node: str) -> dict:
-    """The ``ros__parameters`` of ``node`` (or of ``/**``) in a ROS params file.
+    """
+    The ``ros__parameters`` of ``node`` (or of ``/**``) in a ROS params file.
 
     Raises
     ------
     ValueError
         The file is not a ROS params file (the message names it).
+
     """
     if path is None:
         return {}
@@ -103,13 +106,15 @@ def params_file_values(path: Path | None, node: str) -> dict:
 
 def node_values(entry: NodeEntry, comp: Composition, run: SimRun, params_file: Path | None,
                 overrides: dict, bench) -> dict:
-    """The checked values of ``entry``'s table in ``run``: defaults, params
+    """
+    The checked values of ``entry``'s table in ``run``: defaults, params
     file, role parameters, overrides (later wins), as the node would declare them.
 
     Raises
     ------
     ValueError
         An override names no parameter of the node, or a value its table refuses.
+
     """
     table = entry.load_table()
     values = table.defaults(bench, bench.n_lines)
@@ -125,8 +130,10 @@ def node_values(entry: NodeEntry, comp: Composition, run: SimRun, params_file: P
 
 
 class _Controller:
-    """Supervisor + core of one controller, with its parameters (what
-    :class:`~microflu_mpc.controller_node.ControllerNode` does per step)."""
+    """
+    Supervisor + core of one controller, with its parameters (what
+    :class:`~microflu_mpc.controller_node.ControllerNode` does per step).
+    """
 
     def __init__(self, name: str, values: dict, bench, table):
         self.name, self.values, self.table = name, dict(values), table
@@ -137,12 +144,14 @@ class _Controller:
         self.build()
 
     def set_parameters(self, changes: dict) -> None:
-        """Validate and apply ``changes`` as ``set_parameters`` would.
+        """
+        Validate and apply ``changes`` as ``set_parameters`` would.
 
         Raises
         ------
         ValueError
             Refused (the reason), nothing changed.
+
         """
         checked = self.table.check(changes, self.n_lines)
         values = {**self.values, **checked}
@@ -243,8 +252,10 @@ class _PI(_Controller):
 
 
 class _Estimator:
-    """``kalman_node``'s filter, measurement gate and timeline (events
-    carried out in order, as the node does)."""
+    """
+    ``kalman_node``'s filter, measurement gate and timeline (events
+    carried out in order, as the node does).
+    """
 
     def __init__(self, values: dict, bench):
         self.model = m = SimplifiedModel(bench)
@@ -260,7 +271,8 @@ class _Estimator:
         self.reg_idx = m.regulator_pressure_indices
 
     def measurement(self, t_ns: int, y: np.ndarray) -> bool:
-        """Screen and filter the measurement of ``t_ns`` (read at node-clock
+        """
+        Screen and filter the measurement of ``t_ns`` (read at node-clock
         ``t_ns``: lockstep); whether an estimate is out.
 
         Raises
@@ -269,6 +281,7 @@ class _Estimator:
             The gate is in ERROR (a run of rejected samples): the node would
             publish nothing and the controller hold on its timer, which this
             loop does not reproduce.
+
         """
         t = self.timeline
         y, stamp_ns, kind, why = self.gate.screen(y, t_ns, t_ns, t.last_stamp_ns, t.period_ns)
@@ -303,8 +316,10 @@ class _Estimator:
 
 
 class _Reference:
-    """``reference_node`` in lockstep: profile time 0 at node-clock 0 (the
-    service is there from the start), then the setpoints of each next step."""
+    """
+    ``reference_node`` in lockstep: profile time 0 at node-clock 0 (the
+    service is there from the start), then the setpoints of each next step.
+    """
 
     def __init__(self, values: dict, bench, controller: _Controller, on_change):
         profile = load_profile(values["profile_file"], values["profile_name"],
@@ -334,9 +349,11 @@ class _Reference:
 
 @dataclass
 class LoopRun:
-    """What :meth:`Loop.execute` did: samples, wall and CPU seconds of the
+    """
+    What :meth:`Loop.execute` did: samples, wall and CPU seconds of the
     loop (bag creation and closing included), simulated seconds, and the
-    controller's counters."""
+    controller's counters.
+    """
 
     samples: int = 0
     wall_s: float = 0.0
@@ -346,7 +363,8 @@ class LoopRun:
 
 
 class Loop:
-    """The cores of ``comp`` (a :meth:`Graph.sim <microflu_common.graph.Graph.sim>`
+    """
+    The cores of ``comp`` (a :meth:`Graph.sim <microflu_common.graph.Graph.sim>`
     composition), parameterised for ``run`` (see the module docstring).
 
     Parameters
@@ -363,6 +381,7 @@ class Loop:
     ------
     ValueError
         A controller without a core here, or a parameter its table refuses.
+
     """
 
     def __init__(self, comp: Composition, run: SimRun,
@@ -403,7 +422,8 @@ class Loop:
 
     # ------------------------------------------------------------ running
     def execute(self) -> LoopRun:
-        """Run the whole profile and write the bag at ``run.bag``.
+        """
+        Run the whole profile and write the bag at ``run.bag``.
 
         Raises
         ------
@@ -411,6 +431,7 @@ class Loop:
             The reference's setpoints were refused by the controller.
         BagError
             The bag cannot be written.
+
         """
         t0, cpu0 = time.monotonic(), time.process_time()
         pv = self.plant_values

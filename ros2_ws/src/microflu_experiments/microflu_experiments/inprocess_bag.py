@@ -1,4 +1,5 @@
-"""The bag of an in-process run (:mod:`microflu_experiments.inprocess`): the
+"""
+The bag of an in-process run (:mod:`microflu_experiments.inprocess`): the
 same layout as the recorder's bag of the node graph -- rosbag2 MCAP, the
 loop's JointState topics (``/flow_rates``, ``/plant_state``,
 ``/state_estimate``, ``/flow_estimate``, ``/pressure_commands``,
@@ -39,8 +40,10 @@ def _encoder(msgtype: str):
 
 
 def _cdr_string(text: str, offset: int) -> tuple[bytes, int]:
-    """A CDR string at byte ``offset`` (of the body): padding to 4, uint32
-    length with the NUL, the bytes, the NUL; (bytes, new offset)."""
+    """
+    A CDR string at byte ``offset`` (of the body): padding to 4, uint32
+    length with the NUL, the bytes, the NUL; (bytes, new offset).
+    """
     pad = b"\0" * (-offset % 4)
     raw = text.encode("utf-8") + b"\0"
     out = pad + struct.pack("<I", len(raw)) + raw
@@ -48,8 +51,10 @@ def _cdr_string(text: str, offset: int) -> tuple[bytes, int]:
 
 
 def _cdr_doubles(values: np.ndarray, offset: int) -> tuple[bytes, int]:
-    """A CDR float64 sequence at byte ``offset``: padding to 4, uint32 count,
-    padding to 8 (if not empty), the doubles; (bytes, new offset)."""
+    """
+    A CDR float64 sequence at byte ``offset``: padding to 4, uint32 count,
+    padding to 8 (if not empty), the doubles; (bytes, new offset).
+    """
     pad = b"\0" * (-offset % 4)
     offset += len(pad) + 4
     out = [pad, struct.pack("<I", len(values))]
@@ -62,10 +67,12 @@ def _cdr_doubles(values: np.ndarray, offset: int) -> tuple[bytes, int]:
 
 
 class JointStateEncoder:
-    """CDR (little endian) of ``sensor_msgs/msg/JointState``, the name block
+    """
+    CDR (little endian) of ``sensor_msgs/msg/JointState``, the name block
     built once per list of names: the same bytes as rosbag2's serialisation
     but with zero padding (:func:`mcap_ros2._dynamic.serialize_dynamic`
-    gives the same, four times slower; the tests compare the two)."""
+    gives the same, four times slower; the tests compare the two).
+    """
 
     def __init__(self):
         self._names: dict[tuple, bytes] = {}
@@ -100,12 +107,14 @@ def _stamp(t_ns: int) -> dict:
 
 
 def parameter_value(value) -> dict:
-    """A Python parameter value as an ``rcl_interfaces/ParameterValue`` dict.
+    """
+    A Python parameter value as an ``rcl_interfaces/ParameterValue`` dict.
 
     Raises
     ------
     TypeError
         A value that is not a bool, int, float, str or list of numbers.
+
     """
     if isinstance(value, bool):
         return {"type": _TYPE_BOOL, "bool_value": value}
@@ -122,7 +131,8 @@ def parameter_value(value) -> dict:
 
 
 class LoopBag:
-    """Writes one in-process run to ``path`` (a new bag directory).
+    """
+    Writes one in-process run to ``path`` (a new bag directory).
 
     Parameters
     ----------
@@ -134,6 +144,7 @@ class LoopBag:
         ``/flow_rates``); the others are reliable.
     custom_data : dict, optional
         The bag metadata's ``custom_data``.
+
     """
 
     def __init__(self, path, joint_topics: Sequence[str], best_effort: Sequence[str] = (),
@@ -148,8 +159,9 @@ class LoopBag:
                                  durability=_VOLATILE)]))
         self.writer.add_topic(TopicInfo(PARAMETER_EVENTS, PARAMETER_EVENT,
                                         full_definition(PARAMETER_EVENT), [
-            qos_profile_dict(history=_KEEP_LAST, depth=1000, reliability=_RELIABLE,
-                             durability=_VOLATILE)]))
+                                            qos_profile_dict(history=_KEEP_LAST, depth=1000,
+                                                             reliability=_RELIABLE,
+                                                             durability=_VOLATILE)]))
 
     def joint_state(self, topic: str, t_ns: int, names: Sequence[str], *, position=(),
                     velocity=(), effort=(), frame_id: str = "") -> None:
@@ -158,8 +170,10 @@ class LoopBag:
         self.writer.write(topic, data, t_ns, t_ns)
 
     def parameters(self, t_ns: int, node: str, values: dict, *, new: bool = False) -> None:
-        """A ``/parameter_events`` message of ``node`` (absolute name):
-        ``values`` declared (``new``) or changed at ``t_ns``."""
+        """
+        A ``/parameter_events`` message of ``node`` (absolute name):
+        ``values`` declared (``new``) or changed at ``t_ns``.
+        """
         params = [{"name": k, "value": parameter_value(v)} for k, v in values.items()]
         data = self._event({"stamp": _stamp(t_ns), "node": node,
                             "new_parameters": params if new else [],

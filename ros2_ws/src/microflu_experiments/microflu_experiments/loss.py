@@ -1,4 +1,5 @@
-"""What a recording may have lost, counted three independent ways (rclpy-free).
+"""
+What a recording may have lost, counted three independent ways (rclpy-free).
 
 * **Sample lost** (``message_lost`` QoS events): samples the middleware knows
   it never delivered to a recording subscription (the node polls the

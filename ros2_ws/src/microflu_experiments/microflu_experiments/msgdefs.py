@@ -1,4 +1,5 @@
-"""ROS 2 message definitions as rosbag2 stores them in an MCAP schema.
+"""
+ROS 2 message definitions as rosbag2 stores them in an MCAP schema.
 
 rosbag2's MCAP storage writes, for each message type, a ``ros2msg`` schema
 whose text is the type's ``.msg`` file followed by the ``.msg`` file of every
@@ -47,13 +48,15 @@ class DefinitionError(LookupError):
 
 
 def split_type(msgtype: str) -> tuple[str, str]:
-    """``'sensor_msgs/msg/JointState'`` or ``'sensor_msgs/JointState'`` ->
+    """
+    ``'sensor_msgs/msg/JointState'`` or ``'sensor_msgs/JointState'`` ->
     ``('sensor_msgs', 'JointState')``.
 
     Raises
     ------
     DefinitionError
         If the name is not ``pkg/Type`` or ``pkg/msg/Type``.
+
     """
     m = _TYPE_NAME.match(msgtype)
     if not m:
@@ -62,13 +65,15 @@ def split_type(msgtype: str) -> tuple[str, str]:
 
 
 def message_class(msgtype: str):
-    """The Python class of ``pkg/msg/Type`` (imports the generated ``pkg.msg``
+    """
+    The Python class of ``pkg/msg/Type`` (imports the generated ``pkg.msg``
     module; no rclpy).
 
     Raises
     ------
     DefinitionError
         If the name is malformed or the package / type is not installed.
+
     """
     pkg, name = split_type(msgtype)
     try:
@@ -83,12 +88,14 @@ def _prefixes() -> list[Path]:
 
 @lru_cache(maxsize=None)
 def msg_file(msgtype: str) -> Path:
-    """Path of the installed ``.msg`` file of ``msgtype``.
+    """
+    Path of the installed ``.msg`` file of ``msgtype``.
 
     Raises
     ------
     DefinitionError
         If no prefix on ``AMENT_PREFIX_PATH`` has ``share/<pkg>/msg/<Type>.msg``.
+
     """
     pkg, name = split_type(msgtype)
     prefixes = _prefixes()
@@ -103,9 +110,11 @@ def msg_file(msgtype: str) -> Path:
 
 
 def dependencies(text: str, package: str) -> list[str]:
-    """Non-primitive field types of a ``.msg`` text, as ``pkg/Type``, sorted.
+    """
+    Non-primitive field types of a ``.msg`` text, as ``pkg/Type``, sorted.
 
-    A type without a package is taken from ``package`` (the type's own)."""
+    A type without a package is taken from ``package`` (the type's own).
+    """
     deps = set()
     for m in _FIELD_TYPE.finditer(text):
         t = m.group(1)
@@ -117,13 +126,15 @@ def dependencies(text: str, package: str) -> list[str]:
 
 @lru_cache(maxsize=None)
 def full_definition(msgtype: str) -> str:
-    """The concatenated definition text of ``msgtype`` exactly as rosbag2 writes
+    """
+    The concatenated definition text of ``msgtype`` exactly as rosbag2 writes
     it into an MCAP ``ros2msg`` schema (see the module docstring).
 
     Raises
     ------
     DefinitionError
         If the type or one of its dependencies is not installed.
+
     """
     seen: set[str] = set()
 
@@ -142,8 +153,10 @@ def full_definition(msgtype: str) -> str:
 
 
 def first_field_type(text: str, package: str) -> str | None:
-    """Type (``pkg/Type``) of the first field of the first definition in
-    ``text``, or None if it has no non-constant field."""
+    """
+    Type (``pkg/Type``) of the first field of the first definition in
+    ``text``, or None if it has no non-constant field.
+    """
     for raw in text.split("\n"):
         if raw.startswith(SEPARATOR):
             break
@@ -161,9 +174,11 @@ def first_field_type(text: str, package: str) -> str | None:
 
 
 def starts_with_stamp(msgtype: str, text: str | None = None) -> bool:
-    """True if the message's first field is a ``std_msgs/Header`` or a
+    """
+    True if the message's first field is a ``std_msgs/Header`` or a
     ``builtin_interfaces/Time``: its CDR bytes then hold the stamp right after
-    the 4-byte encapsulation header (int32 sec, uint32 nanosec)."""
+    the 4-byte encapsulation header (int32 sec, uint32 nanosec).
+    """
     pkg, _ = split_type(msgtype)
     if text is None:
         text = full_definition(msgtype)
@@ -173,9 +188,11 @@ def starts_with_stamp(msgtype: str, text: str | None = None) -> bool:
 
 
 def cdr_stamp_ns(data: bytes) -> int | None:
-    """The leading stamp of a CDR message (see :func:`starts_with_stamp`) in ns,
+    """
+    The leading stamp of a CDR message (see :func:`starts_with_stamp`) in ns,
     or None if the buffer is too short, big-endian data is not supported or the
-    stamp is negative."""
+    stamp is negative.
+    """
     if len(data) < 12:
         return None
     little = data[1] & 1

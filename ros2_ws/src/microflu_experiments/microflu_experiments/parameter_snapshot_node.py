@@ -1,4 +1,5 @@
-"""The parameters of every node the recorder discovers, as ``/parameter_events``.
+"""
+The parameters of every node the recorder discovers, as ``/parameter_events``.
 
 ``/parameter_events`` is volatile: a node declares its parameters when it
 starts, usually before the recorder's subscription has matched, so the
@@ -39,9 +40,11 @@ def _store():
 
 
 def event_cdr(event: ParameterEvent) -> bytes:
-    """``event`` serialized as CDR of exactly its size (rclpy's
+    """
+    ``event`` serialized as CDR of exactly its size (rclpy's
     ``serialize_message`` leaves 8 trailing bytes that strict readers such as
-    rosbags refuse), through the rosbags type store."""
+    rosbags refuse), through the rosbags type store.
+    """
     types = _store().types
     ptype = "rcl_interfaces/msg/ParameterEvent"
 
@@ -74,7 +77,8 @@ class _Pending:
 
 
 class ParameterSnapshots:
-    """Fetch the parameters of newly discovered nodes (see the module).
+    """
+    Fetch the parameters of newly discovered nodes (see the module).
 
     Parameters
     ----------
@@ -82,6 +86,7 @@ class ParameterSnapshots:
         The recorder (its context, namespace and name).
     stamp : callable
         The stamp of an event (a ``builtin_interfaces/Time``): the recorder's clock.
+
     """
 
     def __init__(self, parent, stamp: Callable):
@@ -99,8 +104,10 @@ class ParameterSnapshots:
         self.failed: list[str] = []
 
     def discover(self, names_and_namespaces) -> None:
-        """Start fetching the parameters of every node not seen before (hidden
-        nodes, whose names start with '_', and the recorder aside)."""
+        """
+        Start fetching the parameters of every node not seen before (hidden
+        nodes, whose names start with '_', and the recorder aside).
+        """
         for name, ns in names_and_namespaces:
             fqn = (ns.rstrip("/") + "/" + name) if ns else "/" + name
             if name.startswith("_") or fqn == self._parent_name or fqn in self.seen:

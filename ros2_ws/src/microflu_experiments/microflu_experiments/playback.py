@@ -1,4 +1,5 @@
-"""Playback schedule of a bag: which recorded messages are due when (the core
+"""
+Playback schedule of a bag: which recorded messages are due when (the core
 of the ``replay`` node; no rclpy).
 
 A message logged at bag time ``t`` is due at wall time
@@ -20,7 +21,8 @@ from .bag import BagError, BagMessage, BagReader
 
 
 class Player:
-    """Parameters
+    """
+    Parameters
     ----------
     reader : BagReader
     topics : iterable of str, optional
@@ -40,6 +42,7 @@ class Player:
         A requested topic is not in the bag, or the selection is empty.
     ValueError
         ``rate <= 0`` or a negative offset.
+
     """
 
     def __init__(self, reader: BagReader, topics: Iterable[str] | None = None, *,

@@ -1,4 +1,5 @@
-"""Start and stop a graph of microflu nodes as separate processes, the way a
+"""
+Start and stop a graph of microflu nodes as separate processes, the way a
 lab engineer does from shell scripts: each node is the executable that
 ``ros2 run <package> <executable>`` would run, with its params file and
 ``-p name:=value`` overrides.  This is THE start/stop code: the experiment
@@ -35,7 +36,8 @@ PRIVATE_DOMAINS = range(1, 102)
 
 
 def choose_domain_id(requested: int | None, env=os.environ) -> tuple[int, str]:
-    """The ROS domain for a simulated experiment and why.
+    """
+    The ROS domain for a simulated experiment and why.
 
     ``requested`` (``--domain-id``) wins; then an inherited ``ROS_DOMAIN_ID``;
     else one that no process on this host uses
@@ -48,6 +50,7 @@ def choose_domain_id(requested: int | None, env=os.environ) -> tuple[int, str]:
     ------
     ValueError
         ``requested`` or the inherited value outside 0..232.
+
     """
     if requested is not None:
         if not 0 <= requested <= 232:
@@ -67,13 +70,15 @@ def choose_domain_id(requested: int | None, env=os.environ) -> tuple[int, str]:
 
 
 def installed_executable(package: str, executable: str) -> Path:
-    """``<prefix>/lib/<package>/<executable>`` of the installed workspace:
+    """
+    ``<prefix>/lib/<package>/<executable>`` of the installed workspace:
     what ``ros2 run`` execs.
 
     Raises
     ------
     RuntimeError
         The package is not installed or the executable is missing.
+
     """
     try:
         from ament_index_python.packages import get_package_prefix
@@ -89,7 +94,8 @@ def installed_executable(package: str, executable: str) -> Path:
 
 
 def executable_command(package: str, executable: str) -> list[str]:
-    """The command line that starts ``executable`` of ``package``.
+    """
+    The command line that starts ``executable`` of ``package``.
 
     ``ros2 run`` when the ROS 2 CLI is on PATH; otherwise the installed
     ``<prefix>/lib/<package>/<executable>``, which is what ``ros2 run`` execs.
@@ -105,7 +111,8 @@ def module_command(module: str) -> list[str]:
 
 
 def format_parameter(value) -> str:
-    """Render a parameter value for ``-p name:=value``.
+    """
+    Render a parameter value for ``-p name:=value``.
 
     Floats get a dot and a signed exponent (``1.0e-07``) so that no YAML 1.1
     reader takes them for strings; lists are YAML flow sequences.
@@ -128,12 +135,14 @@ def format_parameter(value) -> str:
 
 
 def parse_override(text: str) -> tuple[str, str, object]:
-    """``node.param=value`` -> (node, param, typed value).
+    """
+    ``node.param=value`` -> (node, param, typed value).
 
     Raises
     ------
     ValueError
         If the text is not of that form.
+
     """
     if "=" not in text or "." not in text.split("=", 1)[0]:
         raise ValueError(f"override '{text}' must look like node.parameter=value "
@@ -167,10 +176,12 @@ def _typed(raw: str):
 
 @dataclass
 class NodeSpec:
-    """One node process: what to start, under which name, with which
+    """
+    One node process: what to start, under which name, with which
     parameters (``params_file`` first, then ``parameters`` as ``-p``, in
     order).  ``module`` (a Python module run with ``python -m``) takes the
-    place of ``package``/``executable`` when set."""
+    place of ``package``/``executable`` when set.
+    """
 
     package: str | None
     executable: str | None
@@ -203,9 +214,11 @@ class NodeSpec:
 
 def spawn(cmd: list[str], log: Path | None = None, env: dict | None = None, *,
           header: bool = False) -> subprocess.Popen:
-    """Start ``cmd`` in a session of its own (so a signal reaches its whole
+    """
+    Start ``cmd`` in a session of its own (so a signal reaches its whole
     process group), output to ``log`` (``None``: discarded); ``header``
-    writes the command line as the log's first line."""
+    writes the command line as the log's first line.
+    """
     out = subprocess.DEVNULL
     if log is not None:
         out = open(log, "w")
@@ -222,9 +235,11 @@ def spawn(cmd: list[str], log: Path | None = None, env: dict | None = None, *,
 
 
 def stop_process(proc: subprocess.Popen, sig=signal.SIGINT, timeout_s: float = 10.0) -> int:
-    """Send ``sig`` to the process group of ``proc`` and wait; SIGKILL it if it
+    """
+    Send ``sig`` to the process group of ``proc`` and wait; SIGKILL it if it
     has not exited after ``timeout_s``.  Returns the exit code (``-9`` when
-    killed)."""
+    killed).
+    """
     if proc.poll() is None:
         try:
             os.killpg(proc.pid, sig)
@@ -240,11 +255,13 @@ def stop_process(proc: subprocess.Popen, sig=signal.SIGINT, timeout_s: float = 1
 
 
 class ProcessGraph:
-    """The processes of one run; stops them all whatever happens.
+    """
+    The processes of one run; stops them all whatever happens.
 
     With ``hosts`` (a :class:`HostPool`), a node whose ``main()`` is known
     runs in the pool's long-lived process for it instead of a new process
-    (same command line, same log, stopped by SIGINT the same way)."""
+    (same command line, same log, stopped by SIGINT the same way).
+    """
 
     def __init__(self, log_dir: Path, env: dict | None = None,
                  hosts: "HostPool | None" = None):
@@ -255,9 +272,11 @@ class ProcessGraph:
         self.procs: dict = {}
 
     def start(self, spec: NodeSpec):
-        """Start ``spec``; its output goes to ``<log_dir>/<name>.log``, after
+        """
+        Start ``spec``; its output goes to ``<log_dir>/<name>.log``, after
         the command line.  Returns the process (or the hosted run, which
-        answers ``poll``, ``wait``, ``pid`` and ``returncode`` alike)."""
+        answers ``poll``, ``wait``, ``pid`` and ``returncode`` alike).
+        """
         log = self.log_dir / f"{spec.name}.log"
         if self.hosts is not None and self.hosts.can_host(spec):
             proc = self.hosts.run(spec, log)
@@ -271,8 +290,10 @@ class ProcessGraph:
         return {name: p.returncode for name, p in self.procs.items() if p.poll() is not None}
 
     def stop(self, names: list[str] | None = None, timeout_s: float = 10.0) -> dict[str, int]:
-        """SIGINT the named processes (all by default) in that order, waiting
-        for each; SIGKILL what does not stop in ``timeout_s``."""
+        """
+        SIGINT the named processes (all by default) in that order, waiting
+        for each; SIGKILL what does not stop in ``timeout_s``.
+        """
         codes = {}
         for name in names if names is not None else list(self.procs):
             proc = self.procs.get(name)
@@ -281,9 +302,11 @@ class ProcessGraph:
         return codes
 
     def stop_together(self, names: list[str], timeout_s: float = 10.0) -> dict[str, int]:
-        """SIGINT the named processes at once, then wait for each; SIGKILL
+        """
+        SIGINT the named processes at once, then wait for each; SIGKILL
         what has not stopped ``timeout_s`` after the signal (for nodes whose
-        order of stopping does not matter, e.g. a lockstep loop whose time is over)."""
+        order of stopping does not matter, e.g. a lockstep loop whose time is over).
+        """
         running = {name: self.procs[name] for name in names if name in self.procs}
         for proc in running.values():
             if proc.poll() is None:
@@ -312,8 +335,10 @@ class ProcessGraph:
 
 
 def main_target(spec: NodeSpec) -> str | None:
-    """``'module:function'`` of the ``main()`` that ``spec``'s command runs
-    (its console-script entry point, or ``<module>:main``), None if unknown."""
+    """
+    ``'module:function'`` of the ``main()`` that ``spec``'s command runs
+    (its console-script entry point, or ``<module>:main``), None if unknown.
+    """
     if spec.module is not None:
         return f"{spec.module}:main"
     from importlib.metadata import entry_points
@@ -325,8 +350,10 @@ def main_target(spec: NodeSpec) -> str | None:
 
 
 class HostedRun:
-    """One node's run inside a :class:`NodeHost`: ``poll``, ``wait``,
-    ``returncode`` and ``pid`` (the host's, for signals) like a Popen."""
+    """
+    One node's run inside a :class:`NodeHost`: ``poll``, ``wait``,
+    ``returncode`` and ``pid`` (the host's, for signals) like a Popen.
+    """
 
     def __init__(self, host: "NodeHost"):
         self.host = host
@@ -347,9 +374,11 @@ class HostedRun:
 
 
 class NodeHost:
-    """A ``host_node`` process (:mod:`microflu_experiments.host_node`) and
+    """
+    A ``host_node`` process (:mod:`microflu_experiments.host_node`) and
     its pipes: started with the node's module preloaded, then hands it one
-    run after the other."""
+    run after the other.
+    """
 
     def __init__(self, preload: str, log: Path, env: dict):
         read_fd, write_fd = os.pipe()
@@ -392,8 +421,10 @@ class NodeHost:
         return HostedRun(self)
 
     def exit_code(self, block_s: float | None) -> int | None:
-        """The code of the run in progress once it has exited, else None
-        (waiting up to ``block_s``; None = for ever)."""
+        """
+        The code of the run in progress once it has exited, else None
+        (waiting up to ``block_s``; None = for ever).
+        """
         deadline = None if block_s is None else time.monotonic() + block_s
         while True:
             left = None if deadline is None else max(0.0, deadline - time.monotonic())
@@ -417,7 +448,8 @@ class NodeHost:
 
 
 class HostPool:
-    """One :class:`NodeHost` per node name, started on first use (or ahead,
+    """
+    One :class:`NodeHost` per node name, started on first use (or ahead,
     :meth:`prestart`) and reused by every later run of that node; a host that
     died (killed after a stop timeout) is replaced.
 
@@ -426,6 +458,7 @@ class HostPool:
     log_dir : Path
         The hosts' own output (``<name>.host.log``; a run's goes to its log).
     env : dict, optional
+
     """
 
     def __init__(self, log_dir: Path, env: dict | None = None):
@@ -470,7 +503,8 @@ def wait_until(predicate, timeout_s: float, poll_s: float = 0.05) -> bool:
 
 
 def resolve_command(words: list[str]) -> tuple[int, list[str]]:
-    """What ``scripts/run_node.sh`` starts for its first words: a node of the
+    """
+    What ``scripts/run_node.sh`` starts for its first words: a node of the
     graph (``mpc``: one word used) or ``PACKAGE EXECUTABLE`` (two words).
     Returns (words used, command line).
 
@@ -480,6 +514,7 @@ def resolve_command(words: list[str]) -> tuple[int, list[str]]:
         Neither a node of the graph nor a package and an executable.
     RuntimeError
         The executable is not installed.
+
     """
     words = [w for w in words if w]
     if words and words[0] in GRAPH.names:
@@ -491,8 +526,10 @@ def resolve_command(words: list[str]) -> tuple[int, list[str]]:
 
 
 def main(argv=None) -> int:
-    """``command WORD [WORD]``: print how many words name the node, then its
-    command line, one word a line (``scripts/run_node.sh`` execs it)."""
+    """
+    ``command WORD [WORD]``: print how many words name the node, then its
+    command line, one word a line (``scripts/run_node.sh`` execs it).
+    """
     ap = argparse.ArgumentParser(prog="python -m microflu_experiments.process_graph",
                                  description=main.__doc__.split(":")[0])
     sub = ap.add_subparsers(dest="what", required=True)

@@ -1,4 +1,5 @@
-"""Simulated time at the moment a message was received.
+"""
+Simulated time at the moment a message was received.
 
 The recorder takes messages in batches, after they were received, so the
 time at which it happens to take a message is not its receive time.  DDS
@@ -26,7 +27,8 @@ HISTORY = 200
 
 
 class ReceiptClock:
-    """Maps wall-clock reception stamps to simulated time.
+    """
+    Maps wall-clock reception stamps to simulated time.
 
     ``sim(r) = c_j`` with ``j`` the last ``/clock`` reception at or before
     ``r + slack``; before the oldest one kept, the value before it.  Before
@@ -39,6 +41,7 @@ class ReceiptClock:
     ----------
     slack_ns : int
         See :data:`CLOCK_RECEPTION_SLACK_NS`; ``>= 0``.
+
     """
 
     def __init__(self, slack_ns: int = CLOCK_RECEPTION_SLACK_NS):
@@ -65,9 +68,11 @@ class ReceiptClock:
         return self._sim[0] if self._sim else 0
 
     def add(self, received_ns: int, sim_ns: int) -> None:
-        """A /clock message carrying ``sim_ns`` was received at ``received_ns``
+        """
+        A /clock message carrying ``sim_ns`` was received at ``received_ns``
         (wall ns; 0 when the middleware gives no reception stamp, and then it
-        is simply the newest value)."""
+        is simply the newest value).
+        """
         if received_ns <= 0:
             self._received, self._sim, self.before_ns = [], [], int(sim_ns)
             return
@@ -80,8 +85,10 @@ class ReceiptClock:
             del self._received[:-HISTORY], self._sim[:-HISTORY]
 
     def sim_ns_at(self, received_ns: int) -> int:
-        """Simulated time when a message stamped ``received_ns`` (wall ns) was
-        received; the latest value if the stamp is missing (<= 0)."""
+        """
+        Simulated time when a message stamped ``received_ns`` (wall ns) was
+        received; the latest value if the stamp is missing (<= 0).
+        """
         if received_ns <= 0:
             return self.latest_ns
         j = bisect_right(self._received, received_ns + self.slack_ns)

@@ -1,15 +1,14 @@
-"""``recorder`` (node name ``recorder``): records the project's topics into a
-rosbag2-layout MCAP bag (:class:`.bag.BagWriter`), as ``ros2 bag record -s
-mcap`` does.  The logic is in rclpy-free cores: parameters in
-:mod:`.recorder_params`, subscriptions and QoS in :mod:`.discovery`; batches,
-log times, the hold before ``/clock``, drops, errors, schedule, diagnostics in
-:mod:`.recording`; what may be lost in :mod:`.loss`.  The recording
-subscriptions live on a helper node no executor spins; their queues
-(``qos_depth``) are emptied in one batch when a ``wake_topics`` message
-arrives or every ``idle_drain_period_s``.  Each discovered node's parameters
-go into the bag as a ``ParameterEvent`` (:mod:`.parameter_snapshot_node`).
-SIGINT / SIGTERM finish the bag; after ``kill -9`` it is readable up to the
-last chunk flushed (every ``flush_period_s``).
+"""
+``recorder`` (node name ``recorder``): records the project's topics into a rosbag2-layout
+MCAP bag (:class:`.bag.BagWriter`), as ``ros2 bag record -s mcap`` does. The logic is in
+rclpy-free cores: parameters in :mod:`.recorder_params`, subscriptions and QoS in
+:mod:`.discovery`; batches, log times, the hold before ``/clock``, drops, errors, schedule,
+diagnostics in :mod:`.recording`; what may be lost in :mod:`.loss`. The recording
+subscriptions live on a helper node no executor spins; their queues (``qos_depth``) are
+emptied in one batch when a ``wake_topics`` message arrives or every
+``idle_drain_period_s``. Each discovered node's parameters go into the bag as a
+``ParameterEvent`` (:mod:`.parameter_snapshot_node`). SIGINT / SIGTERM finish the bag; after
+``kill -9`` it is readable up to the last chunk flushed (every ``flush_period_s``).
 """
 
 from __future__ import annotations
@@ -83,9 +82,11 @@ class RecorderNode(Node):
                 self._set_sim_time(bool(param.value))
 
     def _set_sim_time(self, on: bool, reliable: bool = True) -> None:
-        """/clock reliable (a best-effort one lost samples under load and
-        misplaced the messages received meanwhile), best effort only if a
-        publisher offers no more; as deep as the recording queues."""
+        """
+        /clock reliable (a best-effort one lost samples under load and misplaced the messages
+        received meanwhile), best effort only if a publisher offers no more; as deep as the
+        recording queues.
+        """
         if self._clock_sub is not None and (not on or reliable != self._clock_reliable):
             self._take_clock()
             self._taps.destroy_subscription(self._clock_sub)
@@ -109,8 +110,7 @@ class RecorderNode(Node):
 
     # ------------------------------------------------------------ discovery
     def discover(self) -> None:
-        """Subscribe topics whose publishers appeared; re-subscribe with a
-        weaker request when a new publisher needs one."""
+        """Subscribe topics whose publishers appeared; re-subscribe weaker for a new publisher."""
         if self.recording.writer is None:
             return
         if self.snapshots is not None:
@@ -165,8 +165,10 @@ class RecorderNode(Node):
         self._housekeeping(overdue_s=0.0)
 
     def _batch(self, first=()) -> None:
-        """Take every queued message, then /clock (so that each message's
-        simulated reception time is known), then write them."""
+        """
+        Take every queued message, then /clock (so that each message's simulated reception time is
+        known), then write them.
+        """
         taken = list(first)
         for topic, sub in list(self.subs.items()):
             queued = _take_all(sub, raw=True)
@@ -183,8 +185,7 @@ class RecorderNode(Node):
         self._housekeeping(overdue_s=self.schedule.tick_period_s)
 
     def _housekeeping(self, overdue_s: float) -> None:
-        """Flush, discover and publish diagnostics when due (after a batch) or
-        ``overdue_s`` past due (from the timer)."""
+        """Flush, discover and report diagnostics when due, or ``overdue_s`` past due (timer)."""
         discover, diagnose = self.schedule.due(overdue_s)
         self.recording.maybe_flush()
         if discover:

@@ -1,4 +1,5 @@
-"""The parameters of ``recorder``: one table for the descriptors, the
+"""
+The parameters of ``recorder``: one table for the descriptors, the
 per-value checks, the README section and ``config/recorder.yaml``.
 
 Every parameter is read-only (structural: the bag is opened with them).  The

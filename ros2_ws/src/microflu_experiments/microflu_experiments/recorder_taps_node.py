@@ -1,6 +1,8 @@
-"""The recorder's DDS plumbing (rclpy): the QoS of a recording subscription,
+"""
+The recorder's DDS plumbing (rclpy): the QoS of a recording subscription,
 taking a whole queue without an executor, and polling the middleware's count
-of lost samples.  Used by :mod:`.recorder_node` (and ``qos_for`` by replay)."""
+of lost samples.  Used by :mod:`.recorder_node` (and ``qos_for`` by replay).
+"""
 
 from __future__ import annotations
 
@@ -44,9 +46,11 @@ def events() -> SubscriptionEventCallbacks:
 
 
 class LostPoll:
-    """The rmw's running count of samples lost on one subscription, polled
+    """
+    The rmw's running count of samples lost on one subscription, polled
     (an event handle on no wait set: it costs nothing between polls); None
-    where the rmw does not report it."""
+    where the rmw does not report it.
+    """
 
     def __init__(self, sub):
         try:
@@ -76,8 +80,10 @@ def clock_subscription(taps, depth: int, reliable: bool):
 
 
 def poll_lost(polls: dict, loss) -> None:
-    """Each subscription's lost-sample total (``{topic: LostPoll}``) into ``loss``
-    (a :class:`~.loss.LossCounters`)."""
+    """
+    Each subscription's lost-sample total (``{topic: LostPoll}``) into ``loss``
+    (a :class:`~.loss.LossCounters`).
+    """
     for topic, poll in polls.items():
         total = poll.total()
         if total is not None:

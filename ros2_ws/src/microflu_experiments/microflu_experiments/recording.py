@@ -1,4 +1,5 @@
-"""The recorder's logic without rclpy: its configuration, the recording
+"""
+The recorder's logic without rclpy: its configuration, the recording
 (batches, log times, what waits for the first ``/clock``, drops, errors),
 when its periodic work is due, and what it reports on ``/diagnostics``.
 
@@ -54,12 +55,14 @@ OK, WARN, ERROR = 0, 1, 2
 
 
 def parse_custom_data(entries: Iterable[str]) -> dict[str, str]:
-    """``['key=value', ...]`` as a dict (keys and values stripped).
+    """
+    ``['key=value', ...]`` as a dict (keys and values stripped).
 
     Raises
     ------
     ValueError
         An entry without ``=`` or with an empty key.
+
     """
     out = {}
     for e in entries:
@@ -72,7 +75,8 @@ def parse_custom_data(entries: Iterable[str]) -> dict[str, str]:
 
 @dataclass(frozen=True)
 class RecorderConfig:
-    """The recorder's parameters, resolved and cross-checked.
+    """
+    The recorder's parameters, resolved and cross-checked.
 
     Build it with :meth:`from_values` from the checked values of
     :data:`microflu_experiments.recorder_params.TABLE`.
@@ -90,7 +94,8 @@ class RecorderConfig:
     @classmethod
     def from_values(cls, values: Mapping, resolve: Callable[[str], str] = lambda t: t,
                     now: Callable[[], datetime] = datetime.now) -> "RecorderConfig":
-        """``resolve`` maps a topic name to its fully qualified form (the
+        """
+        ``resolve`` maps a topic name to its fully qualified form (the
         node's namespace); ``now`` names an automatic bag.
 
         Raises
@@ -98,6 +103,7 @@ class RecorderConfig:
         ValueError
             No topics or an empty name, a bad ``custom_data`` entry, or a wake
             topic that is not recorded; the message names the parameter.
+
         """
         topics = list(values["topics"])
         if not topics or any(not t for t in topics):
@@ -124,15 +130,18 @@ class RecorderConfig:
 
 
 def sent_ns(info) -> int:
-    """When a message was sent (wall ns): its source timestamp, else its
-    reception stamp, else 0 (unknown)."""
+    """
+    When a message was sent (wall ns): its source timestamp, else its
+    reception stamp, else 0 (unknown).
+    """
     if not info:
         return 0
     return info.get("source_timestamp", 0) or info.get("received_timestamp", 0)
 
 
 class Recording:
-    """One bag being written from batches of received messages.
+    """
+    One bag being written from batches of received messages.
 
     Parameters
     ----------
@@ -149,6 +158,7 @@ class Recording:
 
     A writer that cannot be created is the first failure: :attr:`error` is
     set and the recording stays closed.
+
     """
 
     def __init__(self, config: RecorderConfig, *, now_ns: Callable[[], int],
@@ -199,14 +209,18 @@ class Recording:
         return True
 
     def clock_received(self, sent_ns: int, sim_ns: int) -> None:
-        """A ``/clock`` message carrying ``sim_ns`` was sent at ``sent_ns`` (its
-        source timestamp, wall ns; else its reception stamp)."""
+        """
+        A ``/clock`` message carrying ``sim_ns`` was sent at ``sent_ns`` (its
+        source timestamp, wall ns; else its reception stamp).
+        """
         self.receipts.add(sent_ns, sim_ns)
         self.loss.stamp(CLOCK_TOPIC, sim_ns)
 
     def batch(self, taken: list) -> None:
-        """Write ``taken`` ((topic, cdr bytes, message info) in reception
-        order), or hold it while the simulated time is still unknown."""
+        """
+        Write ``taken`` ((topic, cdr bytes, message info) in reception
+        order), or hold it while the simulated time is still unknown.
+        """
         if self.sim_time and not self.receipts.known:
             # simulated time unknown yet (e.g. latched /rosout came first):
             # hold them rather than log them at t = 0
@@ -258,7 +272,8 @@ class Recording:
         return None
 
     def close(self, write_held: bool = True) -> tuple[dict | None, str]:
-        """Finish the bag (summary, footer, metadata.yaml); idempotent.
+        """
+        Finish the bag (summary, footer, metadata.yaml); idempotent.
 
         ``write_held``: write what still waits for a ``/clock`` (none ever
         came: t = 0 is all that is known).  Returns the metadata (None if
@@ -284,7 +299,8 @@ class Recording:
 
 
 class Schedule:
-    """When the recorder's periodic work is due (steady wall clock, s).
+    """
+    When the recorder's periodic work is due (steady wall clock, s).
 
     A batch is due ``idle_drain_period_s`` after the last one; discovery and
     diagnostics after their periods, plus ``overdue_s`` when asked from the

@@ -1,4 +1,5 @@
-"""``replay`` (node name ``replay``): republishes a bag on its original topics
+"""
+``replay`` (node name ``replay``): republishes a bag on its original topics
 with the original timing, like ``ros2 bag play``, so that the estimator or a
 controller can be rerun offline against recorded flows.
 

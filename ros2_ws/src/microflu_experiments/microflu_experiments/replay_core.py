@@ -1,4 +1,5 @@
-"""The replay's logic without rclpy: which bag topics it plays with which QoS,
+"""
+The replay's logic without rclpy: which bag topics it plays with which QoS,
 when it starts, and the publishing loop around
 :class:`microflu_experiments.playback.Player` (``/clock``, progress, the
 end).
@@ -35,9 +36,11 @@ DRAIN_S = 0.5
 
 
 def qos_for_offers(offers: Sequence[Mapping]) -> Request:
-    """rosbag2's adapt_offer_to_recorded_offers: the recorded publishers'
+    """
+    rosbag2's adapt_offer_to_recorded_offers: the recorded publishers'
     reliability and durability when they all agree, else reliable/volatile
-    (names as metadata version 9 writes them, or older integer enums)."""
+    (names as metadata version 9 writes them, or older integer enums).
+    """
     rel = {o.get("reliability") for o in offers}
     dur = {o.get("durability") for o in offers}
     reliable, latched = True, False
@@ -50,13 +53,15 @@ def qos_for_offers(offers: Sequence[Mapping]) -> Request:
 
 
 def open_player(values: Mapping, clock: Callable[[], float] = time.monotonic) -> Player:
-    """The bag and its schedule from the replay's parameter values.
+    """
+    The bag and its schedule from the replay's parameter values.
 
     Raises
     ------
     ValueError
         No ``bag_path``, a bag that cannot be read, a topic it does not hold,
         or nothing to play; the message says which.
+
     """
     if not values["bag_path"]:
         raise ValueError("parameter 'bag_path' is empty: pass -p bag_path:=/path/to/bag")
@@ -72,12 +77,14 @@ def open_player(values: Mapping, clock: Callable[[], float] = time.monotonic) ->
 
 
 def publications(reader: BagReader, topics: Sequence[str]) -> list[tuple[str, object, Request]]:
-    """(topic, message class, QoS request) of each topic to play.
+    """
+    (topic, message class, QoS request) of each topic to play.
 
     Raises
     ------
     ValueError
         A type that is not installed.
+
     """
     out = []
     for t in topics:
@@ -99,7 +106,8 @@ def recovery_warning(reader: BagReader) -> str | None:
 
 
 class ReplayLoop:
-    """What the playback thread does on each wake-up (:meth:`tick`).
+    """
+    What the playback thread does on each wake-up (:meth:`tick`).
 
     Parameters
     ----------
@@ -115,6 +123,7 @@ class ReplayLoop:
         ``log(level, text)`` with level ``'info'`` or ``'warning'``.
     clock : callable
         Monotonic wall clock in s.
+
     """
 
     def __init__(self, player: Player, *, publish: Callable[[BagMessage], None],

@@ -1,4 +1,5 @@
-"""The parameters of ``replay``: one table for the descriptors, the per-value
+"""
+The parameters of ``replay``: one table for the descriptors, the per-value
 checks, the README section and ``config/replay.yaml``.
 
 Every parameter is read-only: the bag is opened and the schedule set up with

@@ -1,4 +1,5 @@
-"""run_experiments: the paper's experiments through the real node graph.
+"""
+run_experiments: the paper's experiments through the real node graph.
 
 For each setpoint profile (``config/profiles.yaml``) and each controller of
 the graph description (:mod:`microflu_common.graph`: the MPC with the Kalman
@@ -162,12 +163,14 @@ def _sim_run(args, profile, duration: float, bag: Path) -> SimRun:
 def _run_one(args, watcher, profile, controller: str, run_dir: Path, overrides: dict,
              index: int, total: int, graph: Graph = GRAPH,
              hosts: HostPool | None = None) -> RunResult:
-    """Start the graph of ``controller``, play ``profile``, stop it; the bag
+    """
+    Start the graph of ``controller``, play ``profile``, stop it; the bag
     goes to ``run_dir/bag`` and the logs to ``run_dir/logs``.  With ``hosts``
     the nodes run in the pool's long-lived processes (fresh nodes, the same
-    command lines)."""
+    command lines).
+    """
     duration = profile.duration_s if args.duration is None else min(args.duration,
-                                                                     profile.duration_s)
+                                                                    profile.duration_s)
     result = RunResult(profile=profile.name, controller=controller, bag=run_dir / "bag",
                        sim_s=duration, kind=profile.kind)
     comp = graph.sim(controller)
@@ -207,9 +210,11 @@ def _run_one(args, watcher, profile, controller: str, run_dir: Path, overrides: 
 
 
 def _stop(procs: ProcessGraph, comp: Composition) -> dict:
-    """Stop the run's nodes: the loop's at once (simulated time is over, none
+    """
+    Stop the run's nodes: the loop's at once (simulated time is over, none
     of them is doing anything), the recorder once they have gone, so that it
-    finishes the bag with everything they published."""
+    finishes the bag with everything they published.
+    """
     (recorder,) = comp.role("recorder")
     loop = [name for name in comp.stop_order if name != recorder.name]
     codes = procs.stop_together(loop)
@@ -218,7 +223,8 @@ def _stop(procs: ProcessGraph, comp: Composition) -> dict:
 
 
 def _wait_until_gone(watcher, comp: Composition) -> None:
-    """Until no node of ``comp`` is in the ROS graph any more: the previous
+    """
+    Until no node of ``comp`` is in the ROS graph any more: the previous
     run's nodes must have left it, or the readiness checks below would count
     their subscriptions (same names) and time could start before the new
     recorder listens.
@@ -228,6 +234,7 @@ def _wait_until_gone(watcher, comp: Composition) -> None:
     RuntimeError
         They are still there after GONE_TIMEOUT_S (another graph on this ROS
         domain: use --domain-id).
+
     """
     (recorder,) = comp.role("recorder")
     deadline = time.monotonic() + GONE_TIMEOUT_S
@@ -243,7 +250,8 @@ def _wait_until_gone(watcher, comp: Composition) -> None:
 
 
 def _wait_until_up(procs: ProcessGraph, watcher, comp: Composition, initial) -> None:
-    """Until the loop listens on flow_rates, the recorder has subscribed to
+    """
+    Until the loop listens on flow_rates, the recorder has subscribed to
     the loop's topics (they must be in the bag from their first message) and
     the controller holds the profile's first setpoints; the recorder
     subscribes to the plant's topics once it sees their publishers, which the
@@ -253,6 +261,7 @@ def _wait_until_up(procs: ProcessGraph, watcher, comp: Composition, initial) -> 
     ------
     RuntimeError
         A node exited, or the graph was not up within START_TIMEOUT_S.
+
     """
     listeners = loop_listeners(comp)
     first = recorded_first(comp)
@@ -278,7 +287,8 @@ def _wait_until_up(procs: ProcessGraph, watcher, comp: Composition, initial) -> 
 
 def _follow(procs: ProcessGraph, watcher, duration: float, label: str,
             t_start: float) -> float:
-    """Until simulated time reaches ``duration``, with a progress line;
+    """
+    Until simulated time reaches ``duration``, with a progress line;
     returns the wall time (``time.monotonic``) at which simulated time was
     first seen past 0 (the end of the start-up).
 
@@ -286,6 +296,7 @@ def _follow(procs: ProcessGraph, watcher, duration: float, label: str,
     ------
     RuntimeError
         A node exited, or the run took longer than its wall-clock budget.
+
     """
     timeout = max(RUN_TIMEOUT_MIN_S, RUN_TIMEOUT_FACTOR * duration)
     last_print = 0.0
@@ -308,10 +319,12 @@ def _follow(procs: ProcessGraph, watcher, duration: float, label: str,
 
 
 def time_split(results, runs_wall_s: float, analysis_s: float) -> str:
-    """Where the wall time went: start-up (processes up and discovered until
+    """
+    Where the wall time went: start-up (processes up and discovered until
     time starts), loop (simulated time running), stop (processes exiting),
     the rest of the runs (between them) and the analysis (metrics, figures,
-    report)."""
+    report).
+    """
     startup = sum(r.startup_s for r in results)
     loop = sum(r.loop_s for r in results)
     stop = sum(r.stop_s for r in results)
@@ -340,9 +353,11 @@ def _progress(label: str, sim_s: float, duration: float, wall_s: float,
 
 
 def _check_args(args, controllers) -> tuple[dict, list[str], list[str], dict]:
-    """Validate everything before anything starts: benches, profiles,
+    """
+    Validate everything before anything starts: benches, profiles,
     controllers, overrides, domain id.  Returns (profiles, profile names,
-    controllers, overrides); SystemExit with the reason otherwise."""
+    controllers, overrides); SystemExit with the reason otherwise.
+    """
     from microflu_mpc.profiles import load_profiles
     from microflu_plant.bench import load_bench
 
@@ -382,9 +397,11 @@ def _check_args(args, controllers) -> tuple[dict, list[str], list[str], dict]:
 
 
 def main(argv=None, graph: Graph = GRAPH) -> int:
-    """The command (see the module docstring); ``graph`` is the node graph
+    """
+    The command (see the module docstring); ``graph`` is the node graph
     to run (the product's, or one with extra entries, e.g. a controller under
-    test)."""
+    test).
+    """
     args = _parse_args(sys.argv[1:] if argv is None else argv, graph.controllers())
     profiles, names, controllers, overrides = _check_args(args, graph.controllers())
     if args.reanalyse is not None:
@@ -445,11 +462,13 @@ def _plan_entries(plan, graph: Graph) -> list:
 
 def _run_in_process(args, profile, controller: str, run_dir: Path, overrides: dict,
                     index: int, total: int, graph: Graph = GRAPH) -> RunResult:
-    """The run of :func:`_run_one` with the cores stepped in this process
-    (:mod:`microflu_experiments.inprocess`); the bag goes to ``run_dir/bag``."""
+    """
+    The run of :func:`_run_one` with the cores stepped in this process
+    (:mod:`microflu_experiments.inprocess`); the bag goes to ``run_dir/bag``.
+    """
     from .inprocess import Loop
     duration = profile.duration_s if args.duration is None else min(args.duration,
-                                                                     profile.duration_s)
+                                                                    profile.duration_s)
     result = RunResult(profile=profile.name, controller=controller, bag=run_dir / "bag",
                        sim_s=duration, kind=profile.kind)
     t_start = time.monotonic()

@@ -1,4 +1,5 @@
-"""One simulated experiment run as processes: which nodes (the graph's
+"""
+One simulated experiment run as processes: which nodes (the graph's
 ``sim`` composition of a controller, :mod:`microflu_common.graph`), with
 which parameters, and what "the loop is up" means before time starts.
 
@@ -41,8 +42,10 @@ ESTIMATOR_COMMAND_WAIT_S = 1.0
 
 @dataclass(frozen=True)
 class SimRun:
-    """What one run is, besides its graph: bag, duration (simulated s), plant
-    noise seed, bench files and the profile to play."""
+    """
+    What one run is, besides its graph: bag, duration (simulated s), plant
+    noise seed, bench files and the profile to play.
+    """
 
     bag: Path
     duration_s: float
@@ -54,13 +57,15 @@ class SimRun:
 
 
 def role_parameters(entry: NodeEntry, comp: Composition, run: SimRun) -> dict:
-    """The parameters ``entry`` gets in ``run`` (see the module docstring),
+    """
+    The parameters ``entry`` gets in ``run`` (see the module docstring),
     in the order they go on its command line.
 
     Raises
     ------
     ValueError
         A role that has no place in a simulated run.
+
     """
     sim = {"use_sim_time": True}
     bench = {"bench_file": str(run.nominal_bench)}
@@ -88,9 +93,11 @@ def role_parameters(entry: NodeEntry, comp: Composition, run: SimRun) -> dict:
 def node_specs(comp: Composition, run: SimRun,
                params_file: Callable[[NodeEntry], Path | None],
                overrides: dict | None = None) -> dict[str, NodeSpec]:
-    """The process of every node of ``comp``, in start order: its params file
+    """
+    The process of every node of ``comp``, in start order: its params file
     (``params_file(entry)``), its role's parameters, then the ``overrides``
-    given for its name (``{node: {param: value}}``), which win."""
+    given for its name (``{node: {param: value}}``), which win.
+    """
     specs = {}
     for entry in comp.nodes:
         params = role_parameters(entry, comp, run)
@@ -100,15 +107,19 @@ def node_specs(comp: Composition, run: SimRun,
 
 
 def loop_listeners(comp: Composition) -> int:
-    """``flow_rates`` listeners of the loop (the recorder aside, which
-    subscribes once it sees the plant's publisher)."""
+    """
+    ``flow_rates`` listeners of the loop (the recorder aside, which
+    subscribes once it sees the plant's publisher).
+    """
     return comp.listeners(FLOW_RATES, exclude_roles=("recorder",))
 
 
 def recorded_first(comp: Composition) -> list[str]:
-    """The loop's JointState topics (absolute names) published by the nodes
+    """
+    The loop's JointState topics (absolute names) published by the nodes
     that start before the plant: the recorder must subscribe to them before
-    time starts, so that the bag holds them from their first message."""
+    time starts, so that the bag holds them from their first message.
+    """
     (recorder,) = comp.role("recorder")
     published = comp.published(("estimator", "controller", "reference"))
     return ["/" + t for t in published if t in JOINT_TOPICS and t in recorder.subscribes]

@@ -1,6 +1,8 @@
-"""The analysis reads bags it did not write: a step experiment written with
+"""
+The analysis reads bags it did not write: a step experiment written with
 rosbags' own rosbag2 writer (metadata versions 8 and 9, its own schemas and
-CDR serializer), with known answers computed here."""
+CDR serializer), with known answers computed here.
+"""
 
 import numpy as np
 import pytest
@@ -27,8 +29,10 @@ def joint(t: float, names, *, velocity=(), effort=()) -> bytes:
 
 @pytest.fixture(params=[8, 9])
 def rosbags_bag(tmp_path, request):
-    """First-order responses y = r (1 - exp(-t/tau)) to steps at 0 s and 5 s,
-    setpoints published with reversed name order, commands with one jump."""
+    """
+    First-order responses y = r (1 - exp(-t/tau)) to steps at 0 s and 5 s,
+    setpoints published with reversed name order, commands with one jump.
+    """
     rng = np.random.default_rng(1)
     t = np.round(np.arange(0, 10.0001, 0.1), 10)
     r = np.where(t[:, None] < 5, [1e-9, 2e-9], [3e-9, 1e-9])

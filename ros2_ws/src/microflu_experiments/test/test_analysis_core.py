@@ -1,5 +1,7 @@
-"""The analysis metrics on arrays, against independent oracles (scipy's
-previous-value interpolation, python-control's step_info, direct formulas)."""
+"""
+The analysis metrics on arrays, against independent oracles (scipy's
+previous-value interpolation, python-control's step_info, direct formulas).
+"""
 
 import math
 
@@ -85,7 +87,7 @@ def test_setpoint_changes_keep_steps_and_skip_ramps():
     r[t >= 30] = 2.0 + (t[t >= 30] - 30) * 0.1     # a ramp after 30 s
     changes = setpoint_changes(t, r, 40.0, min_hold_s=1.0)
     assert [(c[0], c[2], c[3]) for c in changes] == [(0.0, None, 1.0), (10.0, 1.0, 3.0),
-                                                      (20.0, 3.0, 2.0)]
+                                                     (20.0, 3.0, 2.0)]
     assert changes[2][1] == pytest.approx(30.1)    # the run ends where the ramp moves
     with pytest.raises(ValueError, match="1-D of equal length"):
         setpoint_changes(t, r[:-1], 40.0)

@@ -1,5 +1,7 @@
-"""The bag writer and reader against independent readers and writers:
-rosbags (AnyReader, and its own rosbag2 writer), mcap, mcap-ros2-support."""
+"""
+The bag writer and reader against independent readers and writers:
+rosbags (AnyReader, and its own rosbag2 writer), mcap, mcap-ros2-support.
+"""
 
 import io
 import os
@@ -172,8 +174,10 @@ def test_filters(tmp_path):
 
 
 def chunk_ends(mcap_file: Path) -> list[tuple[int, int]]:
-    """(end offset of the chunk and its message indexes, messages up to it),
-    from the complete file's summary: the oracle of what a cut file keeps."""
+    """
+    (end offset of the chunk and its message indexes, messages up to it),
+    from the complete file's summary: the oracle of what a cut file keeps.
+    """
     with open(mcap_file, "rb") as f:
         summary = make_reader(f).get_summary()
     out, total = [], 0

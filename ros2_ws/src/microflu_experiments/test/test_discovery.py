@@ -1,6 +1,8 @@
-"""The recorder's discovery without DDS: which QoS a subscription asks for
+"""
+The recorder's discovery without DDS: which QoS a subscription asks for
 given the publishers' offers (rosbag2's adaptation), when it re-subscribes,
-what goes into the bag for a new topic, mixed and unknown types."""
+what goes into the bag for a new topic, mixed and unknown types.
+"""
 
 from types import SimpleNamespace
 

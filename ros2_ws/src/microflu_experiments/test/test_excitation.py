@@ -1,5 +1,7 @@
-"""The excitation schedule (microflu_experiments.excitation): bounds, rate
-limit, holds long enough to settle, uncorrelated lines, seeds, refusals."""
+"""
+The excitation schedule (microflu_experiments.excitation): bounds, rate
+limit, holds long enough to settle, uncorrelated lines, seeds, refusals.
+"""
 
 import numpy as np
 import pytest

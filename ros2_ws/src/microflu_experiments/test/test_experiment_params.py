@@ -1,6 +1,8 @@
-"""The recorder's and the replay's parameter tables keep every name, default,
+"""
+The recorder's and the replay's parameter tables keep every name, default,
 range and read-only flag the nodes declared before the tables (written out
-here from those declarations), and their values check as the nodes expect."""
+here from those declarations), and their values check as the nodes expect.
+"""
 
 import math
 
@@ -76,4 +78,4 @@ def test_values_are_checked_by_name(table, name, value, match):
 
 def test_integers_pass_for_floats():
     assert REPLAY.check({"rate": 10, "start_offset_s": 5}) == {"rate": 10.0,
-                                                              "start_offset_s": 5.0}
+                                                               "start_offset_s": 5.0}

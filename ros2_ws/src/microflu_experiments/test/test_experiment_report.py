@@ -1,6 +1,8 @@
-"""The report's columns come from the controllers of the runs: MPC/PI give
+"""
+The report's columns come from the controllers of the runs: MPC/PI give
 the paper's Table 1 text exactly as before; a third controller gets its rows
-and its comparison without any change to the report."""
+and its comparison without any change to the report.
+"""
 
 import json
 import math

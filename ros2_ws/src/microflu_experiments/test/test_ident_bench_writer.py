@@ -1,6 +1,8 @@
-"""The identified bench file: the fitted values in the bench schema,
+"""
+The identified bench file: the fitted values in the bench schema,
 reproduced exactly by load_bench + lumped_elements + SimplifiedModel, YAML
-1.1-safe floats, comments, and the previous file's other sections kept."""
+1.1-safe floats, comments, and the previous file's other sections kept.
+"""
 
 from pathlib import Path
 

@@ -1,6 +1,8 @@
-"""Excitation records from bags (identification.data): the command/measure
+"""
+Excitation records from bags (identification.data): the command/measure
 alignment and every refusal, each with its one clear line, through
-fit_bags and the identify_fit command (exit 2, no file written)."""
+fit_bags and the identify_fit command (exit 2, no file written).
+"""
 
 from pathlib import Path
 
@@ -63,8 +65,10 @@ def test_a_good_short_bag_fits(tmp_path, clean):
 
 
 def test_a_few_dropped_flow_messages_are_bridged(tmp_path, clean):
-    """Best-effort flow_rates can lose a message under load: short runs are
-    re-inserted as missing samples, the models run through them."""
+    """
+    Best-effort flow_rates can lose a message under load: short runs are
+    re-inserted as missing samples, the models run through them.
+    """
     from microflu_experiments.identification.data import load_record
     drop = {50, 51, 120, 300, 301, 302}
     bag = write(tmp_path / "drops", *clean, drop=drop)
@@ -80,9 +84,11 @@ def test_a_few_dropped_flow_messages_are_bridged(tmp_path, clean):
 
 
 def test_late_samples_of_a_busy_timer_keep_their_slot(tmp_path, clean):
-    """A driver's timer on a loaded PC fires late (never early): a sample
+    """
+    A driver's timer on a loaded PC fires late (never early): a sample
     0.6 period late is its own slot's, not a dropped one, and the next one on
-    time is not a duplicate; the fit is the same as on clean stamps."""
+    time is not a duplicate; the fit is the same as on clean stamps.
+    """
     from microflu_experiments.identification.data import grid_slots, load_record
     t = clean[0].copy()
     rng = np.random.default_rng(3)

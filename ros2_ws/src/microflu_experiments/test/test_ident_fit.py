@@ -1,9 +1,11 @@
-"""fit_bags end to end on simulated "rigs" (the full plant of a perturbed
+"""
+fit_bags end to end on simulated "rigs" (the full plant of a perturbed
 bench, its sensor noise, an excitation bag), against the rig's true values:
 the issue's acceptance (regulators within 5 % or the right order with a
 validation fit >= 95 %, lumped resistances within 2 %, validation fit >= 95 %
 on every channel), the written bench file, report and figure, and the
-identify_fit command."""
+identify_fit command.
+"""
 
 import copy
 import re
@@ -144,9 +146,11 @@ def test_identify_fit_command(tmp_path, capsys):
 
 
 def test_commands_out_of_phase_with_the_measurements(tmp_path):
-    """On a rig the excitation's timer is not in phase with the driver's:
+    """
+    On a rig the excitation's timer is not in phase with the driver's:
     commands take over 40 ms after a measurement.  The sub-sample input grid
-    places them right; the whole-sample alignment of lockstep would not."""
+    places them right; the whole-sample alignment of lockstep would not.
+    """
     from microflu_experiments.identification.data import load_record
     from microflu_experiments.identification.fit import fit_records
     truth = RIGS["faster_underdamped_longer_tube"]()

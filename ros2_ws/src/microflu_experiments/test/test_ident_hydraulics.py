@@ -1,6 +1,8 @@
-"""Joint resistance fit (identification.hydraulics) against the simplified
+"""
+Joint resistance fit (identification.hydraulics) against the simplified
 model's own steady state, noise-free and noisy, and the identifiability of
-the inertances / compliance at a sample rate."""
+the inertances / compliance at a sample rate.
+"""
 
 from pathlib import Path
 
@@ -63,8 +65,10 @@ def test_noisy_recovery_within_the_stated_standard_errors(bench):
 
 
 def test_one_line_at_a_time_cannot_give_the_joint_answer(bench):
-    """The junction couples the lines: fitting P_i = R Q_i line by line
-    (no outlet term) is far off, which is why the fit is joint."""
+    """
+    The junction couples the lines: fitting P_i = R Q_i line by line
+    (no outlet term) is far off, which is why the fit is joint.
+    """
     lb = lumped_elements(bench)
     p = pressures(500, 4)
     q = flows(lb.r_total, lb.r_out, p)

@@ -1,7 +1,9 @@
-"""Regulator fit (identification.regulator) against known systems: the
+"""
+Regulator fit (identification.regulator) against known systems: the
 plant's own regulator discretisation (microflu_plant.linear) as the oracle,
 noise-free exact recovery, noisy recovery within the stated standard errors,
-the order choice and the NRMSE fit."""
+the order choice and the NRMSE fit.
+"""
 
 import numpy as np
 import pytest

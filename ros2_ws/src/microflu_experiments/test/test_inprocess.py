@@ -1,6 +1,8 @@
-"""The in-process lockstep loop (no DDS): its bags, its parameters, its
+"""
+The in-process lockstep loop (no DDS): its bags, its parameters, its
 determinism.  That it gives the node graph's flows to the last bit is
-tests/test_inprocess_graph.py (a graph test)."""
+tests/test_inprocess_graph.py (a graph test).
+"""
 
 from pathlib import Path
 

@@ -1,5 +1,7 @@
-"""The recorder's loss accounting: stamp gaps on periodic topics, full queues,
-the middleware's lost-sample totals, and what goes to diagnostics and the bag."""
+"""
+The recorder's loss accounting: stamp gaps on periodic topics, full queues,
+the middleware's lost-sample totals, and what goes to diagnostics and the bag.
+"""
 
 import numpy as np
 import pytest

@@ -1,6 +1,8 @@
-"""Message definitions as rosbag2 writes them: layout, and the hash check the
+"""
+Message definitions as rosbag2 writes them: layout, and the hash check the
 readers do (rosbags parses the text and recomputes RIHS01, compared with the
-hash rosidl generated for the installed type)."""
+hash rosidl generated for the installed type).
+"""
 
 import json
 import os

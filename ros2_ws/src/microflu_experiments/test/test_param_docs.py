@@ -1,6 +1,8 @@
-"""The README's parameter sections and config/<node>.yaml are what the
+"""
+The README's parameter sections and config/<node>.yaml are what the
 parameter tables write (python -m microflu_common.param_docs --write
-regenerates them)."""
+regenerates them).
+"""
 
 from pathlib import Path
 

@@ -1,5 +1,7 @@
-"""Playback schedule on a fake wall clock: original spacing / rate, start
-offset, topic filter, loop, the bag time for /clock."""
+"""
+Playback schedule on a fake wall clock: original spacing / rate, start
+offset, topic filter, loop, the bag time for /clock.
+"""
 
 import math
 

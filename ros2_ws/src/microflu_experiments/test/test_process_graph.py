@@ -1,6 +1,8 @@
-"""The one process launcher: command lines, parameter rendering, overrides,
+"""
+The one process launcher: command lines, parameter rendering, overrides,
 start/stop of process groups and the command that scripts/run_node.sh execs.
-Small Python child processes stand in for nodes (no ROS, no DDS)."""
+Small Python child processes stand in for nodes (no ROS, no DDS).
+"""
 
 import os
 import signal

@@ -1,6 +1,8 @@
-"""The recorder's core without DDS: configuration from the parameter table,
+"""
+The recorder's core without DDS: configuration from the parameter table,
 log and publish times (wall and simulated), holding what comes before the
-first /clock, drops and errors, the schedule and the diagnostics."""
+first /clock, drops and errors, the schedule and the diagnostics.
+"""
 
 import os
 from datetime import datetime
@@ -133,9 +135,11 @@ def test_sim_time_maps_receptions_through_the_clock_received_before(tmp_path):
 
 
 def test_sim_time_follows_the_send_times_not_a_burst_of_receptions(tmp_path):
-    """A descheduled recorder's middleware stamps its backlog at once: /clock
+    """
+    A descheduled recorder's middleware stamps its backlog at once: /clock
     t, t+0.1, t+0.2 and the sample of t all 'received' within microseconds.
-    The source timestamps keep their order; the log time is the sample's step."""
+    The source timestamps keep their order; the log time is the sample's step.
+    """
     rec, _ = make(tmp_path)
     rec.sim_time = True
     burst = 2000 * S
@@ -151,7 +155,7 @@ def test_sim_time_follows_the_send_times_not_a_burst_of_receptions(tmp_path):
     rec.batch(msgs)
     got = read(rec)
     assert [lt for _, lt, _ in got] == [pt for _, _, pt in got] == [k * S // 10
-                                                                     for k in range(50)]
+                                                                    for k in range(50)]
 
 
 def test_messages_before_the_first_clock_wait_for_it(tmp_path):

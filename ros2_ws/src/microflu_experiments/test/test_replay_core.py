@@ -1,6 +1,8 @@
-"""The replay's core on a fake wall clock, without DDS: QoS from the recorded
+"""
+The replay's core on a fake wall clock, without DDS: QoS from the recorded
 offers, opening the bag from the parameters, the start gate, /clock before
-each message and at its rate, progress lines, the end."""
+each message and at its rate, progress lines, the end.
+"""
 
 import math
 

@@ -1,5 +1,7 @@
-"""run_experiments --in-process end to end (no DDS): runs, bags, analysis,
-report and the time split; a refused override fails its run with the reason."""
+"""
+run_experiments --in-process end to end (no DDS): runs, bags, analysis,
+report and the time split; a refused override fails its run with the reason.
+"""
 
 import json
 from pathlib import Path

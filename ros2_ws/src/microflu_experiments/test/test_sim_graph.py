@@ -1,6 +1,8 @@
-"""A simulated run's processes from the graph description: the same nodes,
+"""
+A simulated run's processes from the graph description: the same nodes,
 parameters and order as the runner wrote by hand before the graph existed
-(the literal command lines below are that runner's), for any controller."""
+(the literal command lines below are that runner's), for any controller.
+"""
 
 from pathlib import Path
 

@@ -1,4 +1,5 @@
-"""System identification of a bench from bags recorded during excitation
+"""
+System identification of a bench from bags recorded during excitation
 (issue 12): regulator black boxes, the joint hydraulic resistances, the
 validation report and a new bench file.  rclpy-free.
 

@@ -1,4 +1,5 @@
-"""The identified bench file: the previous bench's mapping with the fitted
+"""
+The identified bench file: the previous bench's mapping with the fitted
 values put into the same schema, and its YAML text with comments.
 
 How the fitted numbers enter the schema (no new key):
@@ -36,7 +37,8 @@ _LINE_SCALED = ("length", "flowmeter_resistance", "flowmeter_inertance")
 
 def identified_dict(previous: Mapping[str, Any], regulators, r_line, r_out: float
                     ) -> dict:
-    """The previous bench mapping with fitted regulators and resistances
+    """
+    The previous bench mapping with fitted regulators and resistances
     (see the module doc for where they go).
 
     Parameters
@@ -49,6 +51,7 @@ def identified_dict(previous: Mapping[str, Any], regulators, r_line, r_out: floa
         Lumped line + chip-inlet resistance per line (Pa s/m^3).
     r_out : float
         Outlet resistance (Pa s/m^3).
+
     """
     lb = lumped_elements(bench_from_dict(previous, "<previous bench>"))
     new = {k: copy.deepcopy(v) for k, v in previous.items() if k not in TUNING_SECTIONS}
@@ -97,9 +100,11 @@ def _section(key: str, value: Any, comments: Mapping[str, str], indent: str = ""
 
 
 def bench_yaml(doc: Mapping[str, Any], header: list[str], comments: Mapping[str, str]) -> str:
-    """YAML text of a bench mapping (YAML 1.1-safe floats, ``2.5e+9``) with
+    """
+    YAML text of a bench mapping (YAML 1.1-safe floats, ``2.5e+9``) with
     ``header`` lines first and ``comments[path]`` after the line of ``path``
-    (``'lines[0]'``, ``'chip.outlet'``, ``'regulators[2]'``, ``'fluid'``...)."""
+    (``'lines[0]'``, ``'chip.outlet'``, ``'regulators[2]'``, ``'fluid'``...).
+    """
     lines = [f"# {h}" if h else "#" for h in header]
     for key, value in doc.items():
         lines += _section(key, value, comments)

@@ -1,4 +1,5 @@
-"""``identify_fit BAG [BAG...] --bench FILE --out DIR [--validation-fraction F]``:
+"""
+``identify_fit BAG [BAG...] --bench FILE --out DIR [--validation-fraction F]``:
 fit a bench to excitation bags and write ``bench_identified.yaml``,
 ``identification_report.md`` and ``validation.png`` into ``DIR``.
 

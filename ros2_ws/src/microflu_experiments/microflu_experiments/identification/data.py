@@ -1,4 +1,5 @@
-"""Excitation records: the commands, measured regulator pressures and flows
+"""
+Excitation records: the commands, measured regulator pressures and flows
 of one bag on the measurement grid, checked before anything is fitted.
 
 Alignment (see :mod:`microflu_common.lockstep`): sample ``k`` is the
@@ -62,7 +63,8 @@ class IdentificationError(ValueError):
 
 @dataclass
 class Record:
-    """One excitation record on its measurement grid.
+    """
+    One excitation record on its measurement grid.
 
     Attributes
     ----------
@@ -85,6 +87,7 @@ class Record:
     present : (K,) bool ndarray, optional
         False where a ``flow_rates`` message was dropped (``p``, ``q`` NaN
         there); default all True.
+
     """
 
     source: str
@@ -128,13 +131,15 @@ def _columns(series, field: str, names, source: str) -> np.ndarray:
 
 
 def check_one_command_per_stamp(t_cmd: np.ndarray, u_cmd: np.ndarray, source: str) -> None:
-    """Refuse commands that disagree at one stamp: two publishers drove the
+    """
+    Refuse commands that disagree at one stamp: two publishers drove the
     plant (e.g. two graphs on one ROS domain), so its response is not the
     response to these commands.
 
     Raises
     ------
     IdentificationError
+
     """
     order = np.lexsort((np.arange(len(t_cmd)), t_cmd))
     t, u = t_cmd[order], u_cmd[order]
@@ -149,8 +154,10 @@ def check_one_command_per_stamp(t_cmd: np.ndarray, u_cmd: np.ndarray, source: st
 
 
 def held_commands(t_meas: np.ndarray, t_cmd: np.ndarray, u_cmd: np.ndarray) -> np.ndarray:
-    """For each measurement time, the last command stamped at or before it
-    (rows of ``u_cmd``; ``t_cmd`` need not be sorted).  NaN before the first."""
+    """
+    For each measurement time, the last command stamped at or before it
+    (rows of ``u_cmd``; ``t_cmd`` need not be sorted).  NaN before the first.
+    """
     order = np.argsort(t_cmd, kind="stable")
     t_cmd, u_cmd = t_cmd[order], u_cmd[order]
     idx = np.searchsorted(t_cmd, t_meas + STAMP_TOL_S, side="right") - 1
@@ -161,7 +168,8 @@ def held_commands(t_meas: np.ndarray, t_cmd: np.ndarray, u_cmd: np.ndarray) -> n
 
 
 def grid_slots(t: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
-    """The sample slot of every stamp: ``(k, period, lateness)``.
+    """
+    The sample slot of every stamp: ``(k, period, lateness)``.
 
     A measurement timer (the driver's on a rig, the plant's) fires on a grid
     ``a + period * k``, and fires late when the machine is busy, never early:
@@ -186,7 +194,8 @@ def grid_slots(t: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
 
 
 def bridge_dropped(t: np.ndarray, *arrays: np.ndarray):
-    """Re-insert dropped samples: where :func:`grid_slots` skips slots (runs
+    """
+    Re-insert dropped samples: where :func:`grid_slots` skips slots (runs
     of up to ``MAX_DROPPED_RUN``, ``MAX_DROPPED_SHARE`` of all at most), add
     the missing samples, NaN in ``arrays``, at the interpolated times.
     Returns ``t``, the arrays and the ``present`` mask; unchanged when
@@ -215,13 +224,15 @@ def bridge_dropped(t: np.ndarray, *arrays: np.ndarray):
 
 
 def record_from_bagdata(bag, names, source: str) -> Record:
-    """Build a :class:`Record` from a decoded bag (:func:`bagdata.load_bag`).
+    """
+    Build a :class:`Record` from a decoded bag (:func:`bagdata.load_bag`).
 
     Raises
     ------
     IdentificationError
         A topic or line is missing, the record has no regulator pressures
         (``flow_rates.effort``), or no command precedes the measurements.
+
     """
     flows = _series(bag, FLOW_RATES, source)
     cmds = _series(bag, PRESSURE_COMMANDS, source)
@@ -262,20 +273,24 @@ def _commands_at_measurements(t: np.ndarray, t_cmd: np.ndarray) -> bool:
 
 
 def sub_times(t: np.ndarray, m: int) -> np.ndarray:
-    """Start times of ``m`` equal sub-intervals of every sample interval
-    (the last sample's interval takes the previous one's length)."""
+    """
+    Start times of ``m`` equal sub-intervals of every sample interval
+    (the last sample's interval takes the previous one's length).
+    """
     dt = np.diff(t)
     dt = np.r_[dt, dt[-1] if len(dt) else 0.0]
     return (t[:, None] + dt[:, None] * (np.arange(m) / m)[None, :]).reshape(-1)
 
 
 def load_record(path, names) -> Record:
-    """Read one bag into a :class:`Record` (see :func:`record_from_bagdata`).
+    """
+    Read one bag into a :class:`Record` (see :func:`record_from_bagdata`).
 
     Raises
     ------
     IdentificationError
         The bag cannot be read or lacks what the fit needs.
+
     """
     from ..bag import BagError
     from ..bagdata import load_bag
@@ -357,11 +372,13 @@ def _check_ceiling(rec: Record, span: float, pressure_noise_pa: float) -> None:
 
 def check_record(rec: Record, p_min: float, p_max: float, pressure_noise_pa: float = 0.0
                  ) -> None:
-    """Refuse a record that cannot support a fit.
+    """
+    Refuse a record that cannot support a fit.
 
     Parameters
     ----------
     rec : Record
+        The record to check.
     p_min, p_max : float
         The bench's pressure limits (Pa gauge).
     pressure_noise_pa : float
@@ -373,6 +390,7 @@ def check_record(rec: Record, p_min: float, p_max: float, pressure_noise_pa: flo
         Too short, gaps in time, NaN gaps, no excitation on a line, constant
         or saturated measured pressures (at the top limit, or capped below
         the command); one line naming the record and line.
+
     """
     _check_grid(rec)
     _check_finite(rec)
@@ -381,13 +399,15 @@ def check_record(rec: Record, p_min: float, p_max: float, pressure_noise_pa: flo
 
 
 def records_from_bags(bags, bench) -> list[Record]:
-    """Load and check every bag against ``bench`` (line names, limits).
+    """
+    Load and check every bag against ``bench`` (line names, limits).
 
     Raises
     ------
     IdentificationError
         No bags, or any bag fails :func:`load_record` / :func:`check_record`,
         or the bags disagree on the sample period.
+
     """
     if not bags:
         raise IdentificationError("no bags given")
@@ -403,12 +423,14 @@ def records_from_bags(bags, bench) -> list[Record]:
 
 
 def check_same_period(recs: list[Record], rtol: float = 1e-6) -> float:
-    """The common sample period of ``recs`` (s).
+    """
+    The common sample period of ``recs`` (s).
 
     Raises
     ------
     IdentificationError
         The records' periods differ.
+
     """
     periods = [r.sample_time_s for r in recs]
     if max(periods) - min(periods) > rtol * max(periods):

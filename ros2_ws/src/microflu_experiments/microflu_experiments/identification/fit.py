@@ -1,6 +1,8 @@
-"""``fit_bags``: regulators, hydraulics and validation from excitation bags,
+"""
+``fit_bags``: regulators, hydraulics and validation from excitation bags,
 and the :class:`IdentificationResult` that writes the new bench file, the
-report and the figure."""
+report and the figure.
+"""
 
 from __future__ import annotations
 
@@ -39,7 +41,8 @@ FIGURE_FILE = "validation.png"
 
 @dataclass
 class IdentificationResult:
-    """What :func:`fit_bags` found (see the module docs of the parts).
+    """
+    What :func:`fit_bags` found (see the module docs of the parts).
 
     Attributes
     ----------
@@ -60,6 +63,7 @@ class IdentificationResult:
     fit_seconds : float
     created_utc : str
     series : list of ValidationSeries
+
     """
 
     line_names: list[str]
@@ -77,9 +81,11 @@ class IdentificationResult:
     series: list[ValidationSeries] = field(default_factory=list, repr=False)
 
     def bench_dict(self, previous_bench_dict: Mapping[str, Any] | None = None) -> dict:
-        """A new bench mapping of ``previous_bench_dict``'s schema (default:
+        """
+        A new bench mapping of ``previous_bench_dict``'s schema (default:
         the one fitted against) with the identified values
-        (:mod:`.bench_writer`)."""
+        (:mod:`.bench_writer`).
+        """
         prev = self.previous if previous_bench_dict is None else previous_bench_dict
         return identified_dict(prev, [r.coefficients for r in self.regulators],
                                self.hydraulics.r_line, self.hydraulics.r_out)
@@ -89,8 +95,10 @@ class IdentificationResult:
         return bench_from_dict(self.bench_dict(), "<identified bench>")
 
     def write(self, out_dir, previous_bench_path=None) -> dict:
-        """Write ``bench_identified.yaml``, ``identification_report.md`` and
-        ``validation.png`` into ``out_dir`` (created); their paths by kind."""
+        """
+        Write ``bench_identified.yaml``, ``identification_report.md`` and
+        ``validation.png`` into ``out_dir`` (created); their paths by kind.
+        """
         from .report import write_outputs
         return write_outputs(self, Path(out_dir), previous_bench_path)
 
@@ -132,8 +140,10 @@ def _splits(records, fraction: float, span_pa: float) -> list[int]:
 
 
 def _check_segments(rec, split: int, fraction: float, span_pa: float) -> None:
-    """Every line's command varies in both the estimation and the validation
-    part (a line excited only before the split cannot be validated)."""
+    """
+    Every line's command varies in both the estimation and the validation
+    part (a line excited only before the split cannot be validated).
+    """
     for part, sl in (("estimation", slice(0, split)), ("validation", slice(split, None))):
         for i, name in enumerate(rec.names):
             if np.std(rec.u[sl, i]) < MIN_EXCITATION_FRACTION * span_pa:
@@ -155,8 +165,10 @@ def _fit_hydraulics(records, splits, previous: Bench, dt: float) -> HydraulicFit
 
 def fit_records(records, bench, *, validation_fraction: float = 0.3, max_order: int = 3,
                 progress=None) -> IdentificationResult:
-    """:func:`fit_bags` on records already loaded and checked
-    (:func:`.data.records_from_bags`); ``bench`` as there."""
+    """
+    :func:`fit_bags` on records already loaded and checked
+    (:func:`.data.records_from_bags`); ``bench`` as there.
+    """
     return _fit_loaded(records, _previous(bench), validation_fraction, max_order, progress)
 
 
@@ -193,12 +205,14 @@ def _fit_loaded(records, prev, validation_fraction, max_order, progress) -> Iden
 
 
 def check_validation(fits: Mapping[str, float]) -> None:
-    """Refuse a fit whose model explains a channel worse than
+    """
+    Refuse a fit whose model explains a channel worse than
     ``MIN_VALIDATION_FIT_PCT`` on the validation samples.
 
     Raises
     ------
     IdentificationError
+
     """
     bad = {k: v for k, v in fits.items() if not v >= MIN_VALIDATION_FIT_PCT}
     if bad:
@@ -211,7 +225,8 @@ def check_validation(fits: Mapping[str, float]) -> None:
 
 def fit_bags(bags, bench, *, validation_fraction: float = 0.3, max_order: int = 3,
              progress=None) -> IdentificationResult:
-    """Identify a bench from bags recorded during excitation.
+    """
+    Identify a bench from bags recorded during excitation.
 
     Parameters
     ----------
@@ -240,6 +255,7 @@ def fit_bags(bags, bench, *, validation_fraction: float = 0.3, max_order: int = 
         The data cannot support a fit (no excitation on a line, saturated or
         constant pressures, missing effort, too short, NaN gaps, a bad bench);
         the message is one line naming what is missing.
+
     """
     say = progress or (lambda text: None)
     prev = _previous(bench)

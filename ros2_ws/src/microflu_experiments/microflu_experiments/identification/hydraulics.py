@@ -1,13 +1,14 @@
-"""The joint steady hydraulic fit of the coupled lines.
+r"""
+The joint steady hydraulic fit of the coupled lines.
 
 At rest the simplified model (``microflu_plant.simplified_model``) gives,
 for regulator pressures ``P`` and line flows ``Q``,
 
 .. math::
 
-    P_i = R_i Q_i + R_{out} \\textstyle\\sum_j Q_j
-    \\quad\\Longleftrightarrow\\quad
-    Q = K P, \\quad K = (\\mathrm{diag}(R) + R_{out} \\mathbf{1}\\mathbf{1}^T)^{-1},
+    P_i = R_i Q_i + R_{out} \textstyle\sum_j Q_j
+    \quad\Longleftrightarrow\quad
+    Q = K P, \quad K = (\mathrm{diag}(R) + R_{out} \mathbf{1}\mathbf{1}^T)^{-1},
 
 so every line's flow depends on every line's pressure through the junction,
 and the ``N + 1`` lumped resistances are fitted jointly to all lines at
@@ -65,7 +66,8 @@ def linear_start(p: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 
 def fit_resistances(p: np.ndarray, q: np.ndarray, fallback=None) -> HydraulicFit:
-    """Joint fit of ``R_1..R_N, R_out`` from pressures and flows ``(K, N)``.
+    """
+    Joint fit of ``R_1..R_N, R_out`` from pressures and flows ``(K, N)``.
 
     Parameters
     ----------
@@ -74,6 +76,7 @@ def fit_resistances(p: np.ndarray, q: np.ndarray, fallback=None) -> HydraulicFit
     fallback : sequence of float, optional
         ``[R_1..R_N, R_out]`` to start from when the linear estimate has a
         non-positive entry (e.g. the previous bench's).
+
     """
     n = p.shape[1]
     x0 = linear_start(p, q)
@@ -97,9 +100,11 @@ def fit_resistances(p: np.ndarray, q: np.ndarray, fallback=None) -> HydraulicFit
 
 
 def dynamics_identifiability(lumped, dt: float) -> tuple[bool, str]:
-    """Whether the line/outlet inertances and the chip compliance of
+    """
+    Whether the line/outlet inertances and the chip compliance of
     ``lumped`` (a ``LumpedBench``) act slowly enough to be seen at sample
-    period ``dt``; and a sentence saying why (for the report)."""
+    period ``dt``; and a sentence saying why (for the report).
+    """
     tau_l = [i / r for i, r in zip(lumped.l_total, lumped.r_total)]
     tau_out = lumped.l_out / lumped.r_out
     r_par = 1.0 / (sum(1.0 / r for r in lumped.r_total) + 1.0 / lumped.r_out)

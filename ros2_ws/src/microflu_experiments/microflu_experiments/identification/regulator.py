@@ -1,7 +1,8 @@
-"""Regulator black boxes ``u -> P`` in the bench file's continuous-time form
+r"""
+Regulator black boxes ``u -> P`` in the bench file's continuous-time form
 
-.. math:: u = P + c_1 \\dot P + \\dots + c_n P^{(n)}, \\qquad
-          \\frac{P(s)}{u(s)} = \\frac{1}{1 + c_1 s + \\dots + c_n s^n},
+.. math:: u = P + c_1 \dot P + \dots + c_n P^{(n)}, \qquad
+          \frac{P(s)}{u(s)} = \frac{1}{1 + c_1 s + \dots + c_n s^n},
 
 fitted by output error: the model is discretised by zero-order hold at the
 sample time (exact for a held command), simulated from the commands, and
@@ -38,7 +39,8 @@ _TAU_GRID_S = np.geomspace(0.003, 3.0, 16)
 
 @dataclass
 class RegulatorFit:
-    """The chosen model of one line's regulator.
+    """
+    The chosen model of one line's regulator.
 
     Attributes
     ----------
@@ -51,6 +53,7 @@ class RegulatorFit:
         Order -> validation mean-square error (Pa^2).
     candidates : dict
         Order -> ``(coefficients, std_errors)``.
+
     """
 
     order: int
@@ -70,7 +73,8 @@ def discrete_tf(coeffs, dt: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def simulate(coeffs, u: np.ndarray, p0: float, dt: float, substeps: int = 1) -> np.ndarray:
-    """Pressures at the samples under held commands ``u`` from rest at ``p0``.
+    """
+    Pressures at the samples under held commands ``u`` from rest at ``p0``.
 
     ``u`` holds ``substeps`` commands per sample (sub-intervals of
     ``dt / substeps``); ``out[k]`` is the pressure at sample ``k``, and
@@ -159,8 +163,10 @@ def _estimation_segments(records, line: int, splits) -> list:
 
 def validation_error(coeffs, records, line: int, splits, dt: float
                      ) -> tuple[np.ndarray, np.ndarray]:
-    """Measured and simulated pressures of ``line`` on the validation samples
-    (each record simulated whole from rest at its first measurement)."""
+    """
+    Measured and simulated pressures of ``line`` on the validation samples
+    (each record simulated whole from rest at its first measurement).
+    """
     ys, yh = [], []
     for rec, split in zip(records, splits):
         sim = simulate(coeffs, rec.u_sub[:, line], rec.p[0, line], dt, rec.substeps)
@@ -178,11 +184,13 @@ def choose_order(mse: dict, margin: float = ORDER_MARGIN) -> int:
 
 def fit_regulator(records, line: int, splits, dt: float, *, max_order: int = 3,
                   previous=None) -> RegulatorFit:
-    """Fit orders 1..``max_order`` of one line's regulator and choose one.
+    """
+    Fit orders 1..``max_order`` of one line's regulator and choose one.
 
     Parameters
     ----------
     records : list of Record
+        The identification records.
     line : int
         Line index.
     splits : list of int
@@ -190,8 +198,10 @@ def fit_regulator(records, line: int, splits, dt: float, *, max_order: int = 3,
     dt : float
         Sample period (s).
     max_order : int
+        Highest order tried.
     previous : sequence of float, optional
         The previous bench's coefficients (a start when the order matches).
+
     """
     problem = _Problem(_estimation_segments(records, line, splits), dt)
     cands, fits, mses = {}, {}, {}

@@ -1,6 +1,8 @@
-"""The identification's outputs: the bench file with comments saying where
+"""
+The identification's outputs: the bench file with comments saying where
 each number came from, the markdown report (fitted vs previous values,
-uncertainties, fits) and the validation figure."""
+uncertainties, fits) and the validation figure.
+"""
 
 from __future__ import annotations
 
@@ -117,8 +119,10 @@ def report_text(result) -> str:
 
 
 def write_figure(result, path: Path) -> None:
-    """Measured vs model on the validation samples: pressures (top) and
-    flows (bottom), one column per line, every record."""
+    """
+    Measured vs model on the validation samples: pressures (top) and
+    flows (bottom), one column per line, every record.
+    """
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -148,7 +152,8 @@ def write_figure(result, path: Path) -> None:
 
 
 def write_outputs(result, out_dir: Path, previous_bench_path=None) -> dict:
-    """Write the three outputs into ``out_dir`` (created); paths by kind.
+    """
+    Write the three outputs into ``out_dir`` (created); paths by kind.
 
     The bench file is checked by the bench loader before anything is
     written.  ``previous_bench_path`` (a bench file) replaces the mapping

@@ -1,4 +1,5 @@
-"""Excitation experiments on the simulated bench without ROS, for the tests
+"""
+Excitation experiments on the simulated bench without ROS, for the tests
 and benchmarks of the fit: the full plant (``microflu_plant.simulator``)
 driven by a command sequence in the lockstep order of
 :mod:`microflu_common.lockstep` (sample ``t_k`` measured and published, the
@@ -21,9 +22,11 @@ from microflu_plant.simulator import SimulatedBench
 
 def random_step_commands(bench, n_samples: int, dt: float, seed: int, *,
                          hold_s=(0.2, 6.0), level_pa=(0.0, 0.6e5)) -> np.ndarray:
-    """Uncorrelated random multi-level steps on every line, ``(K, N)`` Pa:
+    """
+    Uncorrelated random multi-level steps on every line, ``(K, N)`` Pa:
     levels uniform in ``level_pa``, holds log-uniform in ``hold_s``, rate
-    limited by the bench (``clamp_command``)."""
+    limited by the bench (``clamp_command``).
+    """
     rng = np.random.default_rng(seed)
     n = bench.n_lines
     raw = np.empty((n_samples, n))
@@ -45,7 +48,8 @@ def random_step_commands(bench, n_samples: int, dt: float, seed: int, *,
 
 def simulate_excitation(bench, commands: np.ndarray, dt: float, seed: int, path=None, *,
                         pressure_noise_pa: float | None = None, command_phase_s: float = 0.0):
-    """Run ``commands`` ``(K, N)`` on the full plant of ``bench``.
+    """
+    Run ``commands`` ``(K, N)`` on the full plant of ``bench``.
 
     Parameters
     ----------
@@ -71,6 +75,7 @@ def simulate_excitation(bench, commands: np.ndarray, dt: float, seed: int, path=
     -------
     t, q, p, x : ndarray
         Sample times (s), measured flows, measured pressures, true states.
+
     """
     noise_p = getattr(bench, "pressure_noise_std_pa", 0.0) if pressure_noise_pa is None \
         else pressure_noise_pa
@@ -97,8 +102,10 @@ def simulate_excitation(bench, commands: np.ndarray, dt: float, seed: int, path=
 
 
 def write_bag(path, bench, t, commands, q, p, x, state_names, command_phase_s=0.0) -> None:
-    """The bag of :func:`simulate_excitation` (stamps = log times = ``t``,
-    commands ``t + command_phase_s``)."""
+    """
+    The bag of :func:`simulate_excitation` (stamps = log times = ``t``,
+    commands ``t + command_phase_s``).
+    """
     from ..inprocess_bag import LoopBag
     topics = ["/" + FLOW_RATES, "/" + PRESSURE_COMMANDS, "/" + PLANT_STATE]
     bag = LoopBag(path, topics, best_effort=["/" + FLOW_RATES])

@@ -1,4 +1,5 @@
-"""Validation of an identified bench: the simplified model the filter and
+"""
+Validation of an identified bench: the simplified model the filter and
 the MPC use (``microflu_plant.simplified_model``), built from the written
 bench, simulated from the recorded commands and compared with the measured
 pressures and flows on the held-out samples, per channel, as Matlab
@@ -18,8 +19,10 @@ from .regulator import nrmse_fit
 
 @dataclass
 class ValidationSeries:
-    """Measured and simulated series of one record's validation samples
-    (measured NaN where a sample was dropped)."""
+    """
+    Measured and simulated series of one record's validation samples
+    (measured NaN where a sample was dropped).
+    """
 
     source: str
     t: np.ndarray
@@ -30,9 +33,11 @@ class ValidationSeries:
 
 
 def simulate_record(model: SimplifiedModel, rec, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Regulator pressures and line flows ``(K, N)`` of ``model`` under the
+    """
+    Regulator pressures and line flows ``(K, N)`` of ``model`` under the
     record's held commands (its sub-sample grid), from rest at the record's
-    first measured pressures."""
+    first measured pressures.
+    """
     m = rec.substeps
     disc = model.discretize(dt / m)
     x = model.steady_state(rec.p[0])
@@ -46,7 +51,8 @@ def simulate_record(model: SimplifiedModel, rec, dt: float) -> tuple[np.ndarray,
 
 
 def validate(bench, records, splits, dt: float) -> tuple[dict, list[ValidationSeries]]:
-    """Per-channel fit (%) on the validation samples of ``records``.
+    """
+    Per-channel fit (%) on the validation samples of ``records``.
 
     Returns
     -------
@@ -54,6 +60,7 @@ def validate(bench, records, splits, dt: float) -> tuple[dict, list[ValidationSe
         ``'<line>.pressure'`` and ``'<line>.flow'`` -> NRMSE fit (%), over the
         validation samples of all records together.
     series : list of ValidationSeries
+
     """
     model = SimplifiedModel(bench)
     series = []
