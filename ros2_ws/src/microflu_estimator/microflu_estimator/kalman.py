@@ -152,12 +152,10 @@ def paper_process_noise(model: SimplifiedModel, beta: float = PAPER_BETA,
         Q_Q = \beta\,\mathrm{diag}(1, \dots, 1, N^2)\,10^{-18}, \quad
         Q_P = \beta\,I\,10^{8}
 
-    with ``Q_Q`` on the flows ``Q_1..Q_N, Q_out`` (``model.flow_indices``)
-    and ``Q_P`` on ``P_M`` and the regulator states
-    (``model.pressure_indices``).  The outlet entry is ``N^2`` (9 for the
-    paper's three lines) because the outlet carries the sum of the ``N`` inlet
-    flows, so its characteristic value, hence its noise std, is ``N`` times
-    larger.
+    with ``Q_Q`` on the flows ``Q_1..Q_N, Q_out`` (``model.flow_indices``) and ``Q_P`` on
+    ``P_M`` and the regulator states (``model.pressure_indices``).  The outlet entry is
+    ``N^2`` (9 for the paper's three lines) because the outlet carries the sum of the ``N``
+    inlet flows, so its characteristic value, hence its noise std, is ``N`` times larger.
 
     Parameters
     ----------

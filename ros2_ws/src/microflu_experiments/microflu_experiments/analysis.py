@@ -511,29 +511,20 @@ def analyze_bag(path, *, source: str = FLOW_RATES, t_start_s: float | None = Non
     t_start_s, t_end_s : float, optional
         Analysis window in bag time (s); default first setpoint .. last sample.
     settling_band, settling_abs_tol_m3_s, min_hold_s
-        Settling band (fraction of the step), its floor (m^3/s) and the
-        shortest run of equal setpoints counted as a step (s).
-    limits : Limits, optional
-        Pressure limits; default from the parameter events of ``limits_node``
-        (any single node that has them), else from ``bench_file``.
-    limits_node : str, optional
-        The node whose parameter events give the limits.
-    bench_file : str, optional
-        Bench file for the limits when no parameter event has them.
-    namespace : str, optional
-        Namespace of the bag's topics.
-    progress : callable, optional
-        Called with the fraction of the bag read.
+        Settling band (fraction of the step), its floor (m^3/s), shortest step (s).
+    limits, limits_node, bench_file : optional
+        Pressure limits; default from the parameter events of ``limits_node`` (any single
+        node that has them), else from ``bench_file``.
+    namespace, progress : optional
+        Namespace of the bag's topics; called with the fraction of the bag read.
     data : BagData, optional
         Already loaded data (to analyse one bag with several sources).
 
     Raises
     ------
     BagError
-        The bag cannot be read, or lacks what the metrics need (setpoints,
-        the chosen source); the message says which topic is missing.
-    ValueError
-        Unknown source or bad option values.
+        The bag cannot be read, or lacks what the metrics need (the message names the
+        topic).  ValueError: unknown source or bad option values.
 
     """
     _check_options(source, settling_band, settling_abs_tol_m3_s, min_hold_s)
