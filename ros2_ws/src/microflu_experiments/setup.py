@@ -1,10 +1,8 @@
-import os
+from glob import glob
 
 from setuptools import find_packages, setup
 
 package_name = "microflu_experiments"
-# The parameter files live once, in the repository's config/ folder.
-config_dir = os.path.join("..", "..", "..", "config")  # relative: setuptools wants that
 
 setup(
     name=package_name,
@@ -12,10 +10,8 @@ setup(
     packages=find_packages(exclude=["test"]),
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
-        ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config",
-         [os.path.join(config_dir, f)
-          for f in ("recorder.yaml", "replay.yaml", "excitation.yaml", "live.yaml")]),
+        ("share/" + package_name, ["package.xml", "LICENSE"]),
+        ("share/" + package_name + "/config", sorted(glob("config/*.yaml"))),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -29,12 +25,12 @@ setup(
             "recorder = microflu_experiments.recorder_node:main",
             "replay = microflu_experiments.replay:main",
             "analyze = microflu_experiments.analyze:main",
-            "bag2csv = microflu_experiments.bag2csv:main",
-            "live = microflu_experiments.live_node:main",
             "run_experiments = microflu_experiments.run_experiments:main",
             "identify_fit = microflu_experiments.identification.cli:main",
             "excitation = microflu_experiments.excitation_node:main",
             "identify = microflu_experiments.identify:main",
+            "bag2csv = microflu_experiments.bag2csv:main",
+            "live = microflu_experiments.live_node:main",
         ],
     },
 )

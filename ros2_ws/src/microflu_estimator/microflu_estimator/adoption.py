@@ -1,4 +1,5 @@
-"""Adopting published regulator models (``regulator_model``): the filter's
+"""
+Adopting published regulator models (``regulator_model``): the filter's
 model rebuilt with new per-line regulators, and its estimate mapped across
 (a pure core, no rclpy).
 
@@ -41,13 +42,15 @@ def bench_regulator_models(bench: Bench) -> list[RegulatorModel]:
 
 
 def adapted_model(bench: Bench, models: Sequence[RegulatorModel]) -> SimplifiedModel:
-    """The simplified model of ``bench`` with ``models`` as its regulators.
+    """
+    The simplified model of ``bench`` with ``models`` as its regulators.
 
     Raises
     ------
     ValueError
         Not one model per line, or a model that is not finite, positive-gain
         and stable (:func:`~microflu_common.regulator_model.check_model`).
+
     """
     if len(models) != bench.n_lines:
         raise ValueError(f"{len(models)} regulator models for the {bench.n_lines} lines "
@@ -73,7 +76,8 @@ def map_estimate(old: SimplifiedModel, new: SimplifiedModel, x: np.ndarray, p: n
                  p0_new: np.ndarray, changed: Sequence[bool],
                  measured_pa: np.ndarray | None = None, r_pressure_pa2: Sequence[float] = ()
                  ) -> tuple[np.ndarray, np.ndarray]:
-    """The estimate ``x``, ``p`` of ``old`` as an estimate of ``new`` (see the
+    """
+    The estimate ``x``, ``p`` of ``old`` as an estimate of ``new`` (see the
     module doc).
 
     Parameters
@@ -95,6 +99,7 @@ def map_estimate(old: SimplifiedModel, new: SimplifiedModel, x: np.ndarray, p: n
     Returns
     -------
     x_new, p_new : ndarray
+
     """
     n_lines = old.n_inputs
     old_idx, new_idx = list(range(n_lines + 2)), list(range(n_lines + 2))
@@ -130,6 +135,7 @@ def describe(line_names: Sequence[str], models: Sequence[RegulatorModel]) -> str
 @dataclasses.dataclass(frozen=True, eq=False)
 class Adoption:
     """A rebuilt filter, ready to replace the running one."""
+
     model: SimplifiedModel
     tuning: KalmanTuning
     kf: KalmanFilter
@@ -140,7 +146,8 @@ class Adoption:
 def rebuild(kf: KalmanFilter, model: SimplifiedModel, current: Sequence[RegulatorModel],
             proposed: Sequence[RegulatorModel], values, measured_pa: np.ndarray | None,
             started: bool) -> Adoption:
-    """The filter of ``proposed`` (same tuning ``values``), carrying on
+    """
+    The filter of ``proposed`` (same tuning ``values``), carrying on
     from ``kf`` (on ``model``, regulators ``current``): the estimate mapped
     by :func:`map_estimate` if the filter has ``started`` (else its prior);
     nothing of ``kf`` changes.
@@ -151,6 +158,7 @@ def rebuild(kf: KalmanFilter, model: SimplifiedModel, current: Sequence[Regulato
         A bad model (:func:`adapted_model`), or tuning the new model cannot
         take (an explicit ``q_pressure_diag`` sized for other orders); the
         message says which.
+
     """
     new = adapted_model(model.bench, proposed)
     try:
@@ -169,7 +177,8 @@ def rebuild(kf: KalmanFilter, model: SimplifiedModel, current: Sequence[Regulato
 
 
 class ModelAdopter:
-    """Which regulator models the filter uses, and what became of the
+    """
+    Which regulator models the filter uses, and what became of the
     published ones (counts for the diagnostics).
 
     Attributes
@@ -183,6 +192,7 @@ class ModelAdopter:
         Why the last one was refused.
     last_event : str
         What became of the last message, for the log.
+
     """
 
     def __init__(self, bench: Bench):
@@ -194,7 +204,8 @@ class ModelAdopter:
 
     def propose(self, kf: KalmanFilter, model: SimplifiedModel, decode, values,
                 measured_pa: np.ndarray | None, started: bool) -> Adoption | None:
-        """Decode a received message (``decode()`` gives the models or raises
+        """
+        Decode a received message (``decode()`` gives the models or raises
         ValueError) and rebuild the filter on them (:func:`rebuild`); None if
         they are the models in use or ``values["adopt_regulator_models"]``
         is false (ignored).
@@ -203,6 +214,7 @@ class ModelAdopter:
         ------
         ValueError
             The message or its models are refused (counted, reason kept).
+
         """
         if not values["adopt_regulator_models"]:
             self.ignored += 1

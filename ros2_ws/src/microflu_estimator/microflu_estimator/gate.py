@@ -1,4 +1,5 @@
-"""The filter's measurement plausibility gate (a pure core, no rclpy).
+"""
+The filter's measurement plausibility gate (a pure core, no rclpy).
 
 A flow-meter sample is *rejected* -- predicted over, never used to update the
 filter, never used downstream -- when
@@ -61,6 +62,7 @@ Examples
 ...                                  nis_max=30.0, stamp_tolerance_ns=10**9, error_run=3))
 >>> g.plausible(np.array([1e-9, -5e-9]), 0, 0)
 'line 2 reads -5 uL/s, below -1 uL/s (flows only go forward)'
+
 """
 
 from __future__ import annotations
@@ -86,13 +88,15 @@ PRESSURE_KINDS = (BOUNDS, NIS, UNREADABLE)
 
 @functools.lru_cache(maxsize=64)
 def nis_threshold(quantile: float, dimension: int) -> float:
-    """The chi-square ``quantile`` for ``dimension`` degrees of freedom
+    """
+    The chi-square ``quantile`` for ``dimension`` degrees of freedom
     (``inf`` for ``quantile == 1``: the innovation test is off).
 
     Raises
     ------
     ValueError
         ``quantile`` outside ``(0, 1]`` or ``dimension < 1``.
+
     """
     if not 0.0 < quantile <= 1.0:
         raise ValueError(f"nis_gate_quantile must be in (0, 1] (1 = off), got {quantile}")
@@ -102,11 +106,13 @@ def nis_threshold(quantile: float, dimension: int) -> float:
 
 
 def read_back(values, names, expected_names) -> tuple[np.ndarray, str]:
-    """The pressure read-backs (``flow_rates.effort``, Pa) in the order of
+    """
+    The pressure read-backs (``flow_rates.effort``, Pa) in the order of
     ``expected_names``, NaN where not finite: ``(p, '')``; all NaN with no
     reason for an empty field (a meter-only sample), all NaN with the reason
     for a wrong length or names (same rules as the flows: empty ``names`` =
-    line order)."""
+    line order).
+    """
     n = len(expected_names)
     nan = np.full(n, np.nan)
     if len(values) == 0:
@@ -126,7 +132,8 @@ def read_back(values, names, expected_names) -> tuple[np.ndarray, str]:
 
 @dataclass(frozen=True)
 class GateSettings:
-    """The gate's limits, SI.
+    """
+    The gate's limits, SI.
 
     Attributes
     ----------
@@ -148,7 +155,9 @@ class GateSettings:
     nis_quantile : float or None
         Chi-square quantile of the pressure part's innovation test, whose
         dimension changes with the sample (None or 1: no test).
+
     """
+
     flow_range_m3_s: float
     flow_tolerance_m3_s: float
     nis_max: float
@@ -180,7 +189,8 @@ class GateSettings:
 
 
 class MeasurementGate:
-    """Decides which samples the filter uses and keeps the counts.
+    """
+    Decides which samples the filter uses and keeps the counts.
 
     Parameters
     ----------
@@ -206,6 +216,7 @@ class MeasurementGate:
         dropped, by kind (:data:`PRESSURE_KINDS`).
     last_pressure_reason : str
         Why the last pressure part was dropped.
+
     """
 
     def __init__(self, settings: GateSettings):
@@ -244,8 +255,10 @@ class MeasurementGate:
         return now_ns
 
     def stamp_plausible(self, stamp_ns: int, now_ns: int) -> str:
-        """'' if ``stamp_ns`` is plausible at node-clock ``now_ns`` (see the
-        module: the time bases), else the reason."""
+        """
+        '' if ``stamp_ns`` is plausible at node-clock ``now_ns`` (see the
+        module: the time bases), else the reason.
+        """
         tol = self.settings.stamp_tolerance_ns
         if now_ns == 0:
             return ""
@@ -262,8 +275,10 @@ class MeasurementGate:
                 f"({ns_to_s(expected):.3f} s; tolerance {ns_to_s(tol):g} s)")
 
     def bounds_plausible(self, y: np.ndarray) -> str:
-        """'' if every flow of ``y`` (m^3/s) is within the meter's range and
-        above ``-flow_tolerance``, else the reason naming the first line."""
+        """
+        '' if every flow of ``y`` (m^3/s) is within the meter's range and
+        above ``-flow_tolerance``, else the reason naming the first line.
+        """
         s = self.settings
         for i, q in enumerate(np.asarray(y, dtype=float)):
             if q > s.flow_range_m3_s or q < -s.flow_range_m3_s:
@@ -294,8 +309,10 @@ class MeasurementGate:
         self.last_pressure_reason = reason
 
     def screen_pressures(self, y: np.ndarray) -> np.ndarray:
-        """``y`` with the read-backs outside ``pressure_range_pa`` set to NaN
-        (counted once per sample, the reason naming the first line)."""
+        """
+        ``y`` with the read-backs outside ``pressure_range_pa`` set to NaN
+        (counted once per sample, the reason naming the first line).
+        """
         rows = self.pressure_rows(y)
         lo, hi = self.settings.pressure_range_pa
         p = y[rows]
@@ -314,9 +331,11 @@ class MeasurementGate:
         return self.bounds_plausible(y) or self.stamp_plausible(stamp_ns, now_ns)
 
     def nis_verdict(self, nis: float) -> str:
-        """For a sample that passed bounds and stamp: ``'accept'``,
+        """
+        For a sample that passed bounds and stamp: ``'accept'``,
         ``'reject'`` (NIS above the threshold) or ``'reacquire'`` (above it,
-        but in the ERROR state: use it with a widened covariance)."""
+        but in the ERROR state: use it with a widened covariance).
+        """
         if not nis > self.settings.nis_max:      # NaN (no prediction) accepts
             return "accept"
         return "reacquire" if self.in_error else "reject"
@@ -344,7 +363,8 @@ class MeasurementGate:
     # ------------------------------------------------------------ the node's steps
     def screen(self, y: np.ndarray | None, stamp_ns: int, now_ns: int,
                last_stamp_ns: int | None, period_ns: int) -> tuple:
-        """Bounds and stamp of a sample read at node-clock ``now_ns``.
+        """
+        Bounds and stamp of a sample read at node-clock ``now_ns``.
 
         Returns ``(y, stamp_ns, kind, reason)``: ``y`` None and ``kind`` one
         of :data:`KINDS` if rejected (``kind`` '' if plausible).  A sample
@@ -368,12 +388,14 @@ class MeasurementGate:
         return None, stamp_ns, kind, "implausible: " + reason
 
     def step(self, kf, u: np.ndarray, y: np.ndarray | None, p_widen: np.ndarray) -> str:
-        """One filter step of a sample that passed :meth:`screen`: predict
+        """
+        One filter step of a sample that passed :meth:`screen`: predict
         with ``u``, then update with ``y`` unless the innovation test
         rejects it; re-acquire (widen by ``p_widen``, then update) in the
         ERROR state.  ``kf`` is a :class:`~microflu_estimator.kalman.KalmanFilter`.
         Returns the verdict (``'accept'`` also for ``y`` None), kept for
-        :meth:`settle`."""
+        :meth:`settle`.
+        """
         kf.predict(u)
         self._verdict = ("accept", float("nan"))
         if y is not None:
@@ -394,9 +416,11 @@ class MeasurementGate:
         return bool(np.any(~np.isnan(y[self.pressure_rows(y)])))
 
     def carry_out(self, kf, ev, p0: np.ndarray) -> bool:
-        """Carry out a :class:`~microflu_estimator.timeline.Event` that is the
+        """
+        Carry out a :class:`~microflu_estimator.timeline.Event` that is the
         filter's (step through the gate, predict, update, reset to ``p0``);
-        whether it was one (the others are the node's)."""
+        whether it was one (the others are the node's).
+        """
         if ev.kind == tl.STEP:
             self.step(kf, ev.u, ev.y, p0)
         elif ev.kind == tl.PREDICT:
@@ -411,8 +435,10 @@ class MeasurementGate:
         return True
 
     def _pressure_innovation(self, kf, y: np.ndarray) -> np.ndarray:
-        """``y`` without its pressure part if that part fails its own
-        innovation test (dimension = read-backs measured)."""
+        """
+        ``y`` without its pressure part if that part fails its own
+        innovation test (dimension = read-backs measured).
+        """
         rows = self.pressure_rows(y)
         dim = int(np.count_nonzero(~np.isnan(y[rows])))
         if dim == 0:
@@ -430,9 +456,11 @@ class MeasurementGate:
         return y
 
     def settle(self, kind: str, reason: str) -> str:
-        """Count the sample whose estimate is due: rejected with ``kind``
+        """
+        Count the sample whose estimate is due: rejected with ``kind``
         (from :meth:`screen`) or by the verdict of the last :meth:`step`, or
-        used.  Returns the final kind ('' = used)."""
+        used.  Returns the final kind ('' = used).
+        """
         verdict, nis = self._verdict
         self._verdict = ("accept", float("nan"))
         if not kind and verdict == "reject":
@@ -444,9 +472,11 @@ class MeasurementGate:
         return kind
 
     def health(self) -> tuple[int, str] | None:
-        """``(level, message)`` for the diagnostics (1 = WARN: rejections, or
+        """
+        ``(level, message)`` for the diagnostics (1 = WARN: rejections, or
         dropped pressure parts, since the last call, 2 = ERROR: a run of
-        ``error_run``), None if nothing was rejected since the last call."""
+        ``error_run``), None if nothing was rejected since the last call.
+        """
         new = self.total_rejected - self._reported
         self._reported = self.total_rejected
         total_p = sum(self.pressure_rejected.values())
@@ -471,10 +501,12 @@ class MeasurementGate:
 
 
 class NisWindow:
-    """The NIS of the samples used since the diagnostics last took them: of
+    """
+    The NIS of the samples used since the diagnostics last took them: of
     the whole measurement, of its flow rows and of its pressure rows (each
     chi-square with its own dimension for a consistent filter, so each mean
-    should be near its expected value, the mean dimension)."""
+    should be near its expected value, the mean dimension).
+    """
 
     PARTS = ("", "flow_", "pressure_")
 
@@ -493,8 +525,10 @@ class NisWindow:
                 self._dims[part].append(dim)
 
     def take(self) -> dict:
-        """``nis_mean``, ``nis_expected``, ``nis_flow_mean``, ... since the
-        last call (NaN where there was none), and forget them."""
+        """
+        ``nis_mean``, ``nis_expected``, ``nis_flow_mean``, ... since the
+        last call (NaN where there was none), and forget them.
+        """
         out = {}
         for part in self.PARTS:
             nis, dims = self._nis.get(part, []), self._dims.get(part, [])

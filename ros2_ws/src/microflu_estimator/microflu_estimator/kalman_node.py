@@ -1,4 +1,5 @@
-"""``kalman_node`` (node name ``kalman``): the paper's Kalman filter on the
+"""
+``kalman_node`` (node name ``kalman``): the paper's Kalman filter on the
 bench's flow meters and, where read back, the regulators' pressures.
 
 Subscribes ``flow_rates`` (sensor-data QoS; ``velocity`` = line flows, m^3/s;
@@ -71,11 +72,13 @@ class KalmanNode(Node):
 
         self.state_pub = self.create_publisher(JointState, rc.STATE_ESTIMATE, rc.COMMAND_QOS)
         self.flow_pub = self.create_publisher(JointState, rc.FLOW_ESTIMATE, rc.COMMAND_QOS)
-        self.create_subscription(JointState, rc.PRESSURE_COMMANDS, self._on_command, rc.COMMAND_QOS)
+        self.create_subscription(JointState, rc.PRESSURE_COMMANDS, self._on_command,
+                                 rc.COMMAND_QOS)
         self.create_subscription(JointState, rc.FLOW_RATES, self._on_measurement, rc.SENSOR_QOS)
         self.create_subscription(Float64MultiArray, REGULATOR_MODEL,
                                  self._on_regulator_model, rc.LATCHED_QOS)
-        self.diagnostics = rc.Diagnostics(self, self._diagnostic_status, "kalman filter")
+        self.diagnostics = rc.Diagnostics(self, self._diagnostic_status, "kalman filter", topics={
+            rc.FLOW_RATES: 1.0 / self.sample_time_s, rc.STATE_ESTIMATE: 1.0 / self.sample_time_s})
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0, self.diagnostics.update, clock=wall)
         self._wait_timer = self.create_timer(max(self.command_wait_s, 1.0e-3),
@@ -114,15 +117,18 @@ class KalmanNode(Node):
         self._run(self.timeline.command(rc.stamp_to_ns(msg.header.stamp), u))
 
     def _on_regulator_model(self, msg: Float64MultiArray) -> None:
-        """Adopt published regulator models (:class:`ModelAdopter`); a bad
-        message is refused with a WARN and the filter keeps its model."""
+        """
+        Adopt published regulator models (:class:`ModelAdopter`); a bad
+        message is refused with a WARN and the filter keeps its model.
+        """
         values = rc.table_values(self, TABLE, (), self.n_lines)
         try:
             a = self.adopter.propose(
                 self.kf, self.model, lambda: rc.regulator_model_from_msg(msg, self.line_names),
                 values, self.last_pressures, self.timeline.last_stamp_ns is not None)
         except ValueError as exc:
-            self.get_logger().warning(f"regulator_model refused, the filter keeps its model: {exc}")
+            self.get_logger().warning(
+                f"regulator_model refused, the filter keeps its model: {exc}")
             self.diagnostics.update()
             return
         if a is not None:
@@ -131,8 +137,7 @@ class KalmanNode(Node):
         self.get_logger().info(self.adopter.last_event)
 
     def _on_measurement(self, msg: JointState) -> None:
-        """Read and screen a sample (:meth:`MeasurementGate.screen`); a
-        rejected one goes on with ``y = None`` (predicted over)."""
+        """Read and screen a sample (``gate.screen``); a rejected one is predicted over."""
         self._last_receipt_wall = time.monotonic()
         try:
             y, reason = rc.joint_state_field(msg, "velocity", self.line_names), ""
@@ -148,7 +153,8 @@ class KalmanNode(Node):
         y, stamp_ns, kind, why = self.gate.screen(
             y, rc.stamp_to_ns(msg.header.stamp), self.get_clock().now().nanoseconds,
             t.last_stamp_ns, t.period_ns)
-        stamp, why = rc.ns_to_stamp(stamp_ns) if kind == gt.STAMP else msg.header.stamp, reason or why
+        stamp = rc.ns_to_stamp(stamp_ns) if kind == gt.STAMP else msg.header.stamp
+        why = reason or why
         self._run(t.measurement(tl.Measurement(stamp_ns, y, why, (stamp, kind, why))))
 
     def _on_wait_timeout(self) -> None:
@@ -176,6 +182,10 @@ class KalmanNode(Node):
         """Count the sample as used or rejected; publish unless in ERROR."""
         stamp, kind, reason = ev.tag
         kind = self.gate.settle(kind, reason)
+        flows = (self.kf.x[self._flow_idx] * rc.UL_S_PER_M3_S).round(3)
+        self.get_logger().debug(   # --log-level kalman:=debug: every sample
+            f"sample {rc.stamp_to_ns(stamp)} ns: {kind or 'used'} {reason or ''} NIS "
+            f"{self.kf.last_nis:.3g}, flows {flows.tolist()} uL/s")
         if not kind and ev.y is not None:
             self._nis_window.add(self.kf, self.n_lines)
         elif kind == gt.NIS:
@@ -197,10 +207,7 @@ class KalmanNode(Node):
         self.flow_pub.publish(flow)
 
     def _log_throttled(self, text: str) -> None:
-        now = time.monotonic()
-        if now - self._last_log > 1.0:
-            self._last_log = now
-            self.get_logger().warning(text)
+        self.get_logger().warning(text, throttle_duration_sec=1.0)
 
     # ------------------------------------------------------------ diagnostics
     def measurement_gap_s(self) -> float:

@@ -1,4 +1,5 @@
-"""``kalman_node``'s parameters, listed once (:data:`TABLE`), and the
+"""
+``kalman_node``'s parameters, listed once (:data:`TABLE`), and the
 cross-parameter rules that turn checked values into the filter's tuning
 (:func:`tuning`).  No rclpy.
 
@@ -153,7 +154,8 @@ TUNING_PARAMETERS = tuple(p.name for p in TABLE if not p.read_only)
 
 @dataclass(frozen=True, eq=False)
 class KalmanTuning:
-    """The filter's tuning built from one consistent set of parameter values.
+    """
+    The filter's tuning built from one consistent set of parameter values.
 
     Attributes
     ----------
@@ -170,7 +172,9 @@ class KalmanTuning:
         The measurement gate's limits (SI).
     initial_command : (m,) ndarray
         Pressure references (Pa gauge) assumed before the first command.
+
     """
+
     q: np.ndarray
     r: np.ndarray
     p0: np.ndarray
@@ -183,7 +187,8 @@ class KalmanTuning:
 
 
 def tuning(model, values: Mapping) -> KalmanTuning:
-    """Build :class:`KalmanTuning` from values checked by :data:`TABLE`.
+    """
+    Build :class:`KalmanTuning` from values checked by :data:`TABLE`.
 
     Parameters
     ----------
@@ -200,6 +205,7 @@ def tuning(model, values: Mapping) -> KalmanTuning:
         measurement_timeout_warn_s <= measurement_timeout_error_s``, one
         initial command per input; the message names the key and the
         expected value.
+
     """
     q = paper_process_noise(model, values["beta"], values["q_flow_diag_m6_s2"],
                             values["q_pressure_diag"])
@@ -240,11 +246,13 @@ def gate_settings(model, values: Mapping) -> GateSettings:
 
 def build_filter(model, cfg: KalmanTuning, dt: float, x0: np.ndarray | None = None,
                  p0: np.ndarray | None = None) -> KalmanFilter:
-    """The filter of ``cfg`` on ``model`` at sample time ``dt``: measured
+    """
+    The filter of ``cfg`` on ``model`` at sample time ``dt``: measured
     output the flows, then (``cfg.pressures``) the regulator pressures; with
     read-backs every row is optional (NaN = not measured this sample: a
     read-back missing, or the flows rejected by the gate while the read-backs
-    are used); prior ``x0`` (zeros) and ``p0`` (``cfg.p0``)."""
+    are used); prior ``x0`` (zeros) and ``p0`` (``cfg.p0``).
+    """
     n = model.n_outputs
     return KalmanFilter(measured_model(model, dt, cfg.pressures), cfg.q, cfg.r, x0=x0,
                         p0=cfg.p0 if p0 is None else p0,

@@ -1,4 +1,5 @@
-"""``kalman_node``'s diagnostic level and message (a pure core, no rclpy).
+"""
+``kalman_node``'s diagnostic level and message (a pure core, no rclpy).
 
 Levels are 0 = OK, 1 = WARN, 2 = ERROR (``diagnostic_msgs`` order).  Before
 the first measurement the node is starting up, not failing: OK "waiting for
@@ -28,7 +29,8 @@ def startup_health(since_start_s: float, warn_s: float, grace_s: float) -> tuple
 def health(gap_s: float, received: bool, new_skips: int, skip_reason: str,
            findings: Iterable[tuple[int, str] | None], warn_s: float, error_s: float,
            grace_s: float) -> tuple[int, str]:
-    """The node's level and message.
+    """
+    The node's level and message.
 
     Parameters
     ----------
@@ -37,12 +39,15 @@ def health(gap_s: float, received: bool, new_skips: int, skip_reason: str,
     received : bool
         A measurement has been received since the start.
     new_skips : int
-        Measurements skipped (predict only) since the last report, and why.
+        Measurements skipped (predict only) since the last report.
+    skip_reason : str
+        Why the last one was skipped.
     findings : iterable
         ``(level, message)`` or None from the gate and the model adopter, in
         order: an ERROR always wins, a WARN only over OK (skips say why).
     warn_s, error_s, grace_s : float
         ``measurement_timeout_warn_s``, ``..._error_s``, ``startup_grace_s``.
+
     """
     if not received:
         return startup_health(gap_s, warn_s, grace_s)

@@ -1,6 +1,8 @@
-"""kalman_node's parameter table and the cross-parameter rules (no rclpy):
+"""
+kalman_node's parameter table and the cross-parameter rules (no rclpy):
 the defaults are the paper's simulation tuning, the per-value checks name the
-key, and tuning() builds exactly what the kalman core builds by hand."""
+key, and tuning() builds exactly what the kalman core builds by hand.
+"""
 
 import dataclasses
 from pathlib import Path
@@ -42,8 +44,10 @@ def test_defaults_are_the_papers_simulation_tuning():
 
 
 def test_pressure_measurements_use_the_benchs_sensor_noise():
-    """Read-backs on: R_p = (bench pressure_sensor.noise_std)^2 = (50 Pa)^2 after
-    the flow block; a bench without read-back noise gets the 10 Pa floor."""
+    """
+    Read-backs on: R_p = (bench pressure_sensor.noise_std)^2 = (50 Pa)^2 after
+    the flow block; a bench without read-back noise gets the 10 Pa floor.
+    """
     d = TABLE.defaults(BENCH)
     assert d["use_pressure_measurements"] is False and d["adopt_regulator_models"] is True
     assert BENCH.pressure_noise_std_pa == 50.0
@@ -102,8 +106,10 @@ def test_cross_parameter_rules_name_the_key(changes, match):
 
 
 def test_initial_command_must_match_the_inputs():
-    """The core's own check, for values that did not go through the table
-    (one command per model input)."""
+    """
+    The core's own check, for values that did not go through the table
+    (one command per model input).
+    """
     with pytest.raises(ValueError, match=rf"initial_command_pa must be {N} finite pressures"):
         tuning(MODEL, {**_values(), "initial_command_pa": [0.0] * (N - 1)})
 

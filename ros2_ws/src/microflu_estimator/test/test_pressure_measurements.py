@@ -1,5 +1,7 @@
-"""Regulator pressure read-backs in the filter, the gate's pressure part, the
-adoption of published regulator models and the start-up status (no rclpy)."""
+"""
+Regulator pressure read-backs in the filter, the gate's pressure part, the
+adoption of published regulator models and the start-up status (no rclpy).
+"""
 
 from pathlib import Path
 
@@ -29,7 +31,8 @@ def _values(**changes):
 
 def _filters(**changes):
     """(flows-only, with read-backs) filters of the same tuning."""
-    off = build_filter(MODEL, tuning(MODEL, _values(use_pressure_measurements=False, **changes)), T)
+    off = build_filter(MODEL, tuning(MODEL, _values(use_pressure_measurements=False, **changes)),
+                       T)
     on = build_filter(MODEL, tuning(MODEL, _values(use_pressure_measurements=True, **changes)), T)
     return off, on
 
@@ -70,10 +73,13 @@ def test_some_nan_read_backs_use_the_others_per_line():
 
 
 def test_a_steady_read_back_pulls_the_regulator_estimate():
-    """The rig at rest under references p (flows and read-backs consistent),
+    """
+    The rig at rest under references p (flows and read-backs consistent),
     the filter told u = p / 2 (a regulator gain of 2 it does not know): the
-    read-backs pull P_reg to p within 5 % (the model pulls each step), while the flows-only filter stays
-    several times further off, nearer its model's p / 2."""
+    read-backs pull P_reg to p within 5 % (the model pulls each step), while the flows-only
+    filter stays
+    several times further off, nearer its model's p / 2.
+    """
     off, on = _filters()
     p = np.array([1e4, 2e4, 5e3])
     q = MODEL.steady_state(p)[:N]
@@ -84,8 +90,10 @@ def test_a_steady_read_back_pulls_the_regulator_estimate():
 
 
 def test_read_backs_lower_the_regulator_state_covariance():
-    """Information form: more measurements -> P_on <= P_off on the regulator
-    pressures (strictly, by orders of magnitude after a while)."""
+    """
+    Information form: more measurements -> P_on <= P_off on the regulator
+    pressures (strictly, by orders of magnitude after a while).
+    """
     off, on = _filters()
     _run((off, on), 100, lambda kf, k: (np.zeros(N) if kf.n_outputs == N
                                         else np.r_[np.zeros(N), np.full(N, 5e3)]))
@@ -106,7 +114,8 @@ def test_nan_in_a_required_row_and_inf_anywhere_are_refused():
 
 # ----------------------------------------------------------------- the gate
 def _gate(values=None):
-    return gt.MeasurementGate(tuning(MODEL, values or _values(use_pressure_measurements=True)).gate)
+    values = values or _values(use_pressure_measurements=True)
+    return gt.MeasurementGate(tuning(MODEL, values).gate)
 
 
 def test_absurd_read_backs_are_dropped_the_flows_kept():
@@ -121,8 +130,10 @@ def test_absurd_read_backs_are_dropped_the_flows_kept():
 
 
 def test_pressure_nis_gate_uses_the_number_of_read_backs():
-    """A read-back 10 kPa off the prediction is dropped by its own chi-square
-    test (dimension = read-backs measured), the flows are used."""
+    """
+    A read-back 10 kPa off the prediction is dropped by its own chi-square
+    test (dimension = read-backs measured), the flows are used.
+    """
     g = _gate()
     _, on = _filters()
     s = g.settings
@@ -166,9 +177,11 @@ def test_adapted_model_with_unit_gain_is_the_files_and_gain_scales_the_input():
 
 
 def test_adoption_with_an_order_change_maps_the_states():
-    """Line 1: 3rd -> 2nd order, line 2: 2nd -> 3rd.  Flows, q_out, p_junction,
+    """
+    Line 1: 3rd -> 2nd order, line 2: 2nd -> 3rd.  Flows, q_out, p_junction,
     the common derivatives keep estimate and covariance; line 1's P restarts
-    from its read-back; line 2's new P'' starts at 0 with P0's variance."""
+    from its read-back; line 2's new P'' starts at 0 with P0's variance.
+    """
     _, on = _filters()
     _run((on,), 40, lambda kf, k: np.r_[np.full(N, 1e-9), np.full(N, 5e3)])
     models = bench_regulator_models(BENCH)
@@ -185,8 +198,8 @@ def test_adoption_with_an_order_change_maps_the_states():
     assert not p[new_b[0][0], :new_b[0][0]].any()
     assert x[new_b[0][1]] == on.x[old_b[0][1]]                        # P' kept
     np.testing.assert_array_equal(x[new_b[1][:2]], on.x[old_b[1]])    # line 2: no read-back
-    assert x[new_b[1][2]] == 0.0 and p[new_b[1][2], new_b[1][2]] == a.tuning.p0[new_b[1][2],
-                                                                                   new_b[1][2]]
+    k = new_b[1][2]
+    assert x[k] == 0.0 and p[k, k] == a.tuning.p0[k, k]
     np.testing.assert_array_equal(x[new_b[2]], on.x[old_b[2]])        # unchanged line 3
     assert a.changed == (True, True, False)
     assert is_symmetric_positive_definite(p)

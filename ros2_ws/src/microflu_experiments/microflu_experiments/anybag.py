@@ -1,4 +1,5 @@
-"""Open any bag: the project's MCAP bags with :class:`.bag.BagReader` (crash
+"""
+Open any bag: the project's MCAP bags with :class:`.bag.BagReader` (crash
 recovery included), everything else the `rosbags <https://pypi.org/project/rosbags/>`_
 library reads -- rosbag2 ``sqlite3`` bags (any metadata version) and ROS 1
 ``.bag`` files -- behind the same interface (``topics``, ``messages()``,
@@ -38,9 +39,11 @@ _KEEP_LAST, _RELIABLE, _TRANSIENT_LOCAL, _VOLATILE = 1, 1, 1, 2
 
 
 def _is_mcap(path: Path) -> bool:
-    """Whether ``path`` is for :class:`BagReader` (an MCAP file, a bag whose
+    """
+    Whether ``path`` is for :class:`BagReader` (an MCAP file, a bag whose
     storage is mcap, or a directory without metadata.yaml: a crashed
-    recording, or nothing, which BagReader explains)."""
+    recording, or nothing, which BagReader explains).
+    """
     if path.is_file():
         with open(path, "rb") as f:
             return f.read(len(MCAP_MAGIC)) == MCAP_MAGIC or path.suffix == ".mcap"
@@ -55,13 +58,15 @@ def _is_mcap(path: Path) -> bool:
 
 
 def open_bag(path):
-    """The reader of the bag at ``path`` (see the module docstring).
+    """
+    The reader of the bag at ``path`` (see the module docstring).
 
     Raises
     ------
     BagError
         The path does not exist, the bag cannot be read, or it needs rosbags
         and rosbags is not installed (the message says how to install it).
+
     """
     p = Path(os.path.expanduser(str(path)))
     if not p.exists():
@@ -99,8 +104,10 @@ def _rosbags():
 
 
 def _to_ros2(value, store):
-    """A rosbags message of a ROS 1 type store as the ROS 2 type of the same
-    name in ``store``: fields matched by name (``Header.seq`` has none)."""
+    """
+    A rosbags message of a ROS 1 type store as the ROS 2 type of the same
+    name in ``store``: fields matched by name (``Header.seq`` has none).
+    """
     msgtype = getattr(value, "__msgtype__", None)
     if msgtype is not None:
         cls = store.types[msgtype]
@@ -112,7 +119,8 @@ def _to_ros2(value, store):
 
 
 class RosbagsBag:
-    """A sqlite3 rosbag2 bag or a ROS 1 bag, read with rosbags; the
+    """
+    A sqlite3 rosbag2 bag or a ROS 1 bag, read with rosbags; the
     attributes of :class:`~.bag.BagReader` (``recovery`` is empty: rosbags
     reads only complete bags).
 
@@ -120,6 +128,7 @@ class RosbagsBag:
     ------
     BagError
         rosbags is missing, or it cannot read the bag (its reason).
+
     """
 
     complete = True
@@ -210,8 +219,10 @@ class RosbagsBag:
         return bytes(self._default_types.serialize_cdr(msg, msgtype))
 
     def decoder(self, topic: str) -> Callable[[bytes], object]:
-        """CDR bytes of ``topic`` -> message object (rosbags' types: the bag's
-        definitions, else Jazzy's; Jazzy's for a converted ROS 1 message)."""
+        """
+        CDR bytes of ``topic`` -> message object (rosbags' types: the bag's
+        definitions, else Jazzy's; Jazzy's for a converted ROS 1 message).
+        """
         msgtype = self.topics[topic].type
         store = self._default_types if self.ros1 else self.typestore
         return lambda data: store.deserialize_cdr(data, msgtype)

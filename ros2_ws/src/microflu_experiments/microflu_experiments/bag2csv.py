@@ -1,4 +1,5 @@
-"""``bag2csv``: the CSV files of one or more runs (:mod:`.csv_export`).
+"""
+``bag2csv``: the CSV files of one or more runs (:mod:`.csv_export`).
 
     bag2csv BAG [BAG ...] [--out-dir DIR] [any option of ``analyze``]
 
@@ -24,8 +25,10 @@ RUNNER_BAG_NAME = "bag"
 
 
 def run_label(bag) -> str:
-    """The name of a run's files: the bag folder's (its parent's for a
-    runner's ``.../<run>/bag``; a lone ``.mcap``/``.bag`` file's stem)."""
+    """
+    The name of a run's files: the bag folder's (its parent's for a
+    runner's ``.../<run>/bag``; a lone ``.mcap``/``.bag`` file's stem).
+    """
     p = Path(str(bag).rstrip("/"))
     if p.suffix in (".mcap", ".bag"):
         return p.stem

@@ -1,4 +1,5 @@
-"""A run as CSV for spreadsheets, pandas and Matlab: one tidy time series,
+"""
+A run as CSV for spreadsheets, pandas and Matlab: one tidy time series,
 the metrics table and the setpoint changes (``analyze BAG --csv``,
 ``bag2csv BAG...``).
 
@@ -78,8 +79,10 @@ def _cell(x) -> str:
 
 
 def _held(analysis: BagAnalysis, topic: str, field: str, suffix: str) -> np.ndarray | None:
-    """(N, n) values of ``topic`` held at the analysis samples, in line
-    order; None if the topic is not in the bag; NaN columns for lines it lacks."""
+    """
+    (N, n) values of ``topic`` held at the analysis samples, in line
+    order; None if the topic is not in the bag; NaN columns for lines it lacks.
+    """
     s = analysis.data.series(topic)
     if s is None or not len(s):
         return None
@@ -92,8 +95,10 @@ def _held(analysis: BagAnalysis, topic: str, field: str, suffix: str) -> np.ndar
 
 
 def timeseries_columns(analysis: BagAnalysis) -> dict[str, np.ndarray]:
-    """The timeseries table (see the module docstring) as ``{column: (N, n)}``
-    arrays in display units, plus ``time_s`` and ``stamp_s`` ``(N,)``."""
+    """
+    The timeseries table (see the module docstring) as ``{column: (N, n)}``
+    arrays in display units, plus ``time_s`` and ``stamp_s`` ``(N,)``.
+    """
     cols: dict[str, np.ndarray] = {"time_s": analysis.flow_t - analysis.t_start,
                                    "stamp_s": analysis.flow_t,
                                    "setpoint_ul_s": analysis.setpoints_held * UL_S_PER_M3_S}
@@ -161,13 +166,15 @@ def _write_rows(path: Path, columns, rows) -> Path:
 
 
 def write_csv(analysis: BagAnalysis, prefix) -> list[Path]:
-    """Write the three CSV files of a run at ``<prefix>_timeseries.csv``,
+    """
+    Write the three CSV files of a run at ``<prefix>_timeseries.csv``,
     ``<prefix>_metrics.csv`` and ``<prefix>_steps.csv``; their paths.
 
     Raises
     ------
     OSError
         A file cannot be written (the folder is created if missing).
+
     """
     prefix = Path(str(prefix).rstrip("/"))
     prefix.parent.mkdir(parents=True, exist_ok=True)

@@ -1,4 +1,5 @@
-"""Fast discovery for the simulated experiments: a Fast DDS profile.
+"""
+Fast discovery for the simulated experiments: a Fast DDS profile.
 
 Every run of ``run_experiments`` creates new DDS participants (one per node:
 a node host runs each node afresh, with a fresh rclpy context).  With Fast
@@ -50,10 +51,12 @@ PROFILE_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES
 
 
 def discovery_env(folder: Path, env) -> str:
-    """Point ``env`` (e.g. ``os.environ``, before any participant exists) at
+    """
+    Point ``env`` (e.g. ``os.environ``, before any participant exists) at
     :data:`PROFILE`, written to ``folder/fastdds_discovery.xml``; returns
     what was done, for the runner's log.  Nothing changes when ``env``
-    already names a profile file or an RMW other than Fast DDS."""
+    already names a profile file or an RMW other than Fast DDS.
+    """
     chosen = [v for v in PROFILE_VARIABLES if env.get(v)]
     if chosen:
         return f"DDS profile: {chosen[0]}={env[chosen[0]]} (yours)"

@@ -1,4 +1,5 @@
-"""The bag of an in-process run (:mod:`microflu_experiments.inprocess`): the
+"""
+The bag of an in-process run (:mod:`microflu_experiments.inprocess`): the
 same layout as the recorder's bag of the node graph -- rosbag2 MCAP, the
 loop's JointState topics (``/flow_rates``, ``/plant_state``,
 ``/state_estimate``, ``/flow_estimate``, ``/pressure_commands``,
@@ -39,8 +40,10 @@ def _encoder(msgtype: str):
 
 
 def _cdr_string(text: str, offset: int) -> tuple[bytes, int]:
-    """A CDR string at byte ``offset`` (of the body): padding to 4, uint32
-    length with the NUL, the bytes, the NUL; (bytes, new offset)."""
+    """
+    A CDR string at byte ``offset`` (of the body): padding to 4, uint32
+    length with the NUL, the bytes, the NUL; (bytes, new offset).
+    """
     pad = b"\0" * (-offset % 4)
     raw = text.encode("utf-8") + b"\0"
     out = pad + struct.pack("<I", len(raw)) + raw
@@ -48,8 +51,10 @@ def _cdr_string(text: str, offset: int) -> tuple[bytes, int]:
 
 
 def _cdr_doubles(values: np.ndarray, offset: int) -> tuple[bytes, int]:
-    """A CDR float64 sequence at byte ``offset``: padding to 4, uint32 count,
-    padding to 8 (if not empty), the doubles; (bytes, new offset)."""
+    """
+    A CDR float64 sequence at byte ``offset``: padding to 4, uint32 count,
+    padding to 8 (if not empty), the doubles; (bytes, new offset).
+    """
     pad = b"\0" * (-offset % 4)
     offset += len(pad) + 4
     out = [pad, struct.pack("<I", len(values))]
@@ -62,19 +67,23 @@ def _cdr_doubles(values: np.ndarray, offset: int) -> tuple[bytes, int]:
 
 
 class JointStateEncoder:
-    """CDR (little endian) of ``sensor_msgs/msg/JointState``, the name block
+    """
+    CDR (little endian) of ``sensor_msgs/msg/JointState``, the name block
     and the sequence headers built once per list of names and field lengths:
     the same bytes as rosbag2's serialisation but with zero padding
     (:func:`mcap_ros2._dynamic.serialize_dynamic` gives the same, several
-    times slower; the tests compare the two)."""
+    times slower; the tests compare the two).
+    """
 
     def __init__(self):
         self._layouts: dict[tuple, tuple[bytes, ...]] = {}
 
     def _layout(self, frame_id: str, names: tuple[str, ...], lengths: tuple[int, ...]
                 ) -> tuple[bytes, ...]:
-        """(encapsulation header is the caller's) the name block with the
-        first sequence header, then the header before each next sequence."""
+        """
+        (encapsulation header is the caller's) the name block with the
+        first sequence header, then the header before each next sequence.
+        """
         key = (frame_id, names, lengths)
         layout = self._layouts.get(key)
         if layout is None:
@@ -97,8 +106,8 @@ class JointStateEncoder:
         fields = [np.asarray(v, dtype="<f8") for v in (position, velocity, effort)]
         first, second, third = self._layout(frame_id, tuple(names),
                                             tuple(len(f) for f in fields))
-        return b"".join((b"\0\1\0\0", struct.pack("<iI", int(t_ns // 1_000_000_000),
-                                                    int(t_ns % 1_000_000_000)),
+        stamp = struct.pack("<iI", int(t_ns // 1_000_000_000), int(t_ns % 1_000_000_000))
+        return b"".join((b"\0\1\0\0", stamp,
                          first, fields[0].tobytes(), second, fields[1].tobytes(),
                          third, fields[2].tobytes()))
 
@@ -108,12 +117,14 @@ def _stamp(t_ns: int) -> dict:
 
 
 def parameter_value(value) -> dict:
-    """A Python parameter value as an ``rcl_interfaces/ParameterValue`` dict.
+    """
+    A Python parameter value as an ``rcl_interfaces/ParameterValue`` dict.
 
     Raises
     ------
     TypeError
         A value that is not a bool, int, float, str or list of numbers.
+
     """
     if isinstance(value, bool):
         return {"type": _TYPE_BOOL, "bool_value": value}
@@ -130,7 +141,8 @@ def parameter_value(value) -> dict:
 
 
 class LoopBag:
-    """Writes one in-process run to ``path`` (a new bag directory).
+    """
+    Writes one in-process run to ``path`` (a new bag directory).
 
     Parameters
     ----------
@@ -142,6 +154,7 @@ class LoopBag:
         ``/flow_rates``); the others are reliable.
     custom_data : dict, optional
         The bag metadata's ``custom_data``.
+
     """
 
     def __init__(self, path, joint_topics: Sequence[str], best_effort: Sequence[str] = (),
@@ -154,10 +167,10 @@ class LoopBag:
             self.writer.add_topic(TopicInfo(topic, JOINT_STATE, full_definition(JOINT_STATE), [
                 qos_profile_dict(history=_KEEP_LAST, depth=10, reliability=rel,
                                  durability=_VOLATILE)]))
+        qos = qos_profile_dict(history=_KEEP_LAST, depth=1000, reliability=_RELIABLE,
+                               durability=_VOLATILE)
         self.writer.add_topic(TopicInfo(PARAMETER_EVENTS, PARAMETER_EVENT,
-                                        full_definition(PARAMETER_EVENT), [
-            qos_profile_dict(history=_KEEP_LAST, depth=1000, reliability=_RELIABLE,
-                             durability=_VOLATILE)]))
+                                        full_definition(PARAMETER_EVENT), [qos]))
 
     def joint_state(self, topic: str, t_ns: int, names: Sequence[str], *, position=(),
                     velocity=(), effort=(), frame_id: str = "") -> None:
@@ -166,8 +179,10 @@ class LoopBag:
         self.writer.write(topic, data, t_ns, t_ns)
 
     def parameters(self, t_ns: int, node: str, values: dict, *, new: bool = False) -> None:
-        """A ``/parameter_events`` message of ``node`` (absolute name):
-        ``values`` declared (``new``) or changed at ``t_ns``."""
+        """
+        A ``/parameter_events`` message of ``node`` (absolute name):
+        ``values`` declared (``new``) or changed at ``t_ns``.
+        """
         params = [{"name": k, "value": parameter_value(v)} for k, v in values.items()]
         data = self._event({"stamp": _stamp(t_ns), "node": node,
                             "new_parameters": params if new else [],

@@ -1,4 +1,5 @@
-"""``live`` (node name ``live``): the bench while it runs -- flows against
+"""
+``live`` (node name ``live``): the bench while it runs -- flows against
 setpoints (uL/s) and pressure commands against the regulators' read-back
 (kPa) -- in a matplotlib window, or as a PNG rewritten at every refresh when
 there is no display (``output``; :mod:`.live_params`).  Buffers, layout and
@@ -75,9 +76,11 @@ class LiveNode(Node):
                          {"velocity": msg.velocity, "effort": msg.effort})
 
     def refresh(self) -> None:
-        """Redraw (and write the PNG) if anything came since the last frame and
+        """
+        Redraw (and write the PNG) if anything came since the last frame and
         ``refresh_period_s`` has passed since it was done: a slow frame leaves
-        the executor time for the queued messages."""
+        the executor time for the queued messages.
+        """
         seen = sum(self.buffers.received.values())
         if seen == self._seen or self.closed or \
                 time.monotonic() - self._drawn < self.refresh_period_s:

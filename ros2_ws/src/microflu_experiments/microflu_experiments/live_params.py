@@ -1,4 +1,5 @@
-"""The parameters of ``live`` (the live view): one table for the descriptors,
+"""
+The parameters of ``live`` (the live view): one table for the descriptors,
 the per-value checks, the README section and ``config/live.yaml``.
 
 Every parameter is read-only (the window or the PNG is set up with them).

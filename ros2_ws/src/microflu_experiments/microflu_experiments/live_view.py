@@ -1,4 +1,5 @@
-"""The live view's core (no rclpy): time-windowed buffers of the loop's
+"""
+The live view's core (no rclpy): time-windowed buffers of the loop's
 signals and the figure drawn from them, for :mod:`.live_node`.
 
 Layout, as the experiment figure (:mod:`.figures`): **left** the pressure
@@ -46,7 +47,8 @@ def gui_backend() -> str | None:
 
 def choose_output(output: str, env: Mapping[str, str] | None = None,
                   backend: str | None = None) -> tuple[str, str]:
-    """``(mode, matplotlib backend)`` for the ``output`` parameter: ``window``
+    """
+    ``(mode, matplotlib backend)`` for the ``output`` parameter: ``window``
     with a GUI backend, or ``png`` with Agg.
 
     Raises
@@ -54,6 +56,7 @@ def choose_output(output: str, env: Mapping[str, str] | None = None,
     ValueError
         ``window`` asked for without a display or without a GUI toolkit (the
         message says which is missing and suggests ``output:=png``).
+
     """
     env = os.environ if env is None else env
     display = bool(env.get("DISPLAY") or env.get("WAYLAND_DISPLAY"))
@@ -70,8 +73,10 @@ def choose_output(output: str, env: Mapping[str, str] | None = None,
 
 
 class LiveBuffers:
-    """The last ``window_s`` (message time) of every signal in :data:`SIGNALS`,
-    per line name, in SI.  Lines are named by the messages (first seen first)."""
+    """
+    The last ``window_s`` (message time) of every signal in :data:`SIGNALS`,
+    per line name, in SI.  Lines are named by the messages (first seen first).
+    """
 
     def __init__(self, window_s: float):
         if not window_s > 0:
@@ -85,8 +90,10 @@ class LiveBuffers:
 
     def add(self, topic: str, t_s: float, names: Sequence[str],
             fields: Mapping[str, Sequence[float]]) -> None:
-        """One JointState: stamp ``t_s`` (s), ``names``, ``fields`` (velocity,
-        effort: SI, one value per name or empty)."""
+        """
+        One JointState: stamp ``t_s`` (s), ``names``, ``fields`` (velocity,
+        effort: SI, one value per name or empty).
+        """
         self.received[topic] = self.received.get(topic, 0) + 1
         self.t0 = t_s if self.t0 is None else min(self.t0, t_s)
         self.latest = t_s if self.latest is None else max(self.latest, t_s)
@@ -118,7 +125,8 @@ class LiveBuffers:
 
 
 class LiveFigure:
-    """The figure (see the module docstring), redrawn from :class:`LiveBuffers`.
+    """
+    The figure (see the module docstring), redrawn from :class:`LiveBuffers`.
 
     ``plt`` is ``matplotlib.pyplot`` with the chosen backend already set.  The
     lines are created once and updated in place (a frame is the rendering,

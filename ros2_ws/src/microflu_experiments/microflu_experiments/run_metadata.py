@@ -1,4 +1,5 @@
-"""What produced a bag, for its ``custom_data``: the profile, controller,
+"""
+What produced a bag, for its ``custom_data``: the profile, controller,
 seed, bench file and its SHA-256, the microflu git revision and the command
 line.  The experiment runner hands it to the recorder (its ``custom_data``
 parameter, ``key=value`` entries) and the in-process run to its bag writer,
@@ -30,22 +31,26 @@ KEYS = ("profile", "controller", "seed", "bench_file", "bench_sha256", "profiles
 
 
 def file_sha256(path) -> str:
-    """Hex SHA-256 of a file's bytes.
+    """
+    Hex SHA-256 of a file's bytes.
 
     Raises
     ------
     OSError
         The file cannot be read.
+
     """
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 @lru_cache(maxsize=None)
 def git_revision(where: str | None = None) -> str:
-    """The commit of the git work tree holding ``where`` (default: this
+    """
+    The commit of the git work tree holding ``where`` (default: this
     package's source, which ``colcon build --symlink-install`` links to),
     with ``-dirty`` if tracked files changed; ``unknown: <reason>`` when
-    there is no git or no repository (an installed copy)."""
+    there is no git or no repository (an installed copy).
+    """
     start = Path(where) if where else Path(__file__).resolve().parent
     try:
         sha = subprocess.run(["git", "-C", str(start), "rev-parse", "HEAD"],
@@ -63,12 +68,14 @@ def git_revision(where: str | None = None) -> str:
 def run_metadata(*, profile: str, controller: str, seed: int, bench_file, profiles_file,
                  plant_bench=None, runner: str = "graph",
                  argv: Sequence[str] | None = None) -> dict[str, str]:
-    """The ``custom_data`` of one run (see the module docstring).
+    """
+    The ``custom_data`` of one run (see the module docstring).
 
     Raises
     ------
     OSError
         A bench file cannot be read (it is hashed).
+
     """
     bench = Path(bench_file).resolve()
     meta = {"profile": profile, "controller": controller, "seed": str(int(seed)),
@@ -84,12 +91,14 @@ def run_metadata(*, profile: str, controller: str, seed: int, bench_file, profil
 
 
 def custom_data_entries(meta: Mapping[str, str]) -> list[str]:
-    """``meta`` as the recorder's ``custom_data`` parameter (``key=value``).
+    """
+    ``meta`` as the recorder's ``custom_data`` parameter (``key=value``).
 
     Raises
     ------
     ValueError
         A key that is empty or holds ``=`` (it could not be read back).
+
     """
     bad = [k for k in meta if not str(k).strip() or "=" in str(k)]
     if bad:

@@ -1,7 +1,9 @@
-"""Bags other than the project's MCAP: sqlite3 rosbag2 bags and ROS 1 bags
+"""
+Bags other than the project's MCAP: sqlite3 rosbag2 bags and ROS 1 bags
 written by rosbags (the oracle writer) open, analyse to the same metrics as
 the MCAP bag they were copied from, describe themselves, and are refused
-clearly when rosbags is missing or a type has no ROS 2 equivalent."""
+clearly when rosbags is missing or a type has no ROS 2 equivalent.
+"""
 
 from pathlib import Path
 

@@ -1,7 +1,9 @@
-"""CSV export of a run: the tidy time series reloads (the csv module: pandas
+"""
+CSV export of a run: the tidy time series reloads (the csv module: pandas
 is not in the environment) with the documented columns and units, its RMSE
 is the report's to 1e-9 uL/s, the values are the bag's in uL/s and kPa, and
-the metrics and steps tables are the analysis'."""
+the metrics and steps tables are the analysis'.
+"""
 
 import csv
 import math

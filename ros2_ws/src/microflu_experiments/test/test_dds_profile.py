@@ -1,5 +1,7 @@
-"""The runner's Fast DDS discovery profile: written and pointed at, or left
-to the user's own choice."""
+"""
+The runner's Fast DDS discovery profile: written and pointed at, or left
+to the user's own choice.
+"""
 
 import xml.etree.ElementTree as ET
 

@@ -1,5 +1,7 @@
-"""The live view's core: the output choice, the time-windowed buffers and
-the figure (Agg), without DDS."""
+"""
+The live view's core: the output choice, the time-windowed buffers and
+the figure (Agg), without DDS.
+"""
 
 import matplotlib
 

@@ -1,6 +1,8 @@
-"""The recorder's core without DDS: configuration from the parameter table,
+"""
+The recorder's core without DDS: configuration from the parameter table,
 log and publish times (wall and simulated), holding what comes before the
-first /clock, drops and errors, the schedule and the diagnostics."""
+first /clock, drops and errors, the schedule and the diagnostics.
+"""
 
 import os
 from datetime import datetime
@@ -113,9 +115,11 @@ def read(rec):
 
 
 def test_wall_time_logs_reception_and_publishes_the_source_timestamp(tmp_path):
-    """rosbag2's times: log = the reception stamp, publish = the DDS source
+    """
+    rosbag2's times: log = the reception stamp, publish = the DDS source
     timestamp (not the header stamp, 5 s here); the node clock, and then
-    the log time, for what the middleware did not stamp."""
+    the log time, for what the middleware did not stamp.
+    """
     rec, _ = make(tmp_path)
     rec.batch([("/js", js_bytes(5 * S), {"source_timestamp": 6 * S - 40,
                                          "received_timestamp": 6 * S}),
@@ -127,9 +131,11 @@ def test_wall_time_logs_reception_and_publishes_the_source_timestamp(tmp_path):
 
 
 def test_sim_time_publish_times_are_simulated_too(tmp_path):
-    """A /rosout line or a diagnostic sent between /clock 10 s and 10.1 s is
+    """
+    A /rosout line or a diagnostic sent between /clock 10 s and 10.1 s is
     published at 10 s in the bag (the simulated clock), whatever wall time its
-    header or its source timestamp holds."""
+    header or its source timestamp holds.
+    """
     rec, _ = make(tmp_path)
     rec.sim_time = True
     rec.clock_received(1000 * S, 10 * S)
@@ -154,9 +160,11 @@ def test_sim_time_maps_receptions_through_the_clock_received_before(tmp_path):
 
 
 def test_sim_time_follows_the_send_times_not_a_burst_of_receptions(tmp_path):
-    """A descheduled recorder's middleware stamps its backlog at once: /clock
+    """
+    A descheduled recorder's middleware stamps its backlog at once: /clock
     t, t+0.1, t+0.2 and the sample of t all 'received' within microseconds.
-    The source timestamps keep their order; the log time is the sample's step."""
+    The source timestamps keep their order; the log time is the sample's step.
+    """
     rec, _ = make(tmp_path)
     rec.sim_time = True
     burst = 2000 * S
@@ -172,7 +180,7 @@ def test_sim_time_follows_the_send_times_not_a_burst_of_receptions(tmp_path):
     rec.batch(msgs)
     got = read(rec)
     assert [lt for _, lt, _ in got] == [pt for _, _, pt in got] == [k * S // 10
-                                                                     for k in range(50)]
+                                                                    for k in range(50)]
 
 
 def test_messages_before_the_first_clock_wait_for_it(tmp_path):

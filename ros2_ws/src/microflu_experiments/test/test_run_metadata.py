@@ -1,6 +1,8 @@
-"""What a bag says about the run that made it: the runner's metadata, as the
+"""
+What a bag says about the run that made it: the runner's metadata, as the
 recorder's ``custom_data`` parameter (through a real command line) and in an
-in-process run's bag."""
+in-process run's bag.
+"""
 
 import hashlib
 import subprocess
@@ -68,8 +70,10 @@ def test_keys_that_cannot_be_read_back_are_refused():
 
 
 def test_the_recorder_command_line_carries_it_intact():
-    """The -p value is a YAML sequence: commas, quotes and '=' in the command
-    line must come back as the same strings."""
+    """
+    The -p value is a YAML sequence: commas, quotes and '=' in the command
+    line must come back as the same strings.
+    """
     meta = _meta()
     run = SimRun(bag=Path("/r/bag"), duration_s=1, seed=7, nominal_bench=BENCH,
                  plant_bench=BENCH, profile_file=CONFIG / "profiles.yaml",

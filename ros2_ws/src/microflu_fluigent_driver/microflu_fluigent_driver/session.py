@@ -1,4 +1,5 @@
-"""Opening and closing one SDK session, with every check on the way
+"""
+Opening and closing one SDK session, with every check on the way
 (rclpy-free; talks to the SDK only through :class:`.sdk_adapter.FluigentAdapter`).
 
 Opening: (create the simulated instruments) -> detect -> ``fgt_init`` -> the
@@ -30,7 +31,8 @@ class SessionError(ValueError):
 
 
 class SdkSession:
-    """One SDK session for the configured lines.
+    """
+    One SDK session for the configured lines.
 
     Parameters
     ----------
@@ -44,6 +46,10 @@ class SdkSession:
         safe pressure first).
     channel_text : str
         Each line's pressure and sensor channel, for the log and diagnostics.
+    hardware_id : str
+        The serial numbers of the instruments detected at the last open
+        (``"1001, 1002"``; ``"none"`` before), the diagnostics' hardware id.
+
     """
 
     def __init__(self, adapter: FluigentAdapter, config: DriverConfig):
@@ -51,18 +57,22 @@ class SdkSession:
         self.config = config
         self.is_open = False
         self.channel_text = ""
+        self.hardware_id = "none"
 
     # ------------------------------------------------------------ open
     def open(self, requested: EnvelopeLimits) -> EnvelopeLimits:
-        """Open the session; return the envelope limits it allows.
+        """
+        Open the session; return the envelope limits it allows.
 
         Raises
         ------
         SessionError
             Naming the step that failed and what to check; the session may be
             half open (:attr:`is_open`), :meth:`close_safely` cleans up.
+
         """
         found = self._detect()
+        self.hardware_id = ", ".join(str(s) for s in sorted({s for s, _ in found}))
         code = self.adapter.init(list(self.config.instrument_serials) or None)
         self.is_open = True
         if code != OK:
@@ -173,8 +183,10 @@ class SdkSession:
             self.adapter.set_pressure_pa(idx, self.config.safe_pressure_pa)
 
     def close_safely(self) -> str:
-        """The safe pressure on every channel (if open), then ``fgt_close``;
-        never raises.  Returns what happened, one line for the log."""
+        """
+        The safe pressure on every channel (if open), then ``fgt_close``;
+        never raises.  Returns what happened, one line for the log.
+        """
         results = []
         if self.is_open:
             for idx in self.config.pressure_channels:

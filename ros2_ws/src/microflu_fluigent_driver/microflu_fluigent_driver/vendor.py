@@ -1,4 +1,5 @@
-"""The vendor baseline (``regulation:=vendor_flow``, rig only): the
+"""
+The vendor baseline (``regulation:=vendor_flow``, rig only): the
 instruments' own flow loop instead of the graph's controller, so a lab can
 compare the MPC and the PI with Fluigent's regulation on the same bench and
 profile (rclpy-free).
@@ -43,7 +44,8 @@ from .session import SessionError
 
 
 class VendorDriver(FluigentDriver):
-    """:class:`.driver.FluigentDriver` with the instruments' flow loop (see
+    """
+    :class:`.driver.FluigentDriver` with the instruments' flow loop (see
     the module docstring); same arguments.
 
     Raises
@@ -51,6 +53,7 @@ class VendorDriver(FluigentDriver):
     SessionError
         The session cannot be opened, or a flow unit's range cannot be read;
         the session was closed safely first.
+
     """
 
     def __init__(self, adapter, config, **kwargs):
@@ -85,7 +88,8 @@ class VendorDriver(FluigentDriver):
                          "not pressure commands")
 
     def setpoint(self, values) -> np.ndarray:
-        """A flow setpoint (m^3/s, one per line): clamped to the flow units'
+        """
+        Take flow setpoints (m^3/s, one per line): clamped to the flow units'
         ranges, and into the firmware loop now (if the link is up); returned
         as applied.
 
@@ -93,6 +97,7 @@ class VendorDriver(FluigentDriver):
         ------
         ValueError
             Wrong length or a non-finite value; nothing changes.
+
         """
         q = finite_vector(values, self.config.n_lines, "flow setpoint",
                           "one flow per line, m^3/s")
@@ -145,8 +150,10 @@ class VendorDriver(FluigentDriver):
         return None if taken is None else Sample(t, *taken)
 
     def _trip(self, now: float) -> None:
-        """No setpoint for too long: stop the firmware loop, ramp to safe from
-        the last regulator pressures."""
+        """
+        No setpoint for too long: stop the firmware loop, ramp to safe from
+        the last regulator pressures.
+        """
         self.regulating = False
         self.counts["setpoint_watchdog_trips"] += 1
         last = self.readback.last_pressures

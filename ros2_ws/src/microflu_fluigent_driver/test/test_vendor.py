@@ -1,10 +1,12 @@
-"""The vendor baseline (regulation:=vendor_flow) on the fake SDK, with a
+"""
+The vendor baseline (regulation:=vendor_flow) on the fake SDK, with a
 clock of the test's own: the firmware loop is started on the right
 sensor/pressure pairs in ul/min, only when a setpoint changes; with the
 project's plant behind the fake the flows reach the setpoints inside the
 programmed pressure limits; setpoints are checked and clamped to the flow
 units' ranges; the setpoint watchdog stops the loop and ramps to the safe
-pressure; a USB loss holds safe and the loop resumes with the next setpoint."""
+pressure; a USB loss holds safe and the loop resumes with the next setpoint.
+"""
 
 from pathlib import Path
 

@@ -1,4 +1,5 @@
-"""Fake ``Fluigent.SDK`` for tests: the public surface of the vendor's Python
+"""
+Fake ``Fluigent.SDK`` for tests: the public surface of the vendor's Python
 wrapper (fgt-SDK 23.0.0), backed by ``_rig.Rig`` instead of the native library.
 
 Conventions kept from the real wrapper:
@@ -295,8 +296,10 @@ def fgt_set_pressure(pressure_index, pressure):
 
 
 def _read(function, what, index, channel, reading, include_timestamp, get_error):
-    """A read as the wrapper returns it: ``reading(channel, sample)`` in the
-    channel's unit, NaN on any error, the hardware counter of the sample."""
+    """
+    A read as the wrapper returns it: ``reading(channel, sample)`` in the
+    channel's unit, NaN on any error, the hardware counter of the sample.
+    """
     fault = _fault(function, index)
     ch, code = channel(index)
     value, stamp = _NAN, 0
@@ -369,9 +372,11 @@ def fgt_get_sensorRange(sensor_index, get_error=_get_error):
 
 
 def fgt_set_sensorRegulation(sensor_index, pressure_index, setpoint):
-    """Start (or retarget) the instrument's flow loop: pressure channel
+    """
+    Start (or retarget) the instrument's flow loop: pressure channel
     ``pressure_index`` regulated so that sensor ``sensor_index`` reads
-    ``setpoint`` (sensor unit); fgt_set_pressure on that channel stops it."""
+    ``setpoint`` (sensor unit); fgt_set_pressure on that channel stops it.
+    """
     fault = _fault("fgt_set_sensorRegulation", sensor_index)
     sensor, code = fake_rig.sensor(sensor_index)
     if code == _rig.OK:
