@@ -16,6 +16,7 @@
     sample_time_s: 0.1                   # s
     stale_periods_warn: 3.0              # periods
     stale_periods_error: 10.0            # periods
+    resume_window_s: 60.0                # s
     horizon: 10                          # steps
     alpha: 1.0e-7                        # (uL/s)^2/Pa^2
     flow_bound_penalty: 1000.0           # cost/(uL/s)

@@ -149,13 +149,16 @@ def test_stale_estimate_holds_then_ramps_down_then_resumes():
         assert rig.mpc.holds == 7 and rig.mpc.ramps == len(ramp)
         level, message, values = rig.mpc._diagnostic_status()
         assert level == rc.ERROR and message.startswith(RAMPING)
-        # estimates come back: control resumes from the last command, at rest
+        # estimates come back half a period after the last ramp command (one
+        # sooner would be early: no burst): control resumes from the last
+        # command, at rest, moving the rate limit times the time since it
         n = len(rig.commands)
+        rig.clock(24 * NS // 10 + NS // 20)
         rig.estimate()
         rig.wait_commands(n + 1)
         assert rig.mpc.state == RUNNING
         assert rig.mpc.controller.last_status.used
-        np.testing.assert_allclose(rig.commands[-1][1], [du, du, du])
+        np.testing.assert_allclose(rig.commands[-1][1], [du / 2] * 3)
 
 
 def test_hold_is_reported_as_warn():

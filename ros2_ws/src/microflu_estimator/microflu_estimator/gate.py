@@ -49,7 +49,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import chi2
 
-from microflu_common.units import UL_S_PER_M3_S, ns_to_s
+from microflu_common.plausibility import flow_problem, stamp_problem
 
 from microflu_common.topics import REJECTED_FRAME_ID  # noqa: E402,F401 (the contract's marker)
 
@@ -172,28 +172,21 @@ class MeasurementGate:
         if self.time_base is None:
             self.time_base = "clock" if abs(stamp_ns - now_ns) <= tol else "stream"
         expected = self.expected_stamp(now_ns)
-        off = stamp_ns - expected
-        if off <= tol and (self.time_base == "stream" or off >= -tol):
-            self._ref = (stamp_ns, now_ns)
-            return ""
-        side = "ahead of" if off > 0 else "behind"
         what = "the clock" if self.time_base == "clock" else "the stream's time"
-        return (f"stamp {ns_to_s(stamp_ns):.3f} s is {abs(ns_to_s(off)):.3g} s {side} {what} "
-                f"({ns_to_s(expected):.3f} s; tolerance {ns_to_s(tol):g} s)")
+        reason = stamp_problem(stamp_ns, expected, tol, what=what,
+                               behind_ok=self.time_base == "stream")
+        if not reason:
+            self._ref = (stamp_ns, now_ns)
+        return reason
 
     def bounds_plausible(self, y: np.ndarray) -> str:
         """'' if every flow of ``y`` (m^3/s) is within the meter's range and
-        above ``-flow_tolerance``, else the reason naming the first line."""
+        above ``-flow_tolerance``, else the reason naming the first line
+        (:func:`microflu_common.plausibility.flow_problem`, the rule the PI
+        baseline applies too)."""
         s = self.settings
-        for i, q in enumerate(np.asarray(y, dtype=float)):
-            if q > s.flow_range_m3_s or q < -s.flow_range_m3_s:
-                return (f"line {i + 1} reads {q * UL_S_PER_M3_S:.4g} uL/s, outside the "
-                        f"meter's range +-{s.flow_range_m3_s * UL_S_PER_M3_S:g} uL/s")
-            if q < -s.flow_tolerance_m3_s:
-                return (f"line {i + 1} reads {q * UL_S_PER_M3_S:.4g} uL/s, below "
-                        f"{-s.flow_tolerance_m3_s * UL_S_PER_M3_S:g} uL/s (flows only go "
-                        f"forward)")
-        return ""
+        return flow_problem(y, flow_range_m3_s=s.flow_range_m3_s,
+                            flow_tolerance_m3_s=s.flow_tolerance_m3_s)
 
     def plausible(self, y: np.ndarray, stamp_ns: int, now_ns: int) -> str:
         """Bounds, then stamp: '' if both pass, else the first reason."""

@@ -131,7 +131,7 @@ class _Controller:
     def __init__(self, name: str, values: dict, bench, table):
         self.name, self.values, self.table = name, dict(values), table
         self.n_lines, self.line_names = bench.n_lines, bench.line_names
-        self.config = config_from_values(self.values, self.n_lines)
+        self.config = config_from_values(self.values, self.n_lines, bench)
         self.supervisor = Supervisor(self.config, CONTROLLER_INPUTS[name], self.line_names)
         self.bench = bench
         self.build()
@@ -153,7 +153,7 @@ class _Controller:
             config = dataclasses.replace(self.config, setpoints_m3_s=np.asarray(
                 checked[FLOW_SETPOINTS_PARAM], dtype=float) * M3_S_PER_UL_S)
         else:
-            config = config_from_values(values, self.n_lines)
+            config = config_from_values(values, self.n_lines, self.bench)
             self.check(config, values)
         self.values, self.config = values, config
         self.supervisor.config = config
@@ -172,7 +172,7 @@ class _Controller:
                                  f"({self.n_lines},)")
         except ValueError as exc:
             u = sup.compute_failed(str(exc))
-        return sup.step_done(u)
+        return sup.step_done(u, t_ns)
 
     def build(self) -> None: ...
 

@@ -7,6 +7,18 @@ runner, the benchmarks, the test harness (``tests/ros_harness.py``) and
 microflu_experiments.process_graph command ...``) all start processes here.
 What to start comes from :mod:`microflu_common.graph`.  No rclpy here: this
 is process plumbing.
+
+**A graph under a namespace** (two benches side by side on one domain):
+export ``MICROFLU_NAMESPACE=/bench_a`` (or set :attr:`NodeSpec.namespace`)
+and every node this module starts -- the start scripts through
+``run_node.sh`` included -- gets ``-r __ns:=/bench_a -r
+/clock:=/bench_a/clock`` (:func:`namespace_remaps`): its relative topics and
+services move under the namespace, and so does simulated time, which the
+plant then publishes on ``/bench_a/clock`` and the nodes with
+``use_sim_time`` follow.  Without the ``/clock`` remap two simulated benches
+would both drive every node's clock.  ``/diagnostics``, ``/rosout`` and
+``/parameter_events`` stay global, as in any ROS graph (statuses and log
+lines carry the node's full name).
 """
 
 from __future__ import annotations
@@ -162,12 +174,50 @@ def _typed(raw: str):
     return raw
 
 
+#: the environment variable that puts the started nodes under a namespace
+NAMESPACE_ENV = "MICROFLU_NAMESPACE"
+
+
+def namespace_remaps(namespace: str) -> list[str]:
+    """The ROS arguments that run a node under ``namespace`` with its own
+    simulated clock (none for ``''``), as a ``--ros-args`` section (rcl
+    reads a later ``--ros-args`` as the same section going on).
+
+    Raises
+    ------
+    ValueError
+        ``namespace`` is not an absolute ROS namespace.
+
+    >>> namespace_remaps("/bench_a")
+    ['--ros-args', '-r', '__ns:=/bench_a', '-r', '/clock:=/bench_a/clock']
+    >>> namespace_remaps("")
+    []
+    """
+    if not namespace:
+        return []
+    parts = namespace.split("/")
+    if (parts[0] != "" or not all(parts[1:]) or not all(
+            p.replace("_", "a").isalnum() and p.isascii() and not p[0].isdigit()
+            for p in parts[1:])):
+        raise ValueError(f"namespace '{namespace}' is not a ROS namespace: expected "
+                         f"/name[/name...] (letters, digits, '_'; no digit first), "
+                         f"e.g. /bench_a")
+    return ["--ros-args", "-r", f"__ns:={namespace}", "-r", f"/clock:={namespace}/clock"]
+
+
+def env_namespace(env=None) -> str:
+    """The namespace :data:`NAMESPACE_ENV` asks for ('' if unset)."""
+    return (os.environ if env is None else env).get(NAMESPACE_ENV, "").strip()
+
+
 @dataclass
 class NodeSpec:
     """One node process: what to start, under which name, with which
     parameters (``params_file`` first, then ``parameters`` as ``-p``, in
     order).  ``module`` (a Python module run with ``python -m``) takes the
-    place of ``package``/``executable`` when set."""
+    place of ``package``/``executable`` when set.  ``namespace`` (default:
+    :data:`NAMESPACE_ENV`) runs it under a namespace with its own ``/clock``
+    (:func:`namespace_remaps`)."""
 
     package: str | None
     executable: str | None
@@ -175,6 +225,7 @@ class NodeSpec:
     params_file: Path | None = None
     parameters: dict = field(default_factory=dict)
     module: str | None = None
+    namespace: str | None = None
 
     @classmethod
     def of(cls, entry: NodeEntry, params_file: Path | None = None,
@@ -190,7 +241,8 @@ class NodeSpec:
         return executable_command(self.package, self.executable)
 
     def command(self) -> list[str]:
-        cmd = self.base_command() + ["--ros-args"]
+        ns = env_namespace() if self.namespace is None else self.namespace
+        cmd = self.base_command() + namespace_remaps(ns) + ["--ros-args"]
         if self.params_file is not None:
             cmd += ["--params-file", str(self.params_file)]
         for key, value in self.parameters.items():
@@ -469,7 +521,8 @@ def wait_until(predicate, timeout_s: float, poll_s: float = 0.05) -> bool:
 def resolve_command(words: list[str]) -> tuple[int, list[str]]:
     """What ``scripts/run_node.sh`` starts for its first words: a node of the
     graph (``mpc``: one word used) or ``PACKAGE EXECUTABLE`` (two words).
-    Returns (words used, command line).
+    Returns (words used, command line; with :func:`namespace_remaps` when
+    :data:`NAMESPACE_ENV` is set).
 
     Raises
     ------
@@ -479,12 +532,13 @@ def resolve_command(words: list[str]) -> tuple[int, list[str]]:
         The executable is not installed.
     """
     words = [w for w in words if w]
+    ns = namespace_remaps(env_namespace())
     if words and words[0] in GRAPH.names:
-        return 1, NodeSpec.of(GRAPH.node(words[0])).base_command()
+        return 1, NodeSpec.of(GRAPH.node(words[0])).base_command() + ns
     if len(words) < 2 or words[1].startswith("-"):
         raise ValueError(f"expected a node of the graph {list(GRAPH.names)} or a package "
                          f"and an executable, got {words}")
-    return 2, executable_command(words[0], words[1])
+    return 2, executable_command(words[0], words[1]) + ns
 
 
 def main(argv=None) -> int:

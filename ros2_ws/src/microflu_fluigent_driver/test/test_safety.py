@@ -90,6 +90,29 @@ def test_rate_limit_bounds_every_step_and_reaches_the_target(rate, dt):
         or env.counters.rate_limited_steps == math.ceil(round(t_reach / dt, 9))
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_rate_limit_holds_in_time_whatever_the_command_and_step_timing(seed):
+    """Commands in bursts (several per ms, absurd values) and steps at
+    irregular times (jitter, stalls, two in the same instant): every set point
+    moves at most ``rate_max x (t - t_previous step)`` (capped by
+    ``max_step_s``), and the commands' count never buys a larger move."""
+    rng = np.random.default_rng(seed)
+    lim = EnvelopeLimits(0.0, 150e3, 100e3, watchdog_timeout_s=100.0, max_step_s=0.25)
+    env = SafetyEnvelope(3, lim, now_s=0.0)
+    t, times, outs = 0.0, [0.0], [env.output]
+    for _ in range(500):
+        for _ in range(int(rng.integers(0, 6))):          # a burst of commands
+            env.command(rng.choice([-1e6, 0.0, 75e3, 150e3, 1e9], 3), t)
+            t += 1e-4
+        t += float(rng.choice([0.0, 0.001, 0.01, 0.1, 0.3, 1.0]))
+        times.append(t)
+        outs.append(env.step(t))
+    dt = np.minimum(np.diff(times), 0.25)
+    moves = np.abs(np.diff(np.array(outs), axis=0))
+    assert np.all(moves <= 100e3 * dt[:, None] * (1 + 1e-12) + 1e-9)
+    assert moves.max() > 0.9 * 100e3 * 0.1                 # and the limit was used
+
+
 def test_a_stalled_caller_cannot_earn_a_big_jump():
     lim = EnvelopeLimits(0.0, 150e3, 100e3, watchdog_timeout_s=100.0, max_step_s=0.25)
     env = SafetyEnvelope(1, lim, now_s=0.0)

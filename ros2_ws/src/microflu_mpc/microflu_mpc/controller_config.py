@@ -6,7 +6,9 @@ that tie several values together and converts to SI:
 
 * ``flow_min_ul_s < flow_max_ul_s`` on every line (``flow_min`` may be
   ``-.inf`` and ``flow_max`` ``.inf``, not the other way round);
-* ``pressure_min_pa < pressure_max_pa``;
+* ``pressure_min_pa < pressure_max_pa``, both inside the bench's hard
+  limits (``limits.pressure_min`` .. ``limits.pressure_max`` of the bench
+  file: what the reservoirs and regulators are rated to) when they are given;
 * ``1 <= stale_periods_warn < stale_periods_error``.
 
 A setpoint outside the flow bounds is valid (the MPC then holds the flow at
@@ -61,7 +63,7 @@ class ControllerConfig:
         return out
 
 
-def config_from_values(values: dict, n_lines: int) -> ControllerConfig:
+def config_from_values(values: dict, n_lines: int, hard_limits=None) -> ControllerConfig:
     """Check the shared parameters one by one (:data:`SHARED`), then together.
 
     Parameters
@@ -71,6 +73,9 @@ def config_from_values(values: dict, n_lines: int) -> ControllerConfig:
         ROS gives them (integers accepted for numbers).
     n_lines : int
         Number of bench lines (the length of every per-line value).
+    hard_limits : Bench, optional
+        The bench whose ``limits`` bound ``pressure_min_pa`` and
+        ``pressure_max_pa`` (not checked if None).
 
     Returns
     -------
@@ -99,9 +104,33 @@ def config_from_values(values: dict, n_lines: int) -> ControllerConfig:
     if s["pressure_min_pa"] >= s["pressure_max_pa"]:
         raise ValueError(f"pressure_min_pa ({s['pressure_min_pa']:g}) must be below "
                          f"pressure_max_pa ({s['pressure_max_pa']:g})")
+    if hard_limits is not None:
+        check_hard_limits(s["pressure_min_pa"], s["pressure_max_pa"], hard_limits)
     if not 1.0 <= s["stale_periods_warn"] < s["stale_periods_error"]:
         raise ValueError(f"need 1 <= stale_periods_warn ({s['stale_periods_warn']:g})"
                          f" < stale_periods_error ({s['stale_periods_error']:g})")
     m3 = M3_S_PER_UL_S
     return ControllerConfig(setpoints_m3_s=sp * m3, flow_min_m3_s=fmin * m3,
                             flow_max_m3_s=fmax * m3, **s)
+
+
+def check_hard_limits(pressure_min_pa: float, pressure_max_pa: float, bench) -> None:
+    """Raise ValueError if the pressure bounds leave the bench's hard limits.
+
+    >>> from types import SimpleNamespace as NS
+    >>> bench = NS(limits=NS(pressure_min_pa=0.0, pressure_max_pa=1.5e5), source="bench.yaml")
+    >>> check_hard_limits(0.0, 1.0e6, bench)
+    Traceback (most recent call last):
+    ...
+    ValueError: pressure_max_pa (1e+06 Pa) is above the bench's hard limit limits.pressure_max = 150000 Pa (bench.yaml: what the reservoirs and regulators are rated to); give at most 150000
+    """
+    lim, where = bench.limits, getattr(bench, "source", "the bench file")
+    why = f"({where}: what the reservoirs and regulators are rated to)"
+    if pressure_max_pa > lim.pressure_max_pa:
+        raise ValueError(f"pressure_max_pa ({pressure_max_pa:g} Pa) is above the bench's hard "
+                         f"limit limits.pressure_max = {lim.pressure_max_pa:g} Pa {why}; "
+                         f"give at most {lim.pressure_max_pa:g}")
+    if pressure_min_pa < lim.pressure_min_pa:
+        raise ValueError(f"pressure_min_pa ({pressure_min_pa:g} Pa) is below the bench's hard "
+                         f"limit limits.pressure_min = {lim.pressure_min_pa:g} Pa {why}; "
+                         f"give at least {lim.pressure_min_pa:g}")

@@ -4,38 +4,29 @@ A controller node is this base plus a core.  The base translates; the logic
 is in rclpy-free modules:
 
 * **parameters**: the node's table (``TABLE`` = :data:`controller_params.SHARED
-  <microflu_mpc.controller_params.SHARED>` + its own) declares the
-  descriptors and checks each value; the shared rules that tie values together
-  are :func:`~microflu_mpc.controller_config.config_from_values`, the
-  controller's own ones its ``check_parameters``.  Integers are accepted
-  wherever a number is expected (``ros2 param set /mpc pressure_max_pa
-  9500``).  An invalid request through the parameter services returns
-  ``successful = false`` with the reason and nothing changes; a valid one
-  takes effect on the next control step.  A setpoint outside the flow bounds
-  is accepted but reported (log WARN and diagnostics WARN).
-* **timing, staleness, the final safety clamp, counters**:
-  :class:`~microflu_mpc.supervisor.Supervisor`, driven by the inputs on
-  ``input_topic`` and the node clock.  The control step is event-driven: it
-  runs in the input's callback, as soon as the input arrives (an input sooner
-  than half a period after the last step waits for the next tick).  The timer
-  at ``sample_time_s`` (node clock, so it follows ``/clock`` with
-  ``use_sim_time``) only watches for stale input (hold, ramp down).  In the
-  plant's lockstep sim mode (see :mod:`microflu_common.lockstep`) every input
-  is stepped at once, so the command for ``t`` is stamped ``t``.
+  <microflu_mpc.controller_params.SHARED>` + its own) declares and checks each
+  value; :func:`~microflu_mpc.controller_config.config_from_values` the rules
+  that tie them (pressure bounds inside the bench's hard limits among them),
+  the controller's ``check_parameters`` its own.  Integers are accepted for
+  numbers.  An invalid request is refused with the reason and nothing
+  changes; a valid one takes effect on the next control step.  A setpoint
+  outside the flow bounds is accepted but reported (log and diagnostics WARN).
+* **timing, staleness, the final clamp, counters**:
+  :class:`~microflu_mpc.supervisor.Supervisor`, on the node clock (``/clock``
+  with ``use_sim_time``).  A step runs in the input's callback as soon as it
+  arrives (an early one waits for the tick or is skipped); the timer at ``sample_time_s``
+  watches for stale input (hold, ramp down).  The rate limit holds in time on
+  the published stamps, commands never burst, and until its first command
+  the node listens to ``flow_rates`` (read-back ``effort``) and
+  ``pressure_commands`` (another controller's) to start from the applied
+  pressures.  In lockstep (:mod:`microflu_common.lockstep`) the command for
+  ``t`` is stamped ``t``.
 * **publishing** ``pressure_commands`` (JointState ``effort`` = Pa gauge,
-  ``name`` = bench lines, stamp = node clock now, COMMAND_QOS) and
-  ``flow_setpoints`` (JointState ``velocity`` = m^3/s, same stamp), and
-  ``/diagnostics`` at ~1 Hz (steady wall clock).
+  ``name`` = bench lines, COMMAND_QOS) and ``flow_setpoints`` (``velocity`` =
+  m^3/s, same stamp: the clamp's time), ``/diagnostics`` at ~1 Hz (steady).
 
-Subclass contract (see :class:`microflu_mpc.pi_node.PINode` for a small one):
-a class attribute ``TABLE`` (shared + own parameters) and the hooks below.
-``values`` is the dict of every parameter of ``TABLE`` (checked, after the
-proposed change), ``config`` the :class:`ControllerConfig` built from it,
-``changed`` the names that changed (all of them on the first call, from
-``__init__``, before any publisher, timer or subscription exists: build the
-core there).  ``compute_command`` gets the new input and returns one pressure
-per line (Pa); the base clamps and publishes it; a ``ValueError`` it raises is
-logged, counted and the last command is held.
+Subclass contract: :class:`microflu_mpc.controller_hooks.ControllerHooks`
+(a ``TABLE`` and the hooks; :class:`microflu_mpc.pi_node.PINode` is a small one).
 """
 
 from __future__ import annotations
@@ -46,6 +37,7 @@ import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
 from microflu_common import ros_edge as rc
@@ -53,36 +45,22 @@ from microflu_common.params import ParamTable
 from microflu_plant.bench import Bench, load_bench
 
 from .controller_config import ControllerConfig, config_from_values
+from .controller_hooks import ControllerHooks
 from .controller_params import SHARED
-from .supervisor import Supervisor
+from .controller_state import ControllerState, state_path
+from .supervisor import COMMAND, EFFORT, Supervisor
 
 _SETPOINT_KEYS = {"flow_setpoints_ul_s", "flow_min_ul_s", "flow_max_ul_s"}
 
 
-class ControllerNode(Node):
+class ControllerNode(ControllerHooks, Node):
     """Base of the flow controllers (see the module docstring for the contract).
 
-    Parameters
-    ----------
-    node_name : str
-    input_topic : str
-        Topic of the controller's input (``state_estimate`` for the MPC,
-        ``flow_rates`` for the PI).
-    input_qos : QoSProfile
-    input_type : message class, default JointState
-    **kwargs
-        Passed to ``rclpy.node.Node`` (context, parameter_overrides, ...).
-
-    Attributes
-    ----------
-    bench : Bench
-    line_names : list of str
-    config : ControllerConfig
-        The shared parameters in force.
-    supervisor : Supervisor
-        State (``state``), counters (``steps``, ``holds``, ``ramps``,
-        ``rejected_inputs``, ``compute_errors``, ``bound_jumps``) and
-        ``last_command``, also readable on the node.
+    ``input_topic`` / ``input_qos`` / ``input_type``: the controller's input
+    (``state_estimate`` for the MPC, ``flow_rates`` for the PI); ``**kwargs``
+    go to ``rclpy.node.Node``.  Attributes: ``bench``, ``line_names``,
+    ``config`` (the shared parameters in force) and ``supervisor`` (state,
+    counters and ``last_command``, the main ones also readable on the node).
     """
 
     TABLE: ParamTable = SHARED
@@ -94,13 +72,14 @@ class ControllerNode(Node):
         self.line_names = self.bench.line_names
         self.n_lines = self.bench.n_lines
         self.input_topic = input_topic
-        values = rc.declare_table(self, self.TABLE, bench=self.bench)
-        config = config_from_values(values, self.n_lines)
+        values = self._resume(rc.declare_table(self, self.TABLE, bench=self.bench))
+        config = config_from_values(values, self.n_lines, self.bench)
         self.check_parameters(config, values)
         self.supervisor = Supervisor(config, input_topic, self.line_names)
         self.apply_parameters(config, values, set(values))
         self._report_setpoints(config)
         self._input: np.ndarray | None = None
+        self._input_stamp_ns = 0
         self._pending_config: ControllerConfig | None = None
 
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -110,44 +89,24 @@ class ControllerNode(Node):
         self.setpoint_pub = self.create_publisher(JointState, rc.FLOW_SETPOINTS,
                                                   rc.COMMAND_QOS)
         self.create_subscription(input_type, input_topic, self._on_input, input_qos)
+        self._applied_subs = [self.create_subscription(
+            JointState, topic, lambda m, s=source: self._on_applied(m, s), qos)
+            for topic, source, qos in ((rc.FLOW_RATES, EFFORT, rc.SENSOR_QOS),
+                                       (rc.PRESSURE_COMMANDS, COMMAND, rc.COMMAND_QOS))]
         self._timer = self.create_timer(config.sample_time_s, self._on_tick)
         self.diagnostics = rc.Diagnostics(self, self._diagnostic_status, "flow controller")
-        self.create_timer(1.0, self.diagnostics.update,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.create_timer(1.0, self._housekeeping, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     # the supervisor's state, on the node (tests, subclasses)
     config = property(lambda self: self.supervisor.config,
                       lambda self, value: setattr(self.supervisor, "config", value))
-    last_command = property(lambda self: self.supervisor.last_command)
-    state = property(lambda self: self.supervisor.state)
-    steps = property(lambda self: self.supervisor.steps)
-    holds = property(lambda self: self.supervisor.holds)
-    ramps = property(lambda self: self.supervisor.ramps)
-    rejected_inputs = property(lambda self: self.supervisor.rejected_inputs)
-    compute_errors = property(lambda self: self.supervisor.compute_errors)
+    _SUPERVISED = frozenset({"last_command", "state", "steps", "holds", "ramps",
+                             "rejected_inputs", "compute_errors"})
 
-    # ================================================================ hooks
-    def check_parameters(self, config: ControllerConfig, values: dict) -> None:
-        """Raise ValueError(reason) if the proposed parameter set is invalid."""
-
-    def apply_parameters(self, config: ControllerConfig, values: dict, changed: set) -> None:
-        """Make the (validated) parameters effective; build the core on the first call."""
-
-    def parse_input(self, msg) -> np.ndarray:
-        """Convert an input message to the array ``compute_command`` expects."""
-        raise NotImplementedError
-
-    def compute_command(self, inp: np.ndarray, config: ControllerConfig,
-                        u_prev: np.ndarray) -> np.ndarray:
-        """One control step: new input -> pressure references (Pa, one per line)."""
-        raise NotImplementedError
-
-    def reset_controller(self) -> None:
-        """Called when inputs resume after a stale period."""
-
-    def controller_diagnostics(self) -> tuple[int, str, dict]:
-        """(level, message, key-values) added to the node's diagnostics."""
-        return rc.OK, "", {}
+    def __getattr__(self, name):
+        if name in ControllerNode._SUPERVISED:
+            return getattr(self.supervisor, name)
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
     # ================================================================ parameters
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -155,7 +114,7 @@ class ControllerNode(Node):
             return SetParametersResult(successful=True)
         try:
             values = rc.table_values(self, self.TABLE, params, self.n_lines)
-            config = config_from_values(values, self.n_lines)
+            config = config_from_values(values, self.n_lines, self.bench)
             self.check_parameters(config, values)
         except (ValueError, TypeError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
@@ -174,6 +133,7 @@ class ControllerNode(Node):
             self._timer.cancel()
             self.destroy_timer(self._timer)
             self._timer = self.create_timer(config.sample_time_s, self._on_tick)
+        self.state_file.save({n: values[n] for n in changed})
         if changed & _SETPOINT_KEYS:
             self._report_setpoints(config)
         self.get_logger().info(f"parameters changed: {sorted(changed)}")
@@ -181,6 +141,27 @@ class ControllerNode(Node):
     def _report_setpoints(self, config: ControllerConfig) -> None:
         for problem in config.setpoint_problems(self.line_names):
             self.get_logger().warning(f"{problem}: the flow is held at the bound")
+
+    def _resume(self, values: dict) -> dict:
+        """The predecessor's live settings over ``values`` if it died recently."""
+        self.state_file = ControllerState(state_path(
+            self.get_fully_qualified_name(), self.context.get_domain_id()),
+            values["resume_window_s"])
+        kept, note = self.state_file.load(self.TABLE.names)
+        if note:
+            self.get_logger().warning(note)
+        if not kept:
+            return values
+        self.set_parameters([Parameter(k, value=v) for k, v in kept.items()])
+        return rc.table_values(self, self.TABLE, n_lines=self.n_lines)
+
+    def _housekeeping(self) -> None:
+        self.state_file.touch()
+        self.diagnostics.update()
+
+    def destroy_node(self):
+        self.state_file.remove()            # a clean stop: nothing to resume
+        return super().destroy_node()
 
     # ================================================================ input and timing
     def _now_ns(self) -> int:
@@ -190,21 +171,19 @@ class ControllerNode(Node):
         try:
             inp = self.parse_input(msg)
         except ValueError as exc:
-            if self.supervisor.input_rejected(time.monotonic()):
+            if self.supervisor.input_rejected(time.monotonic(), str(exc)):
                 self.get_logger().warning(
                     f"dropped {self.input_topic} message ({exc}); "
                     f"{self.supervisor.rejected_inputs} dropped so far")
             return
         self._input = inp
+        self._input_stamp_ns = rc.stamp_to_ns(msg.header.stamp)
         if self.supervisor.input_arrived(self._now_ns()):
             self._control_step()
 
-    def input_age_s(self) -> float:
-        """Node-clock seconds since the last valid input (inf if none yet)."""
-        return self.supervisor.input_age_s(self._now_ns())
-
     def _on_tick(self) -> None:
-        action = self.supervisor.tick(self._now_ns())
+        now_ns = self._now_ns()
+        action = self.supervisor.tick(now_ns)
         if action.kind == "step":
             self._control_step()
             return
@@ -213,12 +192,21 @@ class ControllerNode(Node):
         elif action.log:
             self.get_logger().error(action.log)
         if action.command is not None:
-            self._publish(action.command)
+            self._publish(action.command, now_ns)
+
+    def _on_applied(self, msg: JointState, source: str) -> None:
+        if msg.effort and list(msg.name) == self.line_names:
+            self.supervisor.note_applied(rc.stamp_to_ns(msg.header.stamp), msg.effort, source)
 
     def _control_step(self) -> None:
         sup = self.supervisor
-        if sup.begin_step():
-            self.get_logger().info(f"{self.input_topic} back: control resumes")
+        adopted = sup.adopt_applied(self._input_stamp_ns)
+        resumed = sup.begin_step()
+        if adopted or resumed:
+            self.get_logger().info(
+                f"starting from the applied pressures ({sup.seed_source}) "
+                f"{sup.last_command.tolist()} Pa" if adopted else
+                f"{self.input_topic} back: control resumes")
             self.reset_controller()
         try:
             u = np.asarray(self.compute_command(self._input, self.config,
@@ -229,12 +217,16 @@ class ControllerNode(Node):
         except ValueError as exc:
             self.get_logger().error(f"control step failed ({exc}); holding the last command")
             u = sup.compute_failed(str(exc))
-        self._publish(sup.step_done(u))
+        now_ns = self._now_ns()
+        self._publish(sup.step_done(u, now_ns), now_ns)
 
     # ================================================================ output
-    def _publish(self, u: np.ndarray) -> None:
-        """Publish the (clamped) command and the setpoints in force, one stamp."""
-        stamp = self.get_clock().now().to_msg()
+    def _publish(self, u: np.ndarray, now_ns: int) -> None:
+        """The clamped command and the setpoints, stamped the clamp's ``now_ns``."""
+        for sub in self._applied_subs:          # the first command: no more seeding
+            self.destroy_subscription(sub)
+        self._applied_subs = []
+        stamp = rc.ns_to_stamp(now_ns)
         self.command_pub.publish(rc.joint_state(stamp, self.line_names, effort=u))
         self.setpoint_pub.publish(rc.joint_state(stamp, self.line_names,
                                                  velocity=self.config.setpoints_m3_s))

@@ -57,4 +57,8 @@ SHARED = ParamTable("controller", "The parameters every flow controller shares."
     Param("stale_periods_error", "float", 10.0, "periods",
           "Input older than this many periods: ramp down to pressure_min_pa at the rate "
           "limit (ERROR); above stale_periods_warn", range=_PERIODS_RANGE),
+    Param("resume_window_s", "float", 60.0, "s",
+          "A controller that died without a clean stop (kill -9, crash) less than this long "
+          "ago left its live settings in a state file: a restart resumes them (0 = never); "
+          "see microflu_mpc.controller_state", range=(0.0, 1.0e9), read_only=True),
 ])

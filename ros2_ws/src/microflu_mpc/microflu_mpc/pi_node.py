@@ -12,7 +12,12 @@ Own parameters (:data:`microflu_mpc.pi_params.TABLE`; one value per line,
 bench order; ``config/pi.yaml`` has the paper's gains):
 
 * ``kp_pa_s_m3``: proportional gains, Pa/(m^3/s), >= 0;
-* ``ki_pa_m3``: integral gains, Pa/m^3, >= 0.
+* ``ki_pa_m3``: integral gains, Pa/m^3, >= 0;
+* ``flow_range_ul_s``, ``flow_tolerance_ul_s``, ``stamp_tolerance_s``: the
+  plausibility screen of each ``flow_rates`` sample, the Kalman gate's rule
+  (:func:`microflu_common.plausibility.sample_problem`): a rejected sample is
+  dropped like a missing one (counted, WARN; the supervisor holds and ramps
+  down if they go on).
 
 A PI cannot hold a flow bound the way the MPC does; it tracks the setpoint
 clipped to ``[flow_min_ul_s, flow_max_ul_s]`` instead (the base reports a
@@ -23,6 +28,8 @@ from __future__ import annotations
 
 import numpy as np
 from microflu_common import ros_edge as rc
+from microflu_common.plausibility import sample_problem
+from microflu_common.units import s_to_ns, ul_s_to_m3_s
 
 from . import pi_params
 from .controller_config import ControllerConfig
@@ -43,6 +50,10 @@ class PINode(ControllerNode):
 
     # ------------------------------------------------------------ parameters
     def apply_parameters(self, config: ControllerConfig, values: dict, changed: set) -> None:
+        self.plausibility = dict(
+            flow_range_m3_s=ul_s_to_m3_s(float(values["flow_range_ul_s"])),
+            flow_tolerance_m3_s=ul_s_to_m3_s(float(values["flow_tolerance_ul_s"])),
+            stamp_tolerance_ns=s_to_ns(float(values["stamp_tolerance_s"])))
         kp, ki = values["kp_pa_s_m3"], values["ki_pa_m3"]
         if self.pi is None:
             self.pi = PIController(kp, ki, config.sample_time_s, config.pressure_min_pa,
@@ -55,7 +66,12 @@ class PINode(ControllerNode):
 
     # ------------------------------------------------------------ control
     def parse_input(self, msg) -> np.ndarray:
-        return rc.joint_state_field(msg, "velocity", self.line_names)
+        y = rc.joint_state_field(msg, "velocity", self.line_names)
+        problem = sample_problem(y, rc.stamp_to_ns(msg.header.stamp),
+                                 self.get_clock().now().nanoseconds, **self.plausibility)
+        if problem:
+            raise ValueError(problem)
+        return y
 
     def compute_command(self, inp: np.ndarray, config: ControllerConfig,
                         u_prev: np.ndarray) -> np.ndarray:
