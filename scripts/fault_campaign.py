@@ -28,15 +28,28 @@ the first corrupted sample the filter's first WARN/ERROR came (wall ms and
 simulated s), and whether every command stayed inside the bench's pressure
 bounds.
 
+**Kill -9** (``--kill mpc kalman plant recorder``, the default): the
+wall-clock loop as separate processes started from the graph description
+(plant, kalman, mpc, recorder), the setpoints set live through
+``/mpc/set_parameters``; each victim is killed with SIGKILL and restarted
+with the same command line 0.5 s later.  Per kill the second table gives how
+long the node was gone, the time from its restart until the 1 s mean of the
+measured flows is back within the band, the largest ``|du|/dt`` between
+consecutive ``pressure_commands`` on their stamps (against the rate limit),
+the commands' range, whether the controller's ``flow_setpoints`` after it are
+the live ones, and the first WARN/ERROR on ``/diagnostics`` after the kill.
+
 Usage:  . scripts/env.sh && python scripts/fault_campaign.py
         [--faults absurd backward future_stamp in_range_spike] [--seed 0]
         [--real-time] [--rejection-error-count N] [--domain-id D]
+        [--kill mpc kalman plant recorder] [--no-readings]
 Runs in a ROS domain of its own (``--domain-id``; localhost discovery).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -273,9 +286,31 @@ def main(argv=None) -> int:
                          "another graph on the same domain would drive this plant too)")
     ap.add_argument("--rejection-error-count", type=int, default=None,
                     help="the filter's rejection_error_count (default: its params)")
+    ap.add_argument("--kill", nargs="*", default=list(KILL_VICTIMS), choices=KILL_VICTIMS,
+                    help="nodes to kill -9 and restart in the wall-clock loop (processes), "
+                         "in order; give none to skip")
+    ap.add_argument("--no-readings", action="store_true",
+                    help="skip the implausible-readings faults (only the kills)")
     args = ap.parse_args(argv)
     os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)      # before rclpy starts
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    if not args.no_readings:
+        _readings(args)
+    if args.kill:
+        import tempfile
+        with tempfile.TemporaryDirectory(prefix="kill_campaign_") as tmp:
+            wall = time.monotonic()
+            rec, events = run_kill_campaign(args.kill, Path(tmp))
+            print("\n" + kill_table(evaluate_kills(rec, events, args.band)))
+            print(f"\nkill -9 campaign: {time.monotonic() - wall:.1f} s wall; rates from "
+                  f"consecutive pressure_commands stamps from 1 s before each kill to the "
+                  f"next; recovery from the restarted node publishing again (1 s mean of "
+                  f"the measured flows)")
+    return 0
+
+
+def _readings(args) -> None:
+    """The implausible-readings faults in the lockstep loop, printed as a table."""
     faults = schedule(args.faults, args.settle_s, args.fault_s, args.gap_s)
     duration = faults[-1].end_s + args.gap_s
     wall = time.monotonic()
@@ -290,7 +325,169 @@ def main(argv=None) -> int:
           f"{rec['lockstep_timeouts']} lockstep timeouts (the filter's ERROR stops the "
           f"answers until the MPC's hold); recovery band "
           f"{args.band} uL/s of the setpoints {list(SETPOINTS_UL_S)} uL/s (true flows)")
-    return 0
+
+
+# =============================================================================== kill -9
+#: the nodes the kill campaign kills and restarts, in this order
+KILL_VICTIMS = ("mpc", "kalman", "plant", "recorder")
+
+
+@dataclass
+class KillRow:
+    """What one kill -9 and restart did to the wall-clock loop."""
+    victim: str
+    down_s: float                 # kill -> restarted process publishing again
+    recovery_s: float             # restart -> 1 s mean of the flows within the band (inf: not)
+    max_rate_pa_s: float          # largest |du|/dt between consecutive commands (stamps)
+    rate_limit_pa_s: float
+    min_command_pa: float
+    max_command_pa: float
+    setpoints_kept: bool          # the controller's flow_setpoints after the fault
+    diag_delay_s: float           # kill -> first WARN/ERROR on /diagnostics (inf: none)
+
+
+def _specs(workdir: Path) -> dict:
+    from microflu_common.graph import GRAPH
+    from microflu_experiments.process_graph import NodeSpec
+    bench = {"bench_file": BENCH_FILE}
+    params = {"plant": {**bench, "clock_mode": "wall"}, "kalman": bench, "mpc": bench,
+              "recorder": {"bag_path": str(workdir / "kill_campaign_bag")}}
+    specs = {}
+    for name, values in params.items():
+        entry = GRAPH.node(name)
+        pfile = ROOT / "config" / entry.params_file if entry.params_file else None
+        specs[name] = NodeSpec.of(entry, pfile, values)
+    return specs
+
+
+def _kill_probe(harness, rec: dict):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from microflu_common import ros_edge as rc
+    from sensor_msgs.msg import JointState
+    probe = harness.node("kill_probe")
+    sub = probe.create_subscription
+    sub(JointState, rc.PRESSURE_COMMANDS, lambda m: rec["commands"].append(
+        (time.time(), np.array(m.effort), rc.stamp_to_ns(m.header.stamp))), rc.COMMAND_QOS)
+    sub(JointState, rc.FLOW_RATES, lambda m: rec["flows"].append(
+        (time.time(), np.array(m.velocity) * 1e9)), rc.SENSOR_QOS)
+    sub(JointState, rc.STATE_ESTIMATE, lambda m: rec["estimates"].append(time.time()),
+        rc.COMMAND_QOS)
+    sub(JointState, rc.FLOW_SETPOINTS, lambda m: rec["setpoints"].append(
+        (time.time(), np.array(m.velocity) * 1e9)), rc.COMMAND_QOS)
+    sub(DiagnosticArray, rc.DIAGNOSTICS, lambda m: rec["diagnostics"].extend(
+        (time.time(), s.name, int.from_bytes(s.level, "little")) for s in m.status), 100)
+    return probe
+
+
+def _set_setpoints(harness, probe, values) -> None:
+    """``ros2 param set /mpc flow_setpoints_ul_s [...]``, from the probe."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    client = probe.create_client(SetParameters, "/mpc/set_parameters")
+    harness.spin_until(client.service_is_ready, timeout_s=60, what="/mpc/set_parameters")
+    future = client.call_async(SetParameters.Request(parameters=[Parameter(
+        "flow_setpoints_ul_s", value=[float(v) for v in values]).to_parameter_msg()]))
+    harness.spin_until(future.done, timeout_s=30, what="the setpoints answer")
+    result = future.result().results[0]
+    if not result.successful:
+        raise RuntimeError(f"/mpc refused the setpoints: {result.reason}")
+
+
+def _published_since(records: list, t_wall: float, name: str | None = None) -> bool:
+    """A record of ``records`` (wall time first; with ``name``: a diagnostic
+    status of that name) at or after ``t_wall``."""
+    for r in reversed(records[-50:]):
+        t = r[0] if isinstance(r, tuple) else r
+        if t < t_wall:
+            return False
+        if name is None or name in r[1]:
+            return True
+    return False
+
+
+def run_kill_campaign(victims, workdir: Path, settle_s: float = 8.0, after_s: float = 6.0,
+                      down_s: float = 0.5) -> tuple[dict, dict]:
+    """The wall-clock loop (plant, kalman, mpc, recorder: separate processes
+    from the graph description, as the scripts start them) at the setpoints
+    set live; each victim killed with SIGKILL, restarted ``down_s`` later
+    with the same command line, ``after_s`` of loop after it comes back.
+    Returns the probe's records and ``{victim: (t_kill, t_back)}`` (wall s)."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    from microflu_experiments.process_graph import spawn, stop_process
+    from ros_harness import RosHarness
+    specs, procs, events = _specs(workdir), {}, {}
+    rec = {"commands": [], "flows": [], "estimates": [], "setpoints": [], "diagnostics": []}
+    #: what the restarted victim publishes: it is back when that grows again
+    back = {"mpc": "commands", "kalman": "estimates", "plant": "flows",
+            "recorder": "diagnostics"}
+    try:
+        with RosHarness() as h:
+            probe = _kill_probe(h, rec)
+            for name in ("recorder", "kalman", "mpc", "plant"):
+                procs[name] = spawn(specs[name].command(), workdir / f"{name}.log", header=True)
+            h.spin_until(lambda: len(rec["commands"]) > 5, timeout_s=120, what="the loop")
+            h.spin_for(1.0)
+            _set_setpoints(h, probe, SETPOINTS_UL_S)
+            h.spin_for(settle_s)
+            for victim in victims:
+                t_kill = time.time()
+                os.killpg(procs[victim].pid, 9)
+                procs[victim].wait()
+                h.spin_for(down_s)
+                log = workdir / f"{victim}.restart.log"
+                procs[victim] = spawn(specs[victim].command(), log, header=True)
+                t_restart = time.time()
+                name = victim if victim == "recorder" else None
+                h.spin_until(lambda: _published_since(rec[back[victim]], t_restart, name),
+                             timeout_s=120, what=f"{victim} back")
+                events[victim] = (t_kill, time.time())
+                h.spin_for(after_s)
+    finally:
+        for proc in procs.values():
+            stop_process(proc)
+    return rec, events
+
+
+def evaluate_kills(rec: dict, events: dict, band_ul_s: float = 0.1,
+                   limits=None) -> list[KillRow]:
+    """One :class:`KillRow` per victim (times in wall s; commands on their stamps)."""
+    from microflu_plant.bench import load_bench
+    lim = limits or load_bench(BENCH_FILE).limits
+    ct = np.array([c[2] for c in rec["commands"]]) * 1e-9
+    cu = np.array([c[1] for c in rec["commands"]])
+    ft = np.array([f[0] for f in rec["flows"]])
+    fq = trailing_mean(np.array([f[1] for f in rec["flows"]]), MEAN_SAMPLES)
+    err = np.max(np.abs(fq - np.array(SETPOINTS_UL_S)), axis=1)
+    names = list(events)
+    rows = []
+    for k, (victim, (t_kill, t_back)) in enumerate(events.items()):
+        t_next = events[names[k + 1]][0] if k + 1 < len(names) else math.inf
+        sel = (ct >= t_kill - 1.0) & (ct < t_next)
+        du = np.abs(np.diff(cu[sel], axis=0)).max(axis=1)
+        dt = np.diff(ct[sel])
+        rate = float(np.max(du / np.maximum(dt, 1e-9))) if len(dt) else 0.0
+        sp = [v for t, v in rec["setpoints"] if t_back <= t < t_next]
+        diag = [t - t_kill for t, _, level in rec["diagnostics"]
+                if t_kill <= t < t_next and level >= 1]
+        rows.append(KillRow(
+            victim, t_back - t_kill, _recovery(ft, err, t_back, t_next, band_ul_s),
+            rate, lim.pressure_rate_max_pa_s, float(cu[sel].min()), float(cu[sel].max()),
+            bool(sp) and all(np.allclose(v, SETPOINTS_UL_S) for v in sp),
+            min(diag, default=math.inf)))
+    return rows
+
+
+def kill_table(rows: list[KillRow]) -> str:
+    """The kill rows as a markdown table."""
+    out = ["| killed (-9) | down (s) | back within 0.1 uL/s after restart (s) | max rate on "
+           "stamps (kPa/s) | limit (kPa/s) | commands min / max (kPa) | setpoints kept | "
+           "first WARN/ERROR after kill (s) |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        out.append(f"| {r.victim} | {r.down_s:.1f} | {r.recovery_s:.1f} | "
+                   f"{r.max_rate_pa_s / 1e3:.1f} | {r.rate_limit_pa_s / 1e3:.0f} | "
+                   f"{r.min_command_pa / 1e3:.1f} / {r.max_command_pa / 1e3:.1f} | "
+                   f"{'yes' if r.setpoints_kept else 'NO'} | {r.diag_delay_s:.2f} |")
+    return "\n".join(out)
 
 
 if __name__ == "__main__":

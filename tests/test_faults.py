@@ -96,3 +96,25 @@ def test_plant_clamps_absurd_commands_to_the_regulators_range():
     assert plant.command.tolist() == [BOUNDS[1], BOUNDS[0], 5e3]
     assert plant.envelope.clamped_commands >= 30
     assert status.level == rc.WARN and "commands clamped to the regulators' range" in status.message
+
+
+@pytest.mark.slow
+def test_kill_9_and_restart_of_the_controller_is_bumpless_and_keeps_the_setpoints(tmp_path):
+    """scripts/fault_campaign.py's wall-clock loop as processes (plant,
+    kalman, mpc, recorder), setpoints set live, then ``kill -9`` of the MPC and
+    a restart with the same command line: on the stamps of every
+    ``pressure_commands`` no move faster than the rate limit (the restarted
+    MPC starts from the regulators' read-back, not from 0 Pa), the commands
+    inside the bench's bounds, the live setpoints in force again (the state
+    file the killed MPC left), and the loop back within 0.1 uL/s within 3 s
+    of the restart."""
+    rec, events = fc.run_kill_campaign(["mpc"], tmp_path, settle_s=6.0, after_s=4.0)
+    [row] = fc.evaluate_kills(rec, events)
+    print("\n" + fc.kill_table([row]))
+    assert row.max_rate_pa_s <= BENCH.limits.pressure_rate_max_pa_s * (1 + 1e-9), row
+    assert BOUNDS[0] <= row.min_command_pa and row.max_command_pa <= BOUNDS[1], row
+    assert row.setpoints_kept, row
+    assert row.recovery_s <= 3.0, row
+    restart_log = (tmp_path / "mpc.restart.log").read_text()
+    assert "resuming the live settings of the previous controller" in restart_log
+    assert "starting from the applied pressures (flow_rates effort)" in restart_log

@@ -31,6 +31,7 @@ Subclass contract: :class:`microflu_mpc.controller_hooks.ControllerHooks`
 
 from __future__ import annotations
 
+import functools
 import time
 
 import numpy as np
@@ -88,11 +89,11 @@ class ControllerNode(ControllerHooks, Node):
                                                  rc.COMMAND_QOS)
         self.setpoint_pub = self.create_publisher(JointState, rc.FLOW_SETPOINTS,
                                                   rc.COMMAND_QOS)
-        self.create_subscription(input_type, input_topic, self._on_input, input_qos)
-        self._applied_subs = [self.create_subscription(
-            JointState, topic, lambda m, s=source: self._on_applied(m, s), qos)
+        self._applied_subs = [self.create_subscription(    # before the input: read first
+            JointState, topic, functools.partial(self._on_applied, source=source), qos)
             for topic, source, qos in ((rc.FLOW_RATES, EFFORT, rc.SENSOR_QOS),
                                        (rc.PRESSURE_COMMANDS, COMMAND, rc.COMMAND_QOS))]
+        self.create_subscription(input_type, input_topic, self._on_input, input_qos)
         self._timer = self.create_timer(config.sample_time_s, self._on_tick)
         self.diagnostics = rc.Diagnostics(self, self._diagnostic_status, "flow controller")
         self.create_timer(1.0, self._housekeeping, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -178,7 +179,10 @@ class ControllerNode(ControllerHooks, Node):
             return
         self._input = inp
         self._input_stamp_ns = rc.stamp_to_ns(msg.header.stamp)
-        if self.supervisor.input_arrived(self._now_ns()):
+        if self._applied_subs and len(getattr(msg, "effort", ())) == self.n_lines:
+            # flow_rates' read-back (PI) or state_estimate's regulator estimate (MPC)
+            self.supervisor.note_applied(self._input_stamp_ns, msg.effort, EFFORT)
+        if self.supervisor.input_arrived(self._now_ns(), self._input_stamp_ns):
             self._control_step()
 
     def _on_tick(self) -> None:
@@ -195,7 +199,7 @@ class ControllerNode(ControllerHooks, Node):
             self._publish(action.command, now_ns)
 
     def _on_applied(self, msg: JointState, source: str) -> None:
-        if msg.effort and list(msg.name) == self.line_names:
+        if msg.effort and list(msg.name) == list(self.line_names):
             self.supervisor.note_applied(rc.stamp_to_ns(msg.header.stamp), msg.effort, source)
 
     def _control_step(self) -> None:

@@ -51,9 +51,11 @@ nanoseconds, and publishes what it is told to:
   started into a running graph takes the pressures applied to the bench (the
   plant's or driver's read-back ``flow_rates.effort``, else the last
   ``pressure_commands`` of another controller) as ``u(k-1)``, so its first
-  command moves at most one rate-limit step from them.  Only readings stamped
-  before the first input count, so a fresh lockstep run (everything stamped
-  0) starts from ``pressure_min_pa`` as before.
+  command moves at most one rate-limit step from them; the first step waits
+  up to ``stale_periods_warn`` periods for such a reading.  Nothing is taken
+  (and nothing waited for) if the first input is stamped 0 (a simulated run
+  starting: nothing was applied before it), so a fresh lockstep run starts
+  from ``pressure_min_pa``, as the in-process loop does.
 
 Counters and the state make the node's diagnostics (:meth:`Supervisor.status`).
 Diagnostic levels are the integers of ``diagnostic_msgs/DiagnosticStatus``
@@ -181,6 +183,7 @@ class Supervisor:
         self.last_compute_error = ""
         self.input_time_ns: int | None = None
         self._fresh = False                      # an input early on arrival waits
+        self._first_input: tuple[int, int] | None = None   # (arrival, stamp)
         self._last_step_ns: int | None = None    # arrival of the last stepped input
         self._stale = False
         self._last_reject_log_s = 0.0
@@ -188,14 +191,21 @@ class Supervisor:
         self._rejected_reported = 0
 
     # ------------------------------------------------------------ events
-    def input_arrived(self, now_ns: int) -> bool:
+    def input_arrived(self, now_ns: int, stamp_ns: int = 0) -> bool:
         """A valid input arrived at ``now_ns``; True if the step is due now:
         always, unless the input is early (sooner than :data:`MIN_STEP_SPACING`
         periods after the arrival of the last stepped input or after the last
         command; a clock that jumped back is not early).  An input early on
         arrival is kept for the next tick (unless a newer one replaces it);
         one early only on the last command is skipped (the next input steps),
-        so the loop cannot lock onto the timer's phase."""
+        so the loop cannot lock onto the timer's phase.  The first input
+        (``stamp_ns`` not 0) also waits while no applied pressure has been
+        read yet, up to ``stale_periods_warn`` periods (:meth:`awaiting_applied`)."""
+        if self._first_input is None:
+            self._first_input = (now_ns, stamp_ns)
+        if self.awaiting_applied(now_ns):
+            self.input_time_ns, self._fresh = now_ns, True
+            return False
         if self._fresh:
             self.skipped_cycles += 1          # the waiting input is replaced unstepped
         self.input_time_ns = now_ns
@@ -213,6 +223,16 @@ class Supervisor:
     def _too_soon(self, last_ns: int | None, now_ns: int) -> bool:
         spacing_ns = round(MIN_STEP_SPACING * s_to_ns(self.config.sample_time_s))
         return last_ns is not None and 0 <= now_ns - last_ns < spacing_ns
+
+    def awaiting_applied(self, now_ns: int) -> bool:
+        """True while the first step waits for a reading of the applied
+        pressures: before the first command, none read yet, the first input
+        not stamped 0 and less than ``stale_periods_warn`` periods ago."""
+        first = self._first_input
+        if self.last_publish_ns is not None or self._applied or first is None or not first[1]:
+            return False
+        wait_ns = round(self.config.stale_periods_warn * s_to_ns(self.config.sample_time_s))
+        return 0 <= now_ns - first[0] < wait_ns
 
     def may_publish(self, now_ns: int) -> bool:
         """False if a command at ``now_ns`` would come sooner than
@@ -236,7 +256,7 @@ class Supervisor:
         arrival is waiting, and the last command is at least
         :data:`MIN_STEP_SPACING` periods old), hold, ramp or wait."""
         if self._fresh:
-            if not self.may_publish(now_ns):
+            if not self.may_publish(now_ns) or self.awaiting_applied(now_ns):
                 return Action("wait")         # a later tick steps it
             self._fresh = False
             self._last_step_ns = self.input_time_ns
@@ -334,15 +354,16 @@ class Supervisor:
             self._applied[source] = (int(stamp_ns), u.copy())
 
     def adopt_applied(self, input_stamp_ns: int) -> bool:
-        """Before the first command: take the applied pressures stamped
-        before ``input_stamp_ns`` (the read-back if there is one, else the
-        other controller's last command) as :attr:`last_command`; True if
-        taken (the node then resets its controller from them)."""
-        if self.last_publish_ns is not None or self.seed_source:
+        """Before the first command: take the latest applied pressures read
+        (the read-back if there is one, else the other controller's last
+        command; nothing for an input stamped ``input_stamp_ns`` 0) as
+        :attr:`last_command`; True if taken (the node then resets its
+        controller from them)."""
+        if self.last_publish_ns is not None or self.seed_source or input_stamp_ns == 0:
             return False
         for source in (EFFORT, COMMAND):
             stamp, u = self._applied.get(source, (None, None))
-            if stamp is not None and stamp < input_stamp_ns:
+            if stamp is not None:
                 self.last_command, self.seed_source = u, source
                 self._applied.clear()
                 return True

@@ -424,12 +424,12 @@ def test_the_first_step_starts_from_the_applied_pressures_read_back_first():
     sup.note_applied(5 * NS, [30_000.0, 20_000.0, 10_000.0], COMMAND)
     sup.note_applied(5 * NS, [1.0, 2.0], EFFORT)           # wrong length: ignored
     sup.note_applied(5 * NS, [math.nan, 1.0, 2.0], EFFORT)  # not finite: ignored
-    assert sup.adopt_applied(5 * NS) is False              # stamped with the input: not before
+    assert sup.adopt_applied(0) is False                   # a simulated run starting
     sup.note_applied(6 * NS, [29_000.0, 21_000.0, 9_000.0], EFFORT)
-    assert sup.adopt_applied(6 * NS + 1) is True           # the read-back wins
+    assert sup.adopt_applied(6 * NS) is True               # the read-back wins
     assert sup.seed_source == EFFORT
     np.testing.assert_array_equal(sup.last_command, [29_000.0, 21_000.0, 9_000.0])
-    sup.input_arrived(6 * NS + 1)
+    sup.input_arrived(6 * NS)
     out = step(sup, [0.0, 150_000.0, 9_100.0])             # one rate-limit step from there
     np.testing.assert_allclose(out, [28_500.0, 21_500.0, 9_100.0])
     sup.note_applied(7 * NS, [0.0] * 3, EFFORT)            # after the first command: ignored
@@ -474,3 +474,18 @@ def test_rejected_inputs_make_the_next_status_a_warning_with_the_reason():
     assert message == ("running; 2 state_estimate dropped since the last report "
                        "(implausible: line 2 reads -5 uL/s)")
     assert sup.status(T_NS // 2)[:2] == (OK, "running")       # nothing new since
+
+
+def test_the_first_step_waits_a_little_for_a_reading_of_the_applied_pressures():
+    sup = supervisor()                                     # warn: 3 periods
+    assert sup.input_arrived(10 * NS, stamp_ns=10 * NS) is False   # nothing read yet
+    assert sup.tick(10 * NS + T_NS).kind == "wait"
+    sup.note_applied(10 * NS, [5_000.0] * 3, EFFORT)
+    assert sup.tick(10 * NS + 2 * T_NS).kind == "step"     # read: step now, from it
+    assert sup.adopt_applied(10 * NS) and sup.seed_source == EFFORT
+    alone = supervisor()                                   # no read-back anywhere
+    assert alone.input_arrived(10 * NS, stamp_ns=10 * NS) is False
+    assert alone.tick(10 * NS + 2 * T_NS).kind == "wait"
+    assert alone.tick(10 * NS + 3 * T_NS).kind == "step"   # ... but not for ever
+    lockstep = supervisor()                                # a simulated run from 0: no wait
+    assert lockstep.input_arrived(0, stamp_ns=0) is True
