@@ -82,3 +82,27 @@ def sample_problem(y, stamp_ns: int, now_ns: int, *, flow_range_m3_s: float,
     if not reason and now_ns != 0:
         reason = stamp_problem(stamp_ns, now_ns, stamp_tolerance_ns)
     return "implausible: " + reason if reason else ""
+
+
+def plausibility_params(prefix: str, rejected: str) -> dict:
+    """The rule's three parameters (``flow_range_ul_s``, ``flow_tolerance_ul_s``,
+    ``stamp_tolerance_s``) for a node's table, by name: the same names,
+    defaults and ranges wherever the rule runs.  ``prefix`` starts each
+    description, ``rejected`` (in the first) says what happens to a rejected
+    sample there."""
+    from .params import Param
+    return {p.name: p for p in (
+        Param("flow_range_ul_s", "float", FLOW_RANGE_UL_S, "uL/s",
+              f"{prefix}the flow meter's range; a line reading more than it (either sign) is "
+              f"{rejected}. Default: Fluigent Flow Unit L, +-1000 uL/min",
+              range=(1.0e-3, 1.0e6), yaml_comment="uL/s, meter range (Flow Unit L: 1 mL/min)"),
+        Param("flow_tolerance_ul_s", "float", FLOW_TOLERANCE_UL_S, "uL/s",
+              f"{prefix}a line reading below -flow_tolerance_ul_s is rejected (the "
+              "bench's flows go forward but for transient backflow: -1.3 uL/s after random "
+              "0-12 kPa steps on the reference bench; +20 sigma of meter noise)",
+              range=(0.0, 1.0e6), yaml_comment="uL/s, most negative plausible reading"),
+        Param("stamp_tolerance_s", "float", STAMP_TOLERANCE_S, "s",
+              f"{prefix}a sample stamped further than this in the future or the past "
+              "of the node's clock is rejected (not checked while the clock reads 0)",
+              range=(1.0e-3, 1.0e6), yaml_comment="s, |stamp - clock| accepted"),
+    )}

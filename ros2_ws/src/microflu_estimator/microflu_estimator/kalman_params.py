@@ -25,8 +25,10 @@ from .gate import GateSettings, nis_threshold
 #: Fluigent Flow Unit L (the meter that covers the paper's 1-3 uL/s with
 #: margin): +-1000 uL/min = +-16.7 uL/s; the gate's defaults are shared with
 #: the PI baseline (microflu_common.plausibility)
-from microflu_common.plausibility import (FLOW_RANGE_UL_S, FLOW_TOLERANCE_UL_S,  # noqa: E402
-                                          STAMP_TOLERANCE_S)
+from microflu_common.plausibility import FLOW_RANGE_UL_S, plausibility_params  # noqa: E402,F401
+
+#: the gate's bounds and stamp parameters: the rule shared with the PI baseline
+_GATE = plausibility_params("Measurement gate: ", "rejected (predicted over)")
 
 #: the paper's real-rig Q_KF (three lines), as the params file's header shows it
 REAL_RIG_TUNING = (
@@ -82,23 +84,13 @@ TABLE = ParamTable("kalman", (
           "Pressure references (Pa gauge) assumed applied before the first pressure_commands "
           "message (and after a reset)", per_line=True,
           yaml_comment="Pa gauge, assumed until the first command"),
-    Param("flow_range_ul_s", "float", FLOW_RANGE_UL_S, "uL/s",
-          "Measurement gate: the flow meter's range; a line reading more than it (either sign) is "
-          "rejected (predicted over). Default: Fluigent Flow Unit L, +-1000 uL/min",
-          range=(1.0e-3, 1.0e6), yaml_comment="uL/s, meter range (Flow Unit L: 1 mL/min)"),
-    Param("flow_tolerance_ul_s", "float", FLOW_TOLERANCE_UL_S, "uL/s",
-          "Measurement gate: a line reading below -flow_tolerance_ul_s is rejected (the "
-          "bench's flows go forward but for transient backflow: -1.3 uL/s after random "
-          "0-12 kPa steps on the reference bench; +20 sigma of meter noise)",
-          range=(0.0, 1.0e6), yaml_comment="uL/s, most negative plausible reading"),
+    _GATE["flow_range_ul_s"],
+    _GATE["flow_tolerance_ul_s"],
     Param("nis_gate_quantile", "float", 0.999999, "-",
           "Measurement gate: chi-square quantile (degrees of freedom = flow meters) of the "
           "NIS above which a sample is rejected; 1 = no innovation test",
           range=(0.5, 1.0), yaml_comment="chi-square quantile of the NIS gate (1 = off)"),
-    Param("stamp_tolerance_s", "float", STAMP_TOLERANCE_S, "s",
-          "Measurement gate: a sample stamped further than this in the future or the past "
-          "of the node's clock is rejected (not checked while the clock reads 0)",
-          range=(1.0e-3, 1.0e6), yaml_comment="s, |stamp - clock| accepted"),
+    _GATE["stamp_tolerance_s"],
     Param("rejection_error_count", "int", 10, "samples",
           "Measurement gate: this many consecutive rejected samples make the ERROR state, "
           "in which the filter publishes no estimate (the MPC's staleness supervisor holds)",

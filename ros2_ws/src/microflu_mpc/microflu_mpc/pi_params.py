@@ -9,7 +9,7 @@ the real rig), which the experiments use.  This module is rclpy-free.
 from __future__ import annotations
 
 from microflu_common.params import Param, ParamTable, PerLine
-from microflu_common.plausibility import FLOW_RANGE_UL_S, FLOW_TOLERANCE_UL_S, STAMP_TOLERANCE_S
+from microflu_common.plausibility import plausibility_params
 
 from .controller_params import SHARED
 
@@ -34,18 +34,8 @@ OWN = ParamTable(
         Param("ki_pa_m3", "floats", PerLine(PAPER_GAINS["ki_pa_m3"][0]), "Pa/m^3",
               "Integral gain per line (Pa/(m^3/s)/s), >= 0, in the bench's line order",
               range=(0.0, float("inf")), per_line=True),
-        Param("flow_range_ul_s", "float", FLOW_RANGE_UL_S, "uL/s",
-              "Plausibility: a line reading more than the flow meter's range (either sign) "
-              "makes the sample rejected (like a missing one: hold, then ramp down)",
-              range=(1.0e-3, 1.0e6), yaml_comment="uL/s, meter range (Flow Unit L: 1 mL/min)"),
-        Param("flow_tolerance_ul_s", "float", FLOW_TOLERANCE_UL_S, "uL/s",
-              "Plausibility: a line reading below -flow_tolerance_ul_s makes the sample "
-              "rejected (the bench's flows go forward)",
-              range=(0.0, 1.0e6), yaml_comment="uL/s, most negative plausible reading"),
-        Param("stamp_tolerance_s", "float", STAMP_TOLERANCE_S, "s",
-              "Plausibility: a sample stamped further than this in the future or the past of "
-              "the node's clock is rejected (not checked while the clock reads 0)",
-              range=(1.0e-3, 1.0e6), yaml_comment="s, |stamp - clock| accepted"),
+        *plausibility_params("Plausibility: ", "rejected (like a missing sample: hold, then "
+                             "ramp down)").values(),
     ])
 
 #: every pi_node parameter (bench_file aside)
