@@ -145,7 +145,8 @@ class ControllerNode(ControllerHooks, Node):
 
     def _resume(self, values: dict) -> dict:
         """The predecessor's live settings over ``values`` if it died recently."""
-        self.state_file = ControllerState(state_path(
+        sim = self.get_parameter("use_sim_time").value          # no state in simulations
+        self.state_file = ControllerState(None if sim else state_path(
             self.get_fully_qualified_name(), self.context.get_domain_id()),
             values["resume_window_s"])
         kept, note = self.state_file.load(self.TABLE.names)

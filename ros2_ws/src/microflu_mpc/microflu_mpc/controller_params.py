@@ -59,6 +59,7 @@ SHARED = ParamTable("controller", "The parameters every flow controller shares."
           "limit (ERROR); above stale_periods_warn", range=_PERIODS_RANGE),
     Param("resume_window_s", "float", 60.0, "s",
           "A controller that died without a clean stop (kill -9, crash) less than this long "
-          "ago left its live settings in a state file: a restart resumes them (0 = never); "
-          "see microflu_mpc.controller_state", range=(0.0, 1.0e9), read_only=True),
+          "ago left its live settings in a state file: a restart resumes them (0 = never; "
+          "wall clock only, not with use_sim_time); see microflu_mpc.controller_state",
+          range=(0.0, 1.0e9), read_only=True),
 ])

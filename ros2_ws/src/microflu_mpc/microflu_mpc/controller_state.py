@@ -21,6 +21,11 @@ also keeps what a person set with ``ros2 param set`` when no reference node
 runs, it is in force before the first command (no step with the default
 setpoints while a re-assert is on its way), and it needs no other node.
 
+Only on the wall clock: a controller with ``use_sim_time`` (a simulated
+experiment) keeps no file and resumes nothing, so a simulated run always
+starts from its params and stays reproducible, whatever a previous run on
+the same domain left behind.
+
 The file is ``$ROS_HOME/microflu/controller_state/domain_<id>/<node>.yaml``
 (``ROS_HOME`` defaults to ``~/.ros``, as for ROS logs), keyed by ROS domain
 and fully qualified node name, so benches in other namespaces or domains
@@ -71,7 +76,8 @@ class ControllerState:
 
     Parameters
     ----------
-    path : Path
+    path : Path or None
+        None: no state kept (simulated time).
     resume_window_s : float
         Resume a predecessor's values only if it was alive this recently (s).
     clock : callable
@@ -85,9 +91,10 @@ class ControllerState:
         The live changes of this run (name -> value), as saved.
     """
 
-    def __init__(self, path: Path, resume_window_s: float,
+    def __init__(self, path: Path | None, resume_window_s: float,
                  clock: Callable[[], float] = time.time, pid: int | None = None):
-        self.path, self.resume_window_s, self.clock = Path(path), float(resume_window_s), clock
+        self.path = None if path is None else Path(path)
+        self.resume_window_s, self.clock = float(resume_window_s), clock
         self.pid = os.getpid() if pid is None else pid
         self.live: dict = {}
 
@@ -96,7 +103,7 @@ class ControllerState:
         given, never ``resume_window_s``) and a sentence saying what was found
         (``({}, '')`` if there is no file).  An unreadable file is not resumed
         (the sentence says why)."""
-        if not self.path.exists():
+        if self.path is None or not self.path.exists():
             return {}, ""
         try:
             data = yaml.safe_load(self.path.read_text()) or {}
@@ -122,20 +129,19 @@ class ControllerState:
         """Record accepted live ``changes`` (name -> plain value) and write
         the file (atomically)."""
         self.live.update({k: _plain(v) for k, v in changes.items()})
-        self._write()
+        if self.path is not None:
+            self._write()
 
     def touch(self) -> None:
         """Mark this controller alive now (only once there is something kept)."""
-        if self.live:
+        if self.live and self.path is not None:
             self._write()
 
     def remove(self) -> None:
         """A clean stop: nothing to resume."""
         self.live = {}
-        try:
-            self.path.unlink()
-        except FileNotFoundError:
-            pass
+        if self.path is not None:
+            self.path.unlink(missing_ok=True)
 
     def _write(self) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)

@@ -66,3 +66,11 @@ def test_old_unreadable_or_living_owners_state_is_not_resumed(tmp_path):
     path.write_text("parameters: [")
     values, note = ControllerState(path, 60.0, clock).load()
     assert values == {} and "unreadable" in note
+
+
+def test_in_simulated_time_nothing_is_kept(tmp_path):
+    state = ControllerState(None, 60.0, Clock())
+    state.save({"alpha": 1e-6})
+    state.touch()
+    assert state.load() == ({}, "") and not any(tmp_path.iterdir())
+    state.remove()
