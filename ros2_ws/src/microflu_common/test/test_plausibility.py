@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import pytest
 
 from microflu_common.plausibility import flow_problem, sample_problem, stamp_problem

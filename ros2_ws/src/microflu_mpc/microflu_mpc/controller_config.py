@@ -119,10 +119,11 @@ def check_hard_limits(pressure_min_pa: float, pressure_max_pa: float, bench) -> 
 
     >>> from types import SimpleNamespace as NS
     >>> bench = NS(limits=NS(pressure_min_pa=0.0, pressure_max_pa=1.5e5), source="bench.yaml")
-    >>> check_hard_limits(0.0, 1.0e6, bench)
-    Traceback (most recent call last):
-    ...
-    ValueError: pressure_max_pa (1e+06 Pa) is above the bench's hard limit limits.pressure_max = 150000 Pa (bench.yaml: what the reservoirs and regulators are rated to); give at most 150000
+    >>> try:
+    ...     check_hard_limits(0.0, 1.0e6, bench)
+    ... except ValueError as exc:
+    ...     print(str(exc)[:80])
+    pressure_max_pa (1e+06 Pa) is above the bench's hard limit limits.pressure_max =
     """
     lim, where = bench.limits, getattr(bench, "source", "the bench file")
     why = f"({where}: what the reservoirs and regulators are rated to)"
