@@ -28,6 +28,7 @@ SHARED = {
     "sample_time_s": (0.1, (1.0e-3, 10.0), False),
     "stale_periods_warn": (3.0, (1.0, 1.0e6), False),
     "stale_periods_error": (10.0, (1.0, 1.0e6), False),
+    "resume_window_s": (60.0, (0.0, 1.0e9), True),
 }
 EXPECTED = {
     "mpc": (mpc_params.TABLE, dict(SHARED, **{
@@ -38,7 +39,10 @@ EXPECTED = {
         "qp_solver": ("daqp", None, True)})),
     "pi": (pi_params.TABLE, dict(SHARED, **{
         "kp_pa_s_m3": ([5.0e11] * 3, (0.0, INF), False),
-        "ki_pa_m3": ([2.5e12] * 3, (0.0, INF), False)})),
+        "ki_pa_m3": ([2.5e12] * 3, (0.0, INF), False),
+        "flow_range_ul_s": (16.7, (1.0e-3, 1.0e6), False),
+        "flow_tolerance_ul_s": (2.0, (0.0, 1.0e6), False),
+        "stamp_tolerance_s": (1.0, (1.0e-3, 1.0e6), False)})),
     "reference": (reference_params.TABLE, {
         "profile_file": ("", None, True),
         "profile_name": ("different_steps", None, True),
