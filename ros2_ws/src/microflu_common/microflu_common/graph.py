@@ -62,7 +62,7 @@ from typing import Iterable, Sequence
 
 from .topics import (CLOCK, DIAGNOSTICS, FLOW_ESTIMATE, FLOW_RATES, FLOW_SETPOINTS,
                      JOINT_TOPICS, PARAMETER_EVENTS, PLANT_STATE, PRESSURE_COMMANDS,
-                     REFERENCE_ACK, STATE_ESTIMATE, TOPICS)
+                     REFERENCE_ACK, REGULATOR_MODEL, STATE_ESTIMATE, TOPICS)
 
 #: what a node is for; a composition picks nodes by role
 ROLES = ("plant", "driver", "estimator", "controller", "reference", "recorder", "replay",
@@ -367,6 +367,10 @@ def _entries() -> tuple[NodeEntry, ...]:
         NodeEntry("mpc", "controller", "microflu_mpc", "mpc_node", "mpc.yaml",
                   "microflu_mpc.mpc_params:TABLE", subscribes=(STATE_ESTIMATE, FLOW_RATES),
                   publishes=loop, description="model predictive controller (DAQP or OSQP)"),
+        NodeEntry("adaptive", "controller", "microflu_mpc", "adaptive_node", "adaptive.yaml",
+                  "microflu_mpc.adaptive_params:TABLE",
+                  subscribes=(STATE_ESTIMATE, FLOW_RATES), publishes=loop + (REGULATOR_MODEL,),
+                  description="MPC with online identification of the regulator models"),
         NodeEntry("pi", "controller", "microflu_mpc", "pi_node", "pi.yaml",
                   "microflu_mpc.pi_params:TABLE", subscribes=(FLOW_RATES,), publishes=loop,
                   description="PI baseline, one loop per line on the measured flow"),

@@ -53,6 +53,9 @@ from microflu_estimator.kalman import KalmanFilter
 from microflu_estimator.kalman_params import tuning
 from microflu_mpc.controller_config import config_from_values
 from microflu_mpc.controller_params import FLOW_SETPOINTS_PARAM, PRESSURE_MAX_PARAM
+from microflu_mpc.adaptation import adapted_model
+from microflu_mpc.adaptive import AdaptiveMPC
+from microflu_mpc.adaptive_params import adaptation_settings
 from microflu_mpc.mpc import MPCController, MPCSettings
 from microflu_mpc.mpc_settings import settings_from_values
 from microflu_mpc.pi import PIController
@@ -70,7 +73,7 @@ from .inprocess_bag import LoopBag
 from .sim_graph import SimRun, role_parameters
 
 #: the controllers this loop has cores for (graph name -> input topic)
-CONTROLLER_INPUTS = {"mpc": STATE_ESTIMATE, "pi": FLOW_RATES}
+CONTROLLER_INPUTS = {"mpc": STATE_ESTIMATE, "pi": FLOW_RATES, "adaptive": STATE_ESTIMATE}
 #: controller parameters written to /parameter_events: the limits, which the
 #: analysis reads from them (the setpoints are on flow_setpoints)
 _EVENT_PARAMETERS = ("pressure_min_pa", "pressure_max_pa", "pressure_rate_max_pa_s")
@@ -216,6 +219,37 @@ class _MPC(_Controller):
         return self.core.step(inp, self.config.setpoints_m3_s, u_prev, y_meas=y_meas)
 
 
+class _Adaptive(_MPC):
+    """``adaptive_node``'s core: the MPC with online regulator identification on
+    the measured pressures of the sample (``pressures``, set by the loop)."""
+
+    pressures: np.ndarray | None = None
+
+    def build(self) -> None:
+        v, c = self.values, self.config
+        self.core = AdaptiveMPC(self.bench, c.sample_time_s, self.settings(c, v),
+                                adaptation_settings(v), v["adaptation_enabled"])
+
+    def settings(self, config, values) -> MPCSettings:
+        return settings_from_values(self.core.controller.settings if hasattr(self, "core")
+                                    else None, config, values)
+
+    def check(self, config, values) -> None:
+        self.settings(config, values)
+        adaptation_settings(values)
+
+    def apply(self, changed: set) -> None:
+        if changed <= {FLOW_SETPOINTS_PARAM}:
+            return
+        v, c = self.values, self.config
+        self.core.configure(self.settings(c, v), adaptation_settings(v),
+                            v["adaptation_enabled"], c.sample_time_s)
+
+    def compute(self, inp, y_meas, u_prev) -> np.ndarray:
+        return self.core.step(inp, self.config.setpoints_m3_s, u_prev, y_meas=y_meas,
+                              p_meas=self.pressures)
+
+
 class _PI(_Controller):
     """``pi_node``'s core: the PI tracks the setpoints clipped to the flow bounds."""
 
@@ -276,6 +310,13 @@ class _Estimator:
 
     def command(self, t_ns: int, u: np.ndarray) -> None:
         self._run(self.timeline.command(t_ns, u))
+
+    def adopt(self, bench, models) -> None:
+        """Predict with the published regulator ``models`` from now on (as
+        the filter adopts ``regulator_model``): estimate and covariance kept."""
+        kf = self.kf
+        model = adapted_model(bench, models).discretize(kf.model.dt)
+        self.kf = KalmanFilter(model, kf.q, kf.r, x0=kf.x, p0=kf.p)
 
     def _run(self, events) -> bool:
         out = False
@@ -387,7 +428,7 @@ class Loop:
                                     pv["max_substep_s"],
                                     pressure_noise_std_pa=plant_bench.pressure_noise_std_pa)
         (ctrl_entry,) = comp.role("controller")
-        cls = _MPC if comp.controller == "mpc" else _PI
+        cls = {"mpc": _MPC, "adaptive": _Adaptive}.get(comp.controller, _PI)
         self.controller = cls(comp.controller, values("controller", nominal), nominal,
                               ctrl_entry.load_table())
         self.estimator = (_Estimator(values("estimator", nominal), nominal)
@@ -459,7 +500,11 @@ class Loop:
             self._write(FLOW_ESTIMATE, t_ns, self.line_names, velocity=inp[est.flow_idx],
                         effort=inp[est.reg_idx], frame_id=frame)
         # the MPC's matcher never hands a rejected measurement to the offset filter
+        self.controller.pressures = p_reg
         u = self.controller.step(t_ns, inp, None if est is not None and est.rejected else q)
+        published = getattr(self.controller.core, "published", None)
+        if published and est is not None:
+            est.adopt(self.controller.bench, published)
         self._write(PRESSURE_COMMANDS, t_ns, self.line_names, effort=u)
         self._write(FLOW_SETPOINTS, t_ns, self.line_names,
                     velocity=self.controller.config.setpoints_m3_s)

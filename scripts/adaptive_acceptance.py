@@ -1,0 +1,196 @@
+#!/usr/bin/env python3
+"""Issue 13's acceptance for the adaptive controller and the loop monitor,
+in the in-process loop (``microflu_experiments.inprocess``: the same cores,
+parameters and bags as the node graph, no DDS).
+
+    scripts/adaptive_acceptance.py [--rigs config/rigs/a.yaml,...] [--profiles ...]
+                                   [--controllers mpc,adaptive,pi] [--results DIR]
+                                   [--set node.param=value ...] [--drift-minutes 10]
+
+For every rig (the plant runs on it; filter and controllers start from the
+*nominal* config/bench.yaml, no offline identification) and the nominal bench:
+Table 1 (RMSE of the true flows, uL/s) of every controller side by side, the
+largest steady-state error per run, the cells where the adaptive controller
+beats the PI, and on the nominal bench the cells within 5 % of the paper's
+MPC.  ``--drift-minutes`` runs the adaptive controller at a constant setpoint
+on the nominal bench and prints how far the regulator model moved.  Writes
+``DIR/acceptance.json``.  Run it with ``. scripts/env.sh``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "config"
+DEFAULT_RIGS = ["fast_barely_damped", "fast_underdamped", "order_changed", "slow_overdamped",
+                "viscosity_minus10", "viscosity_plus10", "tubing_plus30", "tubing_minus30"]
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--rigs", default=",".join(DEFAULT_RIGS),
+                   help="comma-separated rig names under config/rigs or bench paths")
+    p.add_argument("--profiles", default="different_steps,equal_steps,triangle")
+    p.add_argument("--controllers", default="mpc,adaptive,pi")
+    p.add_argument("--results", type=Path, default=None)
+    p.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--drift-minutes", type=float, default=0.0)
+    p.add_argument("--no-nominal", action="store_true", help="skip the nominal bench")
+    return p
+
+
+def _overrides(items) -> dict:
+    import yaml
+    out: dict = {}
+    for item in items:
+        key, _, value = item.partition("=")
+        node, _, param = key.partition(".")
+        out.setdefault(node, {})[param] = yaml.safe_load(value)
+    return out
+
+
+def run_loop(controller: str, profile: str, plant_bench: Path, bag: Path, overrides: dict,
+             seed: int = 0, duration_s: float | None = None):
+    """One in-process run; ``(loop, analysis, steady-state errors)``."""
+    from microflu_common.graph import GRAPH
+    from microflu_common.topics import PLANT_STATE
+    from microflu_experiments.analysis import analyze_bag
+    from microflu_experiments.experiment_report import _steady_state_errors
+    from microflu_experiments.inprocess import Loop
+    from microflu_experiments.sim_graph import SimRun
+    from microflu_mpc.profiles import load_profile
+
+    profiles = CONFIG / "profiles.yaml"
+    length = load_profile(profiles, profile).duration_s
+    run = SimRun(bag=bag, duration_s=length if duration_s is None else duration_s, seed=seed,
+                 nominal_bench=CONFIG / "bench.yaml", plant_bench=plant_bench,
+                 profile_file=profiles, profile_name=profile)
+
+    def params_file(entry):
+        return None if entry.params_file is None else CONFIG / entry.params_file
+
+    loop = Loop(GRAPH.sim(controller), run, params_file, overrides)
+    loop.execute()
+    a = analyze_bag(bag, source=PLANT_STATE, limits_node=controller,
+                    bench_file=str(CONFIG / "bench.yaml"))
+    return loop, a, _steady_state_errors(a)
+
+
+def _rig_path(name: str) -> Path:
+    p = Path(name)
+    return p if p.suffix == ".yaml" else CONFIG / "rigs" / f"{name}.yaml"
+
+
+def table(rig: str, plant_bench: Path, args, overrides, work: Path) -> dict:
+    """Every controller on every profile on one rig; prints Table 1."""
+    out: dict = {}
+    lines = None
+    for profile in args.profiles.split(","):
+        for ctrl in args.controllers.split(","):
+            bag = work / f"{rig}_{profile}_{ctrl}"
+            t0 = time.monotonic()
+            try:
+                loop, a, sse = run_loop(ctrl, profile, plant_bench, bag, overrides, args.seed)
+            except (RuntimeError, ValueError) as exc:
+                out[f"{profile}/{ctrl}"] = {"error": str(exc)}
+                print(f"  {profile:16s} {ctrl:9s} FAILED: {exc}", flush=True)
+                continue
+            lines = a.line_names
+            rmse = [a.lines[n].rmse_ul_s for n in lines]
+            worst = max((abs(e) for n in lines for e in sse[n]), default=float("nan"))
+            extra = _controller_extra(loop)
+            out[f"{profile}/{ctrl}"] = {"rmse_ul_s": rmse, "max_steady_error_ul_s": worst,
+                                        **extra}
+            print(f"  {profile:16s} {ctrl:9s} " + " ".join(f"{v:7.3f}" for v in rmse)
+                  + f"   sse {worst:.3f}   ({time.monotonic() - t0:.1f} s) "
+                  + extra.get("note", ""), flush=True)
+    return out
+
+
+def _controller_extra(loop) -> dict:
+    core = loop.controller.core
+    out: dict = {}
+    adaptation = getattr(core, "adaptation", None)
+    if adaptation is not None:
+        out["rebuilds"] = adaptation.rebuilds
+        out["models"] = [[m.gain, *m.coefficients] for m in adaptation.models]
+        out["note"] = f"rebuilds {adaptation.rebuilds}; " + "; ".join(
+            ",".join(f"{c:.3g}" for c in m.coefficients) for m in adaptation.models)
+    return out
+
+
+def verdicts(rig: str, res: dict, nominal: bool) -> list[str]:
+    """The acceptance lines of one rig's results."""
+    out = []
+    profiles = sorted({k.split("/")[0] for k in res})
+    beats = within = cells = 0
+    sse_ok = True
+    for prof in profiles:
+        ad, pi, mpc = (res.get(f"{prof}/{c}", {}) for c in ("adaptive", "pi", "mpc"))
+        if "rmse_ul_s" not in ad:
+            continue
+        if "rmse_ul_s" in pi:
+            beats += sum(a < p for a, p in zip(ad["rmse_ul_s"], pi["rmse_ul_s"]))
+        if "rmse_ul_s" in mpc:
+            within += sum(a <= 1.05 * m for a, m in zip(ad["rmse_ul_s"], mpc["rmse_ul_s"]))
+        cells += len(ad["rmse_ul_s"])
+        sse = ad["max_steady_error_ul_s"]
+        sse_ok &= not sse > 0.05
+    out.append(f"{rig}: adaptive below PI in {beats}/{cells} cells; steady-state error "
+               f"{'< 0.05' if sse_ok else '>= 0.05'} uL/s in every run"
+               + (f"; within 5 % of the paper MPC in {within}/{cells} cells" if nominal
+                  else ""))
+    return out
+
+
+def drift(minutes: float, work: Path, overrides: dict) -> dict:
+    """The adaptive controller at a constant setpoint on the nominal bench."""
+    from microflu_mpc.adaptation import time_scales
+    loop, a, _ = run_loop("adaptive", "constant", CONFIG / "bench.yaml", work / "drift",
+                          overrides, duration_s=60.0 * minutes)
+    ad = loop.controller.core.adaptation
+    moved = [float(np.max(np.abs(np.log(time_scales(line.model.coefficients)
+                                        / time_scales(line.nominal.coefficients)))))
+             for line in ad.lines]
+    return {"minutes": minutes, "max_log_change": moved, "rebuilds": ad.rebuilds,
+            "updates": [line.updates for line in ad.lines],
+            "models": [list(m.coefficients) for m in ad.models]}
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    overrides = _overrides(args.set)
+    work = args.results or Path(tempfile.mkdtemp(prefix="adaptive_acceptance_"))
+    work.mkdir(parents=True, exist_ok=True)
+    results: dict = {}
+    rigs = [] if not args.rigs else args.rigs.split(",")
+    todo = ([] if args.no_nominal else [("nominal", CONFIG / "bench.yaml")]) + \
+        [(Path(r).stem, _rig_path(r)) for r in rigs]
+    lines_out = []
+    for rig, path in todo:
+        print(f"== {rig} ({path.relative_to(ROOT) if path.is_relative_to(ROOT) else path})"
+              "  RMSE line_1 line_2 line_3 (uL/s)", flush=True)
+        results[rig] = table(rig, path, args, overrides, work)
+        lines_out += verdicts(rig, results[rig], rig == "nominal")
+    if args.drift_minutes > 0:
+        results["drift"] = drift(args.drift_minutes, work, overrides)
+        lines_out.append(f"drift over {args.drift_minutes:g} min at a constant setpoint: "
+                         f"largest |ln(tau/tau_file)| per line {results['drift']['max_log_change']}"
+                         f", rebuilds {results['drift']['rebuilds']}")
+    print("\n".join(lines_out))
+    (work / "acceptance.json").write_text(json.dumps(results, indent=1))
+    print(f"results: {work / 'acceptance.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
