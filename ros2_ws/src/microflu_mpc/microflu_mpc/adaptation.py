@@ -59,6 +59,8 @@ from .rls import RecursiveLeastSquares
 
 #: pressures in kPa inside the estimator
 PA_SCALE = 1.0e3
+#: samples in the excitation window before the first update
+MIN_WINDOW_SAMPLES = 5
 #: finite-difference step of the gradient (in ln units)
 GRADIENT_STEP = 1.0e-3
 
@@ -68,15 +70,15 @@ class AdaptationSettings:
     """Tuning of :class:`RegulatorAdaptation` (module doc for the meaning)."""
 
     forgetting: float = 0.99
-    prior_covariance: float = 0.5
+    prior_covariance: float = 2.0
     window_s: float = 2.0
     min_command_variation_pa: float = 200.0
     min_information: float = 1.0e-3
     max_ratio: float = 10.0
     max_ratio_gain: float = 1.5
-    max_rate_per_s: float = 1.0
+    max_rate_per_s: float = 5.0
     rebuild_threshold: float = 0.05
-    min_rebuild_interval_s: float = 1.0
+    min_rebuild_interval_s: float = 0.3
     estimate_gain: bool = False
 
     def __post_init__(self):
@@ -223,14 +225,14 @@ class LineAdaptation:
             return False
         p, u = p / PA_SCALE, u_prev / PA_SCALE
         if not self._ready:              # start the predictors at rest here
-            self._hist_p = np.full((self._a.shape[0], self.order), p)
+            self._hist_p = np.full(self.order, p)
             self._hist_u = np.full(self.order, u)
             self._ready = True
             return False
         du = u - self._hist_u[0]
         self._hist_u = np.r_[u, self._hist_u[:-1]]
-        pred = -np.sum(self._a * self._hist_p, axis=1) + self._b @ self._hist_u
-        self._hist_p = np.c_[pred, self._hist_p[:, :-1]]
+        pred = self._a @ -self._hist_p + self._b @ self._hist_u
+        self._hist_p = np.r_[p, self._hist_p[:-1]]
         psi = (pred[1:] - pred[0]) / GRADIENT_STEP
         self._psi.append(psi)
         self._du.append(du * PA_SCALE)
@@ -254,7 +256,7 @@ class LineAdaptation:
         self.excitation_pa = float(np.sqrt(np.mean(du * du)))
         psi = np.asarray(self._psi)
         self.information = float(np.mean(np.sum(psi * psi, axis=1)))
-        return (len(self._du) == self._du.maxlen
+        return (len(self._du) >= min(self._du.maxlen, MIN_WINDOW_SAMPLES)
                 and self.excitation_pa >= s.min_command_variation_pa
                 and self.information >= s.min_information)
 
