@@ -16,6 +16,19 @@
     sample_time_s: 0.1                   # s
     stale_periods_warn: 3.0              # periods
     stale_periods_error: 10.0            # periods
+    loop_monitor_enabled: true
+    loop_monitor_window_s: 4.0           # s
+    loop_monitor_amplitude_ul_s: 0.3     # uL/s
+    loop_monitor_crossings: 4
+    loop_monitor_command_swing_pa: 3000.0 # Pa
+    loop_monitor_growth_ratio: 3.0
+    loop_monitor_settle_s: 3.0           # s
+    loop_monitor_innovation_ratio: 25.0
+    loop_monitor_reset: false
+    fallback_enabled: false
+    fallback_hold_s: 10.0                # s
+    # fallback_kp_pa_s_m3: [5.0e+11, 8.5e+10, 5.0e+11] # Pa/(m^3/s)
+    # fallback_ki_pa_m3: [2.5e+12, 1.5e+12, 2.5e+12] # Pa/m^3
     horizon: 10                          # steps
     alpha: 1.0e-7                        # (uL/s)^2/Pa^2
     flow_bound_penalty: 1000.0           # cost/(uL/s)

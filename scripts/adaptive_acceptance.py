@@ -119,11 +119,18 @@ def table(rig: str, plant_bench: Path, args, overrides, work: Path) -> dict:
 def _controller_extra(loop) -> dict:
     core = loop.controller.core
     out: dict = {}
+    guard = getattr(loop.controller, "guard", None)
+    if guard is not None:
+        out["monitor_events"] = list(guard.events)
+        out["first_alarm_s"] = guard.first_alarm_s
+        out["switches"] = guard.switch.switches
+        out["note"] = (f"alarm at {guard.first_alarm_s:.1f} s, {guard.switch.switches} "
+                       "switches; " if guard.first_alarm_s is not None else "no alarm; ")
     adaptation = getattr(core, "adaptation", None)
     if adaptation is not None:
         out["rebuilds"] = adaptation.rebuilds
         out["models"] = [[m.gain, *m.coefficients] for m in adaptation.models]
-        out["note"] = f"rebuilds {adaptation.rebuilds}; " + "; ".join(
+        out["note"] = out.get("note", "") + f"rebuilds {adaptation.rebuilds}; " + "; ".join(
             ",".join(f"{c:.3g}" for c in m.coefficients) for m in adaptation.models)
     return out
 

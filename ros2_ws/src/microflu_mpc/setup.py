@@ -14,7 +14,8 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config",
-         [os.path.join(config_dir, f) for f in ("mpc.yaml", "pi.yaml", "reference.yaml", "profiles.yaml")]),
+         [os.path.join(config_dir, f) for f in ("mpc.yaml", "adaptive.yaml", "pi.yaml", "reference.yaml",
+                                               "profiles.yaml")]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -26,6 +27,7 @@ setup(
     entry_points={
         "console_scripts": [
             "mpc_node = microflu_mpc.mpc_node:main",
+            "adaptive_node = microflu_mpc.adaptive_node:main",
             "pi_node = microflu_mpc.pi_node:main",
             "reference_node = microflu_mpc.reference_node:main",
         ],

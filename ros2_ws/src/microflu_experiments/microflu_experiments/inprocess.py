@@ -57,7 +57,7 @@ from microflu_mpc.adaptation import adapted_model
 from microflu_mpc.adaptive import AdaptiveMPC
 from microflu_mpc.adaptive_params import adaptation_settings
 from microflu_mpc.mpc import MPCController, MPCSettings
-from microflu_mpc.mpc_settings import settings_from_values
+from microflu_mpc.mpc_settings import guard_from_values, settings_from_values
 from microflu_mpc.pi import PIController
 from microflu_mpc.profiles import load_profile
 from microflu_mpc.reference_player import PLAYING, ReferencePlayer
@@ -196,13 +196,25 @@ class _MPC(_Controller):
         return settings_from_values(self.core.settings if hasattr(self, "core") else None,
                                     config, values)
 
+    #: node-clock time of the step (s), set by the loop
+    t_s: float = 0.0
+
     def build(self) -> None:
         self.model = SimplifiedModel(self.bench)
         self.core = MPCController(self.model.discretize(self.config.sample_time_s),
                                   self.settings(self.config, self.values))
+        self.guard = guard_from_values(self.values, self.config, self.bench)
 
     def check(self, config, values) -> None:
         self.settings(config, values)
+        guard_from_values(values, config, self.bench)
+
+    def guarded(self, u: np.ndarray, inp, y_meas, u_prev) -> np.ndarray:
+        """The loop monitor and the fallback on the MPC's proposal ``u``."""
+        h = self.core.model.h_ctrl if hasattr(self.core, "model") else \
+            self.core.controller.model.h_ctrl
+        u, _ = self.guard.step(self.t_s, u, u_prev, y_meas, self.config, h @ inp)
+        return u
 
     def apply(self, changed: set) -> None:
         if changed <= {FLOW_SETPOINTS_PARAM}:
@@ -211,12 +223,14 @@ class _MPC(_Controller):
         if self.config.sample_time_s != self.core.model.dt:
             model = self.model.discretize(self.config.sample_time_s)
         self.core.update_settings(self.settings(self.config, self.values), model=model)
+        guard_from_values(self.values, self.config, self.bench, self.guard)
 
     def reset(self) -> None:
         self.core.reset()
 
     def compute(self, inp, y_meas, u_prev) -> np.ndarray:
-        return self.core.step(inp, self.config.setpoints_m3_s, u_prev, y_meas=y_meas)
+        u = self.core.step(inp, self.config.setpoints_m3_s, u_prev, y_meas=y_meas)
+        return self.guarded(u, inp, y_meas, u_prev)
 
 
 class _Adaptive(_MPC):
@@ -229,13 +243,14 @@ class _Adaptive(_MPC):
         v, c = self.values, self.config
         self.core = AdaptiveMPC(self.bench, c.sample_time_s, self.settings(c, v),
                                 adaptation_settings(v), v["adaptation_enabled"])
+        self.guard = guard_from_values(v, c, self.bench)
 
     def settings(self, config, values) -> MPCSettings:
         return settings_from_values(self.core.controller.settings if hasattr(self, "core")
                                     else None, config, values)
 
     def check(self, config, values) -> None:
-        self.settings(config, values)
+        super().check(config, values)
         adaptation_settings(values)
 
     def apply(self, changed: set) -> None:
@@ -244,10 +259,14 @@ class _Adaptive(_MPC):
         v, c = self.values, self.config
         self.core.configure(self.settings(c, v), adaptation_settings(v),
                             v["adaptation_enabled"], c.sample_time_s)
+        guard_from_values(v, c, self.bench, self.guard)
 
     def compute(self, inp, y_meas, u_prev) -> np.ndarray:
-        return self.core.step(inp, self.config.setpoints_m3_s, u_prev, y_meas=y_meas,
-                              p_meas=self.pressures)
+        u = self.core.step(inp, self.config.setpoints_m3_s, u_prev, y_meas=y_meas,
+                           p_meas=self.pressures)
+        if self.core.published:
+            self.guard.switch.allow_return()      # re-identified: the MPC may return
+        return self.guarded(u, inp, y_meas, u_prev)
 
 
 class _PI(_Controller):
@@ -500,7 +519,7 @@ class Loop:
             self._write(FLOW_ESTIMATE, t_ns, self.line_names, velocity=inp[est.flow_idx],
                         effort=inp[est.reg_idx], frame_id=frame)
         # the MPC's matcher never hands a rejected measurement to the offset filter
-        self.controller.pressures = p_reg
+        self.controller.pressures, self.controller.t_s = p_reg, t_ns * 1e-9
         u = self.controller.step(t_ns, inp, None if est is not None and est.rejected else q)
         published = getattr(self.controller.core, "published", None)
         if published and est is not None:

@@ -6,18 +6,19 @@ the bench file's continuous form ``g u = P + c1 P' + ... + cn P^(n)`` (``n``
 parametrised by the log time scales ``theta_k = ln tau_k``, ``tau_k =
 c_k^(1/k)`` (and ``ln g`` when the gain is estimated):
 
-* **output-error predictor**: the pressure ``P_hat(k)`` simulated from the
-  commands ``u`` (held over each period, as the regulator sees them) by the
-  zero-order-hold discretisation of the current estimate
-  (:func:`zoh_arx`), and by the estimate with each parameter nudged (the
-  finite-difference gradient ``psi = dP_hat / dtheta``);
+* **predictor**: the pressure ``P_hat(k)`` one step ahead, from the measured
+  pressures ``P(k-1..k-n)`` and the commands ``u(k-1..k-n)`` (held over each
+  period, as the regulator sees them), by the zero-order-hold discretisation
+  of the current estimate (:func:`zoh_arx`), and by the estimate with each
+  parameter nudged (the finite-difference gradient ``psi = dP_hat / dtheta``);
 * **recursive least squares** (:mod:`microflu_mpc.rls`) on the linearised
   error ``P(k) - P_hat(k) ~ psi^T (theta - theta_hat)`` with forgetting: a
-  Gauss-Newton step per excited sample.  The measured pressure
-  (``flow_rates.effort``) enters only as the target, so white read-back noise
-  does not bias the estimate (an ARX fit on the noisy pressure would be
-  biased, and at 10 Hz its poles are barely determined when a regulator is
-  fast: the input-output behaviour, which the MPC needs, is).
+  Gauss-Newton step per excited sample.  With ``n`` structured parameters
+  instead of the ``2n`` of a free ARX model it stays well conditioned when a
+  regulator is fast at 10 Hz (a free ARX fit's poles are then barely
+  determined, and its conversion to the continuous form jumps); a simulated
+  (output-error) predictor was tried and, started from a nominal model five
+  times too slow, went the wrong way in closed loop.
 
 Guards, in order:
 

@@ -28,6 +28,17 @@ QP was not solved),
 needed the second, tight solver pass), ``active_constraints`` (counts
 over the horizon by kind), ``active_now`` (those on the applied move),
 ``slack_max_ul_s`` and ``rebuilds``.
+
+Loop monitor (:mod:`microflu_mpc.loop_monitor`, parameters
+``loop_monitor_*`` and ``fallback_*``): each step's setpoints, measured flows,
+estimate and command are watched for sustained oscillation, a growing error
+with no constraint active and an innovation far above the flow-meter noise;
+its verdict raises the node's diagnostics to WARN/ERROR with the reason
+(``loop_monitor``, ``loop_monitor_reason``, ``control_mode``,
+``mode_switches``), every change is logged, and with ``fallback_enabled`` an
+ERROR switches bumplessly to the PI law on the same lines, back after the
+operator's ``ros2 param set <node> loop_monitor_reset true`` (set it back to
+false to arm the next one) and ``fallback_hold_s`` of clean loop.
 """
 
 from __future__ import annotations
@@ -48,17 +59,18 @@ from .controller_node import ControllerNode
 from .matching import WAIT_S as MEASUREMENT_WAIT_S  # noqa: F401 (re-export)
 from .matching import EstimateMatcher
 from .mpc import MPCController, MPCSettings
-from .mpc_settings import settings_from_values
+from .mpc_settings import guard_from_values, settings_from_values
 
 
 class MPCNode(ControllerNode):
     TABLE = mpc_params.TABLE
 
-    def __init__(self, **kwargs):
+    def __init__(self, node_name: str = "mpc", **kwargs):
         self.controller: MPCController | None = None
+        self.guard = None
         self.matcher = EstimateMatcher()
         self._estimate_stamp_ns: int | None = None
-        super().__init__("mpc", input_topic=rc.STATE_ESTIMATE, input_qos=rc.COMMAND_QOS,
+        super().__init__(node_name, input_topic=rc.STATE_ESTIMATE, input_qos=rc.COMMAND_QOS,
                          **kwargs)
         self.create_subscription(JointState, rc.FLOW_RATES, self._on_measurement,
                                  rc.SENSOR_QOS)
@@ -82,8 +94,14 @@ class MPCNode(ControllerNode):
 
     def check_parameters(self, config: ControllerConfig, values: dict) -> None:
         self._settings(config, values)       # MPCSettings validates N, alpha, penalty
+        guard_from_values(values, config, self.bench)
 
     def apply_parameters(self, config: ControllerConfig, values: dict, changed: set) -> None:
+        self.guard = guard_from_values(values, config, self.bench, self.guard)
+        if "loop_monitor_reset" in changed and values["loop_monitor_reset"]:
+            self.guard.reset()
+            self.get_logger().info(f"loop monitor reset by the operator; control mode "
+                                   f"{self.guard.switch.mode}")
         settings = self._settings(config, values)
         if self.controller is None:
             self.model = SimplifiedModel(self.bench)
@@ -130,7 +148,18 @@ class MPCNode(ControllerNode):
     def compute_command(self, inp: np.ndarray, config: ControllerConfig,
                         u_prev: np.ndarray) -> np.ndarray:
         y_meas = self.matcher.measurement(self._estimate_stamp_ns)
-        return self.controller.step(inp, config.setpoints_m3_s, u_prev, y_meas=y_meas)
+        u = self.controller.step(inp, config.setpoints_m3_s, u_prev, y_meas=y_meas)
+        return self.guarded(u, inp, y_meas, config, u_prev)
+
+    def guarded(self, u, x_hat, y_meas, config, u_prev) -> np.ndarray:
+        """The loop monitor and the fallback on the proposal ``u``; logs events."""
+        y = None if y_meas is None else np.asarray(y_meas, float)
+        u, event = self.guard.step(self._now_ns() * 1e-9, u, u_prev, y, config,
+                                   self.controller.model.h_ctrl @ x_hat)
+        if event:
+            self.get_logger().warning(event)
+        return u
+
 
     def reset_controller(self) -> None:
         self.controller.reset()
@@ -144,7 +173,12 @@ class MPCNode(ControllerNode):
         if st.fallbacks:
             message = (message + "; " if message else "") + f"{st.fallbacks} solver fallbacks"
         disturbance = ctrl.output_disturbance
+        health = self.guard.monitor.health
+        if self.guard.enabled and health.level > rc.OK[0]:
+            level = max(level, bytes([health.level]))
+            message = (message + "; " if message else "") + health.message
         return level, message, {
+            **self.guard.diagnostics(),
             "qp_solver": ctrl.settings.solver,
             "solver_status": st.status,
             "iterations": st.iterations,

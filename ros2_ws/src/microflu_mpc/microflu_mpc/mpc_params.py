@@ -9,10 +9,13 @@ from __future__ import annotations
 
 import math
 
-from microflu_common.params import Param, ParamTable
+from microflu_common.params import FromBench, Param, ParamTable
+from microflu_common.units import M3_S_PER_UL_S
 
 from .controller_params import SHARED
+from .loop_monitor import MonitorSettings
 from .mpc import MPCSettings
+from .pi_params import PAPER_GAINS
 from .qp import BACKENDS
 
 #: the QP back-end mpc_node uses unless told otherwise (README: DAQP is 2-8x
@@ -48,5 +51,69 @@ OWN = ParamTable(
               choices=tuple(sorted(BACKENDS)), yaml_comment=" | ".join(sorted(BACKENDS))),
     ])
 
+_M = MonitorSettings()
+
+
+def _paper_gains(key: str):
+    """The paper's PI gains per line on a three-line bench, else its line-1 gain."""
+    gains = PAPER_GAINS[key]
+    return lambda b: list(gains) if b.n_lines == len(gains) else [gains[0]] * b.n_lines
+
+
+#: the loop monitor and the safe-mode switch (microflu_mpc.loop_monitor)
+MONITOR = ParamTable("loop_monitor", "Loop monitor and PI fallback of the MPC controllers.", [
+    Param("loop_monitor_enabled", "bool", True, "-",
+          "Watch the loop (oscillation, growing error, innovation) and report on /diagnostics"),
+    Param("loop_monitor_window_s", "float", _M.window_s, "s", "Window of every check",
+          range=(0.5, 600.0)),
+    Param("loop_monitor_amplitude_ul_s", "float", _M.amplitude_m3_s / M3_S_PER_UL_S, "uL/s",
+          "Oscillation: hysteresis band of the tracking error; growth: smallest error that "
+          "counts", range=(1.0e-3, 100.0)),
+    Param("loop_monitor_crossings", "int", _M.crossings, "-",
+          "Oscillation: swings across the band (or command-move sign changes) within the "
+          "window", range=(2, 1000)),
+    Param("loop_monitor_command_swing_pa", "float", _M.command_swing_pa, "Pa",
+          "Oscillation: smallest swing of the command moves that counts", range=(1.0, 1.0e6)),
+    Param("loop_monitor_growth_ratio", "float", _M.growth_ratio, "-",
+          "Growing error: ratio of the mean |error| of the window's second half to its first",
+          range=(1.01, 1.0e3)),
+    Param("loop_monitor_settle_s", "float", _M.settle_s, "s",
+          "Growing error: checked this long after a setpoint change (plus a window)",
+          range=(0.0, 600.0)),
+    Param("loop_monitor_innovation_ratio", "float", _M.innovation_ratio, "-",
+          "Innovation: WARN when the mean squared (flow - estimate) / flow-meter noise over "
+          "the window exceeds this", range=(1.0, 1.0e9)),
+    Param("loop_monitor_reset", "bool", False, "-",
+          "Set true to reset the monitor (operator reset: the fallback may return after "
+          "fallback_hold_s); set back to false to arm the next reset"),
+    Param("fallback_enabled", "bool", False, "-",
+          "On a monitor ERROR, switch bumplessly to the PI law on the same lines"),
+    Param("fallback_hold_s", "float", 10.0, "s",
+          "Back to the MPC after this long with a clean monitor, once the model was "
+          "re-identified (adaptive) or the operator set loop_monitor_reset",
+          range=(0.0, 3600.0)),
+    Param("fallback_kp_pa_s_m3", "floats",
+          FromBench(_paper_gains("kp_pa_s_m3"), "the paper's PI gains (pi.yaml)"),
+          "Pa/(m^3/s)", "Fallback PI proportional gain per line", range=(0.0, math.inf),
+          per_line=True, in_yaml=False),
+    Param("fallback_ki_pa_m3", "floats",
+          FromBench(_paper_gains("ki_pa_m3"), "the paper's PI gains (pi.yaml)"),
+          "Pa/m^3", "Fallback PI integral gain per line", range=(0.0, math.inf),
+          per_line=True, in_yaml=False),
+])
+
 #: every mpc_node parameter (bench_file aside)
-TABLE = SHARED + OWN
+TABLE = SHARED + MONITOR + OWN
+
+
+def monitor_settings(values: dict, bench) -> MonitorSettings:
+    """The :class:`MonitorSettings` of the node's values (ValueError)."""
+    return MonitorSettings(
+        window_s=float(values["loop_monitor_window_s"]),
+        amplitude_m3_s=float(values["loop_monitor_amplitude_ul_s"]) * M3_S_PER_UL_S,
+        crossings=int(values["loop_monitor_crossings"]),
+        command_swing_pa=float(values["loop_monitor_command_swing_pa"]),
+        growth_ratio=float(values["loop_monitor_growth_ratio"]),
+        settle_s=float(values["loop_monitor_settle_s"]),
+        innovation_ratio=float(values["loop_monitor_innovation_ratio"]),
+        flow_noise_std_m3_s=max(bench.flowmeter_noise_std_m3_s, 1.0e-12))

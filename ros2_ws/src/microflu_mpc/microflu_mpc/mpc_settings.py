@@ -244,3 +244,35 @@ def settings_from_values(base: "MPCSettings | None", config, values: dict) -> "M
         u_min=config.pressure_min_pa, u_max=config.pressure_max_pa,
         du_max=config.du_max_pa, y_min=config.flow_min_m3_s.copy(),
         y_max=config.flow_max_m3_s.copy())
+
+
+def guard_from_values(values: dict, config, bench, guard=None):
+    """The :class:`~microflu_mpc.loop_monitor.LoopGuard` of the MPC nodes'
+    monitor and fallback parameters (``guard`` given: reconfigured in place,
+    its history kept).  One place for the nodes and the in-process loop.
+
+    Raises
+    ------
+    ValueError
+        A value the monitor or the PI refuses (the message names it).
+    """
+    from .loop_monitor import LoopGuard
+    from .mpc_params import monitor_settings
+    from .pi import PIController
+    settings = monitor_settings(values, bench)
+    kp, ki = values["fallback_kp_pa_s_m3"], values["fallback_ki_pa_m3"]
+    if guard is None:
+        pi = PIController(kp, ki, config.sample_time_s, config.pressure_min_pa,
+                          config.pressure_max_pa, config.pressure_rate_max_pa_s)
+        guard = LoopGuard(bench.n_lines, settings, pi)
+    else:
+        pi = guard.switch.pi
+        pi.set_gains(kp, ki)
+        pi.set_sample_time(config.sample_time_s)
+        pi.set_limits(config.pressure_min_pa, config.pressure_max_pa,
+                      config.pressure_rate_max_pa_s)
+        guard.monitor.settings = settings
+    guard.enabled = bool(values["loop_monitor_enabled"])
+    guard.fallback_enabled = bool(values["fallback_enabled"])
+    guard.switch.hold_s = float(values["fallback_hold_s"])
+    return guard
