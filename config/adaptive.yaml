@@ -46,3 +46,5 @@
     adaptation_rebuild_threshold: 0.05
     adaptation_min_rebuild_interval_s: 1.0 # s
     adaptation_estimate_gain: false
+    adaptation_fit_tolerance_pa: 500.0   # Pa
+    adaptation_cautious_rate_fraction: 0.3

@@ -140,7 +140,7 @@ def verdicts(rig: str, res: dict, nominal: bool) -> list[str]:
     out = []
     profiles = sorted({k.split("/")[0] for k in res})
     beats = within = cells = 0
-    sse_ok = True
+    sse_ok, worst_sse = True, 0.0
     for prof in profiles:
         ad, pi, mpc = (res.get(f"{prof}/{c}", {}) for c in ("adaptive", "pi", "mpc"))
         if "rmse_ul_s" not in ad:
@@ -152,10 +152,20 @@ def verdicts(rig: str, res: dict, nominal: bool) -> list[str]:
         cells += len(ad["rmse_ul_s"])
         sse = ad["max_steady_error_ul_s"]
         sse_ok &= not sse > 0.05
-    out.append(f"{rig}: adaptive below PI in {beats}/{cells} cells; steady-state error "
-               f"{'< 0.05' if sse_ok else '>= 0.05'} uL/s in every run"
+        worst_sse = max(worst_sse, sse) if sse == sse else worst_sse
+    out.append(f"{rig}: adaptive below PI in {beats}/{cells} cells; largest steady-state "
+               f"error {worst_sse:.3f} uL/s ({'< 0.05' if sse_ok else 'NOT < 0.05'})"
                + (f"; within 5 % of the paper MPC in {within}/{cells} cells" if nominal
                   else ""))
+    for prof in profiles:
+        m, pi = res.get(f"{prof}/mpc", {}), res.get(f"{prof}/pi", {})
+        if "rmse_ul_s" in m:
+            alarm = m.get("first_alarm_s")
+            vs = ("" if "rmse_ul_s" not in pi else " RMSE no worse than PI in "
+                  f"{sum(a <= p for a, p in zip(m['rmse_ul_s'], pi['rmse_ul_s']))}/3 lines")
+            out.append(f"  {prof}: paper MPC monitor "
+                       + ("no alarm" if alarm is None else f"first alarm at {alarm:.1f} s, "
+                          f"{m.get('switches', 0)} switches") + vs)
     return out
 
 

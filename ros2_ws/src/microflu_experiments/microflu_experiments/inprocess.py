@@ -55,7 +55,7 @@ from microflu_mpc.controller_config import config_from_values
 from microflu_mpc.controller_params import FLOW_SETPOINTS_PARAM, PRESSURE_MAX_PARAM
 from microflu_mpc.adaptation import adapted_model
 from microflu_mpc.adaptive import AdaptiveMPC
-from microflu_mpc.adaptive_params import adaptation_settings
+from microflu_mpc.adaptive_params import adaptation_settings, core_options
 from microflu_mpc.mpc import MPCController, MPCSettings
 from microflu_mpc.mpc_settings import guard_from_values, settings_from_values
 from microflu_mpc.pi import PIController
@@ -242,7 +242,7 @@ class _Adaptive(_MPC):
     def build(self) -> None:
         v, c = self.values, self.config
         self.core = AdaptiveMPC(self.bench, c.sample_time_s, self.settings(c, v),
-                                adaptation_settings(v), v["adaptation_enabled"])
+                                adaptation_settings(v), **core_options(v))
         self.guard = guard_from_values(v, c, self.bench)
 
     def settings(self, config, values) -> MPCSettings:
@@ -257,8 +257,8 @@ class _Adaptive(_MPC):
         if changed <= {FLOW_SETPOINTS_PARAM}:
             return
         v, c = self.values, self.config
-        self.core.configure(self.settings(c, v), adaptation_settings(v),
-                            v["adaptation_enabled"], c.sample_time_s)
+        self.core.configure(self.settings(c, v), adaptation_settings(v), c.sample_time_s,
+                            **core_options(v))
         guard_from_values(v, c, self.bench, self.guard)
 
     def compute(self, inp, y_meas, u_prev) -> np.ndarray:

@@ -194,6 +194,7 @@ class LineAdaptation:
         window = max(int(round(settings.window_s / self.dt)), 2)
         self._psi = collections.deque(maxlen=window)
         self._du = collections.deque(maxlen=window)
+        self._err = collections.deque(maxlen=window)
         if old is None or old.estimate_gain != settings.estimate_gain:
             theta = np.log(time_scales(self.model.coefficients))
             if settings.estimate_gain:
@@ -236,6 +237,7 @@ class LineAdaptation:
         self._hist_p = np.r_[p, self._hist_p[:-1]]
         psi = (pred[1:] - pred[0]) / GRADIENT_STEP
         self._psi.append(psi)
+        self._err.append((p - pred[0]) * PA_SCALE)
         self._du.append(du * PA_SCALE)
         if not self._excited():
             return False
@@ -250,6 +252,13 @@ class LineAdaptation:
         self._discretize()
         self._accept()
         return True
+
+    @property
+    def fit_error_pa(self) -> float:
+        """RMS of the one-step pressure prediction error over the window (Pa):
+        about the read-back noise when the model fits."""
+        e = np.asarray(self._err)
+        return float(np.sqrt(np.mean(e * e))) if e.size else 0.0
 
     def _excited(self) -> bool:
         s = self.settings
@@ -335,6 +344,10 @@ class RegulatorAdaptation:
         """The models in force."""
         return [line.model for line in self.lines]
 
+    def fits(self, tolerance_pa: float) -> bool:
+        """Every line's one-step prediction error is within ``tolerance_pa``."""
+        return all(line.fit_error_pa <= tolerance_pa for line in self.lines)
+
     def rebuild_due(self) -> bool:
         """The models in force moved enough from those in use, are stable, and
         the last rebuild is old enough (module doc)."""
@@ -360,6 +373,7 @@ class RegulatorAdaptation:
             out[f"{name}.gain"] = round(m.gain, 4)
             out[f"{name}.excitation_pa"] = round(line.excitation_pa, 1)
             out[f"{name}.information_kpa2"] = f"{line.information:.3g}"
+            out[f"{name}.fit_error_pa"] = round(line.fit_error_pa, 1)
             out[f"{name}.updates"] = line.updates
             out[f"{name}.rejected"] = line.rejected
         out["model_rebuilds"] = self.rebuilds

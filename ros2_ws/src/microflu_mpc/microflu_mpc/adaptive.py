@@ -12,11 +12,18 @@ controller's period, ``MPCController.update_settings(model=...)``: the
 output-disturbance filter and the previous estimate are kept, so the rebuild
 is bumpless) and :attr:`AdaptiveMPC.published` holds the new models for the
 ``regulator_model`` topic (and the filter).  Then the MPC step runs as in
-the paper's controller.  With adaptation off (``enabled = False``) it is the
+the paper's controller, with one precaution: while a line's one-step pressure
+prediction error over the window exceeds ``fit_tolerance_pa`` (the model in
+use does not describe the regulator yet), the MPC's move bound is
+``cautious_rate_fraction`` of the rate limit, so a badly wrong model cannot
+drive a fast regulator into ringing before it is re-identified (a change of
+bounds only, no rebuild).  With adaptation off (``enabled = False``) it is the
 paper's MPC.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -49,18 +56,26 @@ class AdaptiveMPC:
     """
 
     def __init__(self, bench: Bench, dt: float, settings: MPCSettings,
-                 adaptation: AdaptationSettings | None = None, enabled: bool = True):
+                 adaptation: AdaptationSettings | None = None, enabled: bool = True,
+                 fit_tolerance_pa: float = math.inf, cautious_rate_fraction: float = 1.0):
         self.bench = bench
         self.enabled = bool(enabled)
+        self.fit_tolerance_pa = float(fit_tolerance_pa)
+        self.cautious_rate_fraction = float(cautious_rate_fraction)
+        self._cautious_lines = np.zeros(bench.n_lines, dtype=bool)
         self.adaptation = RegulatorAdaptation(bench, dt, adaptation)
         self.controller = MPCController(adapted_model(bench, self.adaptation.models)
                                         .discretize(dt), settings)
         self.published = None
 
     def configure(self, settings: MPCSettings, adaptation: AdaptationSettings,
-                  enabled: bool, dt: float) -> bool:
+                  dt: float, enabled: bool = True, fit_tolerance_pa: float = math.inf,
+                  cautious_rate_fraction: float = 1.0) -> bool:
         """New settings (and period); True if the MPC matrices were rebuilt.
         A new period restarts the estimates (they are per sample)."""
+        self.fit_tolerance_pa = float(fit_tolerance_pa)
+        self.cautious_rate_fraction = float(cautious_rate_fraction)
+        self._cautious_lines = np.zeros(self.bench.n_lines, dtype=bool)
         model = None
         if dt != self.controller.model.dt:
             self.adaptation = RegulatorAdaptation(self.bench, dt, adaptation)
@@ -89,7 +104,27 @@ class AdaptiveMPC:
             self.adaptation.observe(p_meas, u_prev)
             if self.adaptation.rebuild_due():
                 self.published = self.rebuild()
+        self._caution()
         return self.controller.step(x_hat, y_ref, u_prev, y_meas=y_meas)
+
+    def _caution(self) -> None:
+        """Narrow (or restore) the move bound of the lines whose model does not
+        fit: bounds only, no rebuild."""
+        lines = np.array([self.enabled and line.fit_error_pa > self.fit_tolerance_pa
+                          for line in self.adaptation.lines])
+        if np.array_equal(lines, self._cautious_lines):
+            return
+        s = self.controller.settings
+        base = np.broadcast_to(np.asarray(s.du_max, float) / np.where(
+            self._cautious_lines, self.cautious_rate_fraction, 1.0), lines.shape)
+        self.controller.update_settings(s.replace(
+            du_max=base * np.where(lines, self.cautious_rate_fraction, 1.0)))
+        self._cautious_lines = lines
+
+    @property
+    def cautious(self) -> bool:
+        """Some line moves at the cautious rate."""
+        return bool(np.any(self._cautious_lines))
 
     def reset(self) -> None:
         self.controller.reset()

@@ -33,7 +33,7 @@ from microflu_common import ros_edge as rc
 from . import adaptive_params
 from .adaptation import adapted_model
 from .adaptive import AdaptiveMPC
-from .adaptive_params import adaptation_settings
+from .adaptive_params import adaptation_settings, core_options
 from .controller_config import ControllerConfig
 from .matching import CACHE_SIZE
 from .mpc_node import MPCNode
@@ -61,15 +61,15 @@ class AdaptiveNode(MPCNode):
         if self.core is None:
             self.guard = guard_from_values(values, config, self.bench)
             self.core = AdaptiveMPC(self.bench, config.sample_time_s, settings, adaptation,
-                                    values["adaptation_enabled"])
+                                    **core_options(values))
             self.controller = self.core.controller
             self.model = adapted_model(self.bench, self.core.adaptation.models)  # state names
             return
         self.guard = guard_from_values(values, config, self.bench, self.guard)
         if "loop_monitor_reset" in changed and values["loop_monitor_reset"]:
             self.guard.reset()
-        if self.core.configure(settings, adaptation, values["adaptation_enabled"],
-                               config.sample_time_s):
+        if self.core.configure(settings, adaptation, config.sample_time_s,
+                               **core_options(values)):
             self.get_logger().info(f"MPC matrices rebuilt: N={settings.horizon}, "
                                    f"alpha={settings.alpha:g}")
 
@@ -107,6 +107,7 @@ class AdaptiveNode(MPCNode):
         level, message, values = super().controller_diagnostics()
         values.update(self.core.adaptation.diagnostics())
         values["adaptation_enabled"] = self.core.enabled
+        values["cautious"] = self.core.cautious
         return level, message, values
 
 

@@ -6,6 +6,8 @@ This module is rclpy-free.
 
 from __future__ import annotations
 
+import math
+
 from microflu_common.params import Param, ParamTable
 
 from . import mpc_params
@@ -52,10 +54,25 @@ OWN = ParamTable(
               "Shortest time between two rebuilds", range=(0.0, 3600.0)),
         Param("adaptation_estimate_gain", "bool", _D.estimate_gain, "-",
               "Estimate each regulator's DC gain too (false: 1, a pressure controller's)"),
+        Param("adaptation_fit_tolerance_pa", "float", math.inf, "Pa",
+              "Caution: while a line's one-step pressure prediction error (RMS over the "
+              "window) exceeds this, the MPC moves at most adaptation_cautious_rate_fraction "
+              "of the rate limit; .inf = never", range=(1.0, math.inf), allow_inf=True),
+        Param("adaptation_cautious_rate_fraction", "float", 0.3, "-",
+              "Caution: fraction of the rate limit the MPC may use while the model does not "
+              "fit", range=(0.01, 1.0)),
     ])
 
 #: every adaptive_node parameter (bench_file aside)
 TABLE = mpc_params.TABLE + OWN
+
+
+def core_options(values: dict) -> dict:
+    """The :class:`~microflu_mpc.adaptive.AdaptiveMPC` keyword options of the
+    node's values (``enabled``, ``fit_tolerance_pa``, ``cautious_rate_fraction``)."""
+    return {"enabled": bool(values["adaptation_enabled"]),
+            "fit_tolerance_pa": float(values["adaptation_fit_tolerance_pa"]),
+            "cautious_rate_fraction": float(values["adaptation_cautious_rate_fraction"])}
 
 
 def adaptation_settings(values: dict) -> AdaptationSettings:

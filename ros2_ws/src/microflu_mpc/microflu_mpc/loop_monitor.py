@@ -52,7 +52,7 @@ class MonitorSettings:
 
     window_s: float = 4.0
     amplitude_m3_s: float = 0.3e-9
-    crossings: int = 4
+    crossings: int = 6
     command_swing_pa: float = 3000.0
     growth_ratio: float = 3.0
     settle_s: float = 3.0
