@@ -59,7 +59,7 @@ def _overrides(items) -> dict:
 
 
 def run_loop(controller: str, profile: str, plant_bench: Path, bag: Path, overrides: dict,
-             seed: int = 0, duration_s: float | None = None):
+             seed: int = 0, duration_s: float | None = None, profiles: Path | None = None):
     """One in-process run; ``(loop, analysis, steady-state errors)``."""
     from microflu_common.graph import GRAPH
     from microflu_common.topics import PLANT_STATE
@@ -69,7 +69,7 @@ def run_loop(controller: str, profile: str, plant_bench: Path, bag: Path, overri
     from microflu_experiments.sim_graph import SimRun
     from microflu_mpc.profiles import load_profile
 
-    profiles = CONFIG / "profiles.yaml"
+    profiles = profiles or CONFIG / "profiles.yaml"
     length = load_profile(profiles, profile).duration_s
     run = SimRun(bag=bag, duration_s=length if duration_s is None else duration_s, seed=seed,
                  nominal_bench=CONFIG / "bench.yaml", plant_bench=plant_bench,
@@ -172,14 +172,28 @@ def verdicts(rig: str, res: dict, nominal: bool) -> list[str]:
 def drift(minutes: float, work: Path, overrides: dict) -> dict:
     """The adaptive controller at a constant setpoint on the nominal bench."""
     from microflu_mpc.adaptation import time_scales
+    profile = work / "constant_profile.yaml"
+    profile.write_text(f"constant:\n  kind: steps\n  duration: {60.0 * minutes}\n  lines:\n"
+                       "    - [[0.0, 1.0]]\n    - [[0.0, 2.0]]\n    - [[0.0, 3.0]]\n")
     loop, a, _ = run_loop("adaptive", "constant", CONFIG / "bench.yaml", work / "drift",
-                          overrides, duration_s=60.0 * minutes)
+                          overrides, profiles=profile)
     ad = loop.controller.core.adaptation
-    moved = [float(np.max(np.abs(np.log(time_scales(line.model.coefficients)
-                                        / time_scales(line.nominal.coefficients)))))
-             for line in ad.lines]
-    return {"minutes": minutes, "max_log_change": moved, "rebuilds": ad.rebuilds,
+    first, _, _ = run_loop("adaptive", "constant", CONFIG / "bench.yaml", work / "drift1",
+                           overrides, profiles=profile, duration_s=60.0)   # same seed
+    ad1 = first.controller.core.adaptation
+
+    def change(a, b):
+        return [float(np.max(np.abs(np.log(time_scales(x.model.coefficients)
+                                           / time_scales(y.model.coefficients)))))
+                for x, y in zip(a.lines, b.lines)]
+    return {"minutes": minutes,
+            "max_log_change_from_file": [float(np.max(np.abs(np.log(
+                time_scales(x.model.coefficients) / time_scales(x.nominal.coefficients)))))
+                for x in ad.lines],
+            "max_log_change_after_first_minute": change(ad, ad1),
+            "rebuilds": ad.rebuilds, "rebuilds_first_minute": ad1.rebuilds,
             "updates": [line.updates for line in ad.lines],
+            "updates_first_minute": [line.updates for line in ad1.lines],
             "models": [list(m.coefficients) for m in ad.models]}
 
 
@@ -201,8 +215,11 @@ def main(argv=None) -> int:
     if args.drift_minutes > 0:
         results["drift"] = drift(args.drift_minutes, work, overrides)
         lines_out.append(f"drift over {args.drift_minutes:g} min at a constant setpoint: "
-                         f"largest |ln(tau/tau_file)| per line {results['drift']['max_log_change']}"
-                         f", rebuilds {results['drift']['rebuilds']}")
+                         f"largest |ln tau| change per line after the first minute "
+                         f"{results['drift']['max_log_change_after_first_minute']} (from the "
+                         f"file: {results['drift']['max_log_change_from_file']}), updates "
+                         f"{results['drift']['updates_first_minute']} -> "
+                         f"{results['drift']['updates']}")
     print("\n".join(lines_out))
     (work / "acceptance.json").write_text(json.dumps(results, indent=1))
     print(f"results: {work / 'acceptance.json'}")

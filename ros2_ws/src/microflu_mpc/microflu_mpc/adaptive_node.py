@@ -29,6 +29,7 @@ import numpy as np
 from std_msgs.msg import Float64MultiArray
 
 from microflu_common import ros_edge as rc
+from microflu_common.topics import REGULATOR_MODEL
 
 from . import adaptive_params
 from .adaptation import adapted_model
@@ -47,7 +48,7 @@ class AdaptiveNode(MPCNode):
         self.core: AdaptiveMPC | None = None
         self._pressures: OrderedDict[int, np.ndarray] = OrderedDict()
         super().__init__("adaptive", **kwargs)
-        self.model_pub = self.create_publisher(Float64MultiArray, rc.REGULATOR_MODEL,
+        self.model_pub = self.create_publisher(Float64MultiArray, REGULATOR_MODEL,
                                                rc.LATCHED_QOS)
         self._publish_models(self.core.adaptation.models, "bench file")
 
