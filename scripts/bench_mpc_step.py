@@ -15,8 +15,18 @@ Every repeat runs every horizon with every solver, one after the other, so the
 solvers are compared in the same minute of a shared machine; the ratio column
 is OSQP's p50 over the other solver's, in that repeat.
 
+With ``--adaptive`` every run is repeated with the adaptive controller
+(:class:`microflu_mpc.adaptive.AdaptiveMPC`: the same MPC plus the per-line
+regulator estimators fed with the plant's measured pressures, and the
+prediction-model rebuilds they trigger, inside the timed step), and a second
+table puts the two side by side: p50, mean, p99 and max, and the adaptive /
+paper ratios of p50 and mean, in the same repeat.  ``--plant-bench`` runs the
+plant on another rig (e.g. ``config/rigs/fast_barely_damped.yaml``, where the
+estimates move and the model is rebuilt several times).
+
 Usage:  . scripts/env.sh && python scripts/bench_mpc_step.py [--seconds 30]
-        [--repeat 3] [--horizons 10 20 50] [--solvers osqp daqp]
+        [--repeat 3] [--horizons 10 20 50] [--solvers osqp daqp] [--adaptive]
+        [--plant-bench FILE]
 Prints per repeat, horizon and solver: set-up (ms), p50 / p99 / max (ms),
 iterations p50 / p99, fallbacks, and the largest command difference to the
 first solver (Pa) on the same estimates.
@@ -35,7 +45,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def context(seconds: float) -> dict:
+def context(seconds: float, plant_bench: Path | None = None) -> dict:
     """Bench, models, tuning and the setpoint sequence."""
     from microflu_common.units import M3_S_PER_UL_S
     from microflu_mpc.mpc_params import TABLE
@@ -51,12 +61,15 @@ def context(seconds: float) -> dict:
     k_total = int(round(seconds / dt))
     setpoints = (profile.setpoints_ul_s(np.arange(k_total) * dt % profile.duration_s)
                  * M3_S_PER_UL_S)
-    return {"bench": bench, "tune": tune, "dt": dt, "model": model,
+    plant = load_bench(plant_bench) if plant_bench else bench
+    return {"bench": bench, "plant": plant, "tune": tune, "dt": dt, "model": model,
             "discrete": model.discretize(dt), "setpoints": setpoints}
 
 
-def closed_loop(ctx: dict, horizon: int, solver: str, seed: int) -> dict:
-    """One closed-loop run; step times (s), iterations, commands, set-up time."""
+def closed_loop(ctx: dict, horizon: int, solver: str, seed: int,
+                adaptive: bool = False) -> dict:
+    """One closed-loop run; step times (s), iterations, commands, set-up time
+    (``adaptive``: the adaptive controller's step, estimators and rebuilds in it)."""
     from microflu_estimator.kalman import (KalmanFilter, paper_measurement_noise,
                                            paper_process_noise)
     from microflu_mpc.mpc import MPCController, MPCSettings
@@ -70,24 +83,44 @@ def closed_loop(ctx: dict, horizon: int, solver: str, seed: int) -> dict:
                            soft_penalty=tune["flow_bound_penalty"],
                            offset_filter_time_s=tune["offset_filter_time_s"], solver=solver)
     t0 = time.perf_counter()
-    mpc = MPCController(ctx["discrete"], settings)
+    if adaptive:
+        from microflu_mpc.adaptive import AdaptiveMPC
+        core = AdaptiveMPC(bench, dt, settings)
+        mpc = core.controller
+    else:
+        mpc = MPCController(ctx["discrete"], settings)
     setup_s = time.perf_counter() - t0
     kf = KalmanFilter(ctx["discrete"], paper_process_noise(ctx["model"]),
                       paper_measurement_noise(ctx["model"]))
-    sim = SimulatedBench(FullModel(bench), bench.flowmeter_noise_std_m3_s, seed=seed)
+    plant = ctx["plant"]
+    sim = SimulatedBench(FullModel(plant), plant.flowmeter_noise_std_m3_s, seed=seed,
+                         pressure_noise_std_pa=plant.pressure_noise_std_pa)
     u = np.full(bench.n_lines, lim.pressure_min_pa)
     times, iters, commands = [], [], []
     for ref in ctx["setpoints"]:
-        y, _ = sim.measure()
+        y, p = sim.measure()
         x_hat = kf.step(u, y)
         t0 = time.perf_counter()
-        u = mpc.step(x_hat, ref, u, y_meas=y)
+        if adaptive:
+            u = core.step(x_hat, ref, u, y_meas=y, p_meas=p)
+        else:
+            u = mpc.step(x_hat, ref, u, y_meas=y)
         times.append(time.perf_counter() - t0)
         iters.append(mpc.last_status.iterations)
         commands.append(u)
         sim.advance(u, dt)
     return {"times": np.array(times), "iters": np.array(iters), "u": np.array(commands),
-            "setup_s": setup_s, "fallbacks": mpc.last_status.fallbacks}
+            "setup_s": setup_s, "fallbacks": mpc.last_status.fallbacks,
+            "rebuilds": core.adaptation.rebuilds if adaptive else 0}
+
+
+def adaptive_row(rep: int, horizon: int, solver: str, paper: dict, adaptive: dict) -> str:
+    """Paper MPC and adaptive MPC side by side (ms) and their ratios."""
+    a, b = paper["times"] * 1e3, adaptive["times"] * 1e3
+    pa, pb = np.percentile(a, [50, 99]), np.percentile(b, [50, 99])
+    return (f"{rep:>3} {horizon:>4} {solver:>6} {pa[0]:>8.4f} {a.mean():>8.4f} {pa[1]:>8.4f} "
+            f"{a.max():>8.3f} | {pb[0]:>8.4f} {b.mean():>8.4f} {pb[1]:>8.4f} {b.max():>8.3f} "
+            f"{adaptive['rebuilds']:>8d} | {pb[0] / pa[0]:>6.2f} {b.mean() / a.mean():>6.2f}")
 
 
 def row(rep: int, horizon: int, solver: str, run: dict, first: dict, dt: float) -> str:
@@ -110,8 +143,12 @@ def main() -> int:
     ap.add_argument("--solvers", nargs="+", default=["osqp", "daqp"],
                     help="QP back-ends (keys of microflu_mpc.qp.BACKENDS); the first is "
                          "the reference of the ratio and the command difference")
+    ap.add_argument("--adaptive", action="store_true",
+                    help="also time the adaptive controller's step, side by side")
+    ap.add_argument("--plant-bench", type=Path, default=None,
+                    help="bench file of the plant (default: the nominal config/bench.yaml)")
     args = ap.parse_args()
-    ctx = context(args.seconds)
+    ctx = context(args.seconds, args.plant_bench)
     bench = ctx["bench"]
     print(f"one MPC step on {bench.n_lines} lines, {ctx['model'].n_states} states, "
           f"T = {ctx['dt']:g} s, alpha = {ctx['tune']['alpha']:g}; {len(ctx['setpoints'])} "
@@ -120,12 +157,23 @@ def main() -> int:
     print(f"{'rep':>3} {'N':>4} {'solver':>6} {'setup ms':>9} {'p50 ms':>8} {'p99 ms':>8} "
           f"{'max ms':>8} {'it p50':>8} {'it p99':>8} {'fallbacks':>9} "
           f"{args.solvers[0] + '/':>7} {'max |du| Pa':>10}")
+    side = []
     for rep in range(1, args.repeat + 1):
         for horizon in args.horizons:
             runs = {s: closed_loop(ctx, horizon, s, seed=rep) for s in args.solvers}
             first = runs[args.solvers[0]]
             for solver, run in runs.items():
                 print(row(rep, horizon, solver, run, first, ctx["dt"]), flush=True)
+                if args.adaptive:
+                    side.append(adaptive_row(rep, horizon, solver, run, closed_loop(
+                        ctx, horizon, solver, seed=rep, adaptive=True)))
+    if side:
+        print(f"\npaper MPC step | adaptive MPC step (ms; plant: "
+              f"{args.plant_bench or 'config/bench.yaml'}):")
+        print(f"{'rep':>3} {'N':>4} {'solver':>6} {'p50':>8} {'mean':>8} {'p99':>8} {'max':>8} | "
+              f"{'p50':>8} {'mean':>8} {'p99':>8} {'max':>8} {'rebuilds':>8} | "
+              f"{'p50 x':>6} {'mean x':>6}")
+        print("\n".join(side))
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     return 0
 

@@ -50,7 +50,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.polynomial import polynomial as npoly
 
 from microflu_common.regulator_model import RegulatorModel, is_stable
 from microflu_plant.bench import Bench
@@ -64,6 +63,8 @@ PA_SCALE = 1.0e3
 MIN_WINDOW_SAMPLES = 5
 #: finite-difference step of the gradient (in ln units)
 GRADIENT_STEP = 1.0e-3
+#: the predictor is re-linearised when the estimate moved this far (ln units)
+RELINEARIZE = 0.02
 
 
 @dataclass(frozen=True)
@@ -127,22 +128,23 @@ def zoh_arx(coefficients, dt: float, gain: float = 1.0) -> tuple[np.ndarray, np.
     split by a relative 1e-7 (an error far below the pressure noise).
     """
     c = np.asarray(coefficients, float)
-    s = np.roots(np.r_[c[::-1], 1.0])
+    s = np.roots(np.append(c[::-1], 1.0))
     for i in range(1, s.size):              # split repeated poles
         while np.min(np.abs(s[i] - s[:i])) < 1e-7 * abs(s[i]):
             s[i] *= 1.0 + 1e-7 * i
     z = np.exp(s * dt)
     prod_s = np.prod(-s)
     a_poly = np.array([1.0 + 0j])
-    for zi in z:
-        a_poly = npoly.polymul(a_poly, [1.0, -zi])
+    for zi in z:                              # ascending powers of q
+        a_poly = np.convolve(a_poly, [1.0, -zi])
     num = gain * a_poly
     for i, si in enumerate(s):
-        r = gain * prod_s / (si * np.prod(si - np.delete(s, i)))
+        others = np.delete(s, i)
+        r = gain * prod_s / (si * np.prod(si - others))
         rest = np.array([1.0 + 0j])
-        for zj in np.delete(z, i):
-            rest = npoly.polymul(rest, [1.0, -zj])
-        num = npoly.polyadd(num, npoly.polymul([1.0, -1.0], r * rest))
+        for zj in np.exp(others * dt):
+            rest = np.convolve(rest, [1.0, -zj])
+        num = num + np.convolve([1.0, -1.0], r * rest)
     n = c.size
     return np.real(a_poly[1:n + 1]), np.real(num[1:n + 1])
 
@@ -160,6 +162,29 @@ def adapted_model(bench: Bench, models) -> SimplifiedModel:
 
 
 # ------------------------------------------------------------------ one line
+class _RunningMean:
+    """Mean of the last ``size`` values, in O(1) per value."""
+
+    def __init__(self, size: int):
+        self.size = int(size)
+        self._values: collections.deque = collections.deque()
+        self._sum = 0.0
+
+    def add(self, v: float) -> None:
+        self._values.append(v)
+        self._sum += v
+        if len(self._values) > self.size:
+            self._sum -= self._values.popleft()
+
+    @property
+    def count(self) -> int:
+        return len(self._values)
+
+    @property
+    def mean(self) -> float:
+        return max(self._sum, 0.0) / len(self._values) if self._values else 0.0
+
+
 class LineAdaptation:
     """Estimator, guards and the model in force of one line (module doc).
 
@@ -182,6 +207,7 @@ class LineAdaptation:
         self.dt = float(dt)
         self._log_ref = np.log(time_scales(self.nominal.coefficients))
         self.model = self.used = self.nominal
+        self.dirty = False                  # the model in force changed since the commit
         self.updates = self.rejected = 0
         self.excitation_pa, self.information = 0.0, 0.0
         self.settings = None
@@ -192,9 +218,7 @@ class LineAdaptation:
         the model in force."""
         old, self.settings = self.settings, settings
         window = max(int(round(settings.window_s / self.dt)), 2)
-        self._psi = collections.deque(maxlen=window)
-        self._du = collections.deque(maxlen=window)
-        self._err = collections.deque(maxlen=window)
+        self._win = [_RunningMean(window) for _ in range(3)]    # du^2, |psi|^2, err^2
         if old is None or old.estimate_gain != settings.estimate_gain:
             theta = np.log(time_scales(self.model.coefficients))
             if settings.estimate_gain:
@@ -212,12 +236,27 @@ class LineAdaptation:
         return gain, coefficients_of(np.exp(theta[:n]))
 
     def _discretize(self) -> None:
-        """ARX forms of the estimate and of each nudged parameter."""
-        theta = self.rls.theta
+        """ARX form ``ab = [a; b]`` of the estimate and its Jacobian
+        ``d ab / d theta`` (finite differences), the linearisation point of the
+        predictor; redone when the estimate has moved by ``RELINEARIZE`` (in
+        ln units) since, so most samples cost a few dot products."""
+        theta = self.rls.theta.copy()
         thetas = [theta] + [theta + GRADIENT_STEP * e for e in np.eye(theta.size)]
-        arx = [zoh_arx(c, self.dt, g) for g, c in (self._split(t) for t in thetas)]
-        self._a = np.array([a for a, _ in arx])
-        self._b = np.array([b for _, b in arx])
+        ab = np.array([np.concatenate(zoh_arx(c, self.dt, g))
+                       for g, c in (self._split(t) for t in thetas)])
+        self._ab0, self._theta0 = ab[0], theta
+        self._jac = ((ab[1:] - ab[0]) / GRADIENT_STEP).T        # (2n, n_params)
+        self._jac_cols = self._jac.T.tolist()
+        self._ab = self._ab0.tolist()
+
+    def _relinearize(self) -> None:
+        """``[a; b]`` of the current estimate, from the linearisation (plain
+        floats: the per-sample path uses no numpy, a few microseconds)."""
+        d = self.rls.theta - self._theta0
+        if np.max(np.abs(d)) > RELINEARIZE:
+            self._discretize()
+        else:
+            self._ab = (self._ab0 + self._jac @ d).tolist()
 
     def observe(self, p: float, u_prev: float) -> bool:
         """Sample ``k``: measured pressure ``p`` (Pa) and the command applied
@@ -227,29 +266,30 @@ class LineAdaptation:
             return False
         p, u = p / PA_SCALE, u_prev / PA_SCALE
         if not self._ready:              # start the predictors at rest here
-            self._hist_p = np.full(self.order, p)
-            self._hist_u = np.full(self.order, u)
+            self._hist_p, self._hist_u = [p] * self.order, [u] * self.order
             self._ready = True
             return False
         du = u - self._hist_u[0]
-        self._hist_u = np.r_[u, self._hist_u[:-1]]
-        pred = self._a @ -self._hist_p + self._b @ self._hist_u
-        self._hist_p = np.r_[p, self._hist_p[:-1]]
-        psi = (pred[1:] - pred[0]) / GRADIENT_STEP
-        self._psi.append(psi)
-        self._err.append((p - pred[0]) * PA_SCALE)
-        self._du.append(du * PA_SCALE)
+        self._hist_u = [u] + self._hist_u[:-1]
+        reg = [-v for v in self._hist_p] + self._hist_u     # [-P(k-1..), u(k-1..)]
+        pred = sum(a * r for a, r in zip(self._ab, reg))
+        psi = [sum(j * r for j, r in zip(col, reg)) for col in self._jac_cols]
+        self._hist_p = [p] + self._hist_p[:-1]
+        err = p - pred
+        for w, v in zip(self._win, (du * du, sum(v * v for v in psi), err * err)):
+            w.add(v)
         if not self._excited():
             return False
+        psi = np.asarray(psi)
         before = self.rls.theta.copy()
-        self.rls.update(psi, (p - pred[0]) + psi @ before)
+        self.rls.update(psi, err + float(psi @ before))
         self._project()
         if not is_stable(self._split(self.rls.theta)[1]):
             self.rls.theta = before
             self.rejected += 1
             return False
         self.updates += 1
-        self._discretize()
+        self._relinearize()
         self._accept()
         return True
 
@@ -257,16 +297,13 @@ class LineAdaptation:
     def fit_error_pa(self) -> float:
         """RMS of the one-step pressure prediction error over the window (Pa):
         about the read-back noise when the model fits."""
-        e = np.asarray(self._err)
-        return float(np.sqrt(np.mean(e * e))) if e.size else 0.0
+        return math.sqrt(self._win[2].mean) * PA_SCALE
 
     def _excited(self) -> bool:
         s = self.settings
-        du = np.asarray(self._du)
-        self.excitation_pa = float(np.sqrt(np.mean(du * du)))
-        psi = np.asarray(self._psi)
-        self.information = float(np.mean(np.sum(psi * psi, axis=1)))
-        return (len(self._du) >= min(self._du.maxlen, MIN_WINDOW_SAMPLES)
+        self.excitation_pa = math.sqrt(self._win[0].mean) * PA_SCALE
+        self.information = self._win[1].mean
+        return (self._win[0].count >= min(self._win[0].size, MIN_WINDOW_SAMPLES)
                 and self.excitation_pa >= s.min_command_variation_pa
                 and self.information >= s.min_information)
 
@@ -286,22 +323,24 @@ class LineAdaptation:
     def _accept(self) -> None:
         cand = self.candidate()
         step = self.settings.max_rate_per_s * self.dt
-        now = np.log(np.r_[self.model.gain, time_scales(self.model.coefficients)])
-        want = np.log(np.r_[cand.gain, time_scales(cand.coefficients)])
+        now = np.log(np.append(self.model.gain, time_scales(self.model.coefficients)))
+        want = np.log(np.append(cand.gain, time_scales(cand.coefficients)))
         new = np.exp(now + np.clip(want - now, -step, step))
         c = coefficients_of(new[1:])
         if is_stable(c):
             self.model = RegulatorModel(float(new[0]), c)
+            self.dirty = True
 
     def commit(self) -> None:
         """The model in force is now in use."""
         self.used = self.model
+        self.dirty = False
 
     def moved(self) -> float:
         """Largest relative change of a time scale or the gain of the model in
         force against the one in use."""
-        a = np.r_[self.model.gain, time_scales(self.model.coefficients)]
-        b = np.r_[self.used.gain, time_scales(self.used.coefficients)]
+        a = np.append(self.model.gain, time_scales(self.model.coefficients))
+        b = np.append(self.used.gain, time_scales(self.used.coefficients))
         return float(np.max(np.abs(np.log(a / b))))
 
 
@@ -353,7 +392,8 @@ class RegulatorAdaptation:
         the last rebuild is old enough (module doc)."""
         s = self.settings
         return (self._since_rebuild_s >= s.min_rebuild_interval_s
-                and any(line.moved() > math.log1p(s.rebuild_threshold) for line in self.lines)
+                and any(line.dirty and line.moved() > math.log1p(s.rebuild_threshold)
+                        for line in self.lines)
                 and all(is_stable(m.coefficients) for m in self.models))
 
     def commit(self) -> list[RegulatorModel]:

@@ -87,7 +87,10 @@ class RecursiveLeastSquares:
         err = float(y - phi @ self.theta)
         self.theta = self.theta + gain * err
         p = (self.p - np.outer(gain, p_phi)) / self.forgetting
-        w, v = np.linalg.eigh(0.5 * (p + p.T))
-        self.p = (v * np.clip(w, 0.0, self.p0)) @ v.T
+        p = 0.5 * (p + p.T)
+        if np.trace(p) > self.p0:             # some eigenvalue may exceed the cap
+            w, v = np.linalg.eigh(p)
+            p = (v * np.clip(w, 0.0, self.p0)) @ v.T
+        self.p = p
         self.updates += 1
         return err
