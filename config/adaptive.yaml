@@ -19,7 +19,7 @@
     loop_monitor_enabled: true
     loop_monitor_window_s: 4.0           # s
     loop_monitor_amplitude_ul_s: 0.3     # uL/s
-    loop_monitor_crossings: 4
+    loop_monitor_crossings: 6
     loop_monitor_command_swing_pa: 3000.0 # Pa
     loop_monitor_growth_ratio: 3.0
     loop_monitor_settle_s: 3.0           # s
@@ -36,15 +36,15 @@
     qp_solver: daqp                      # daqp | osqp
     adaptation_enabled: true
     adaptation_forgetting: 0.99
-    adaptation_prior_covariance: 1.0
+    adaptation_prior_covariance: 2.0
     adaptation_window_s: 2.0             # s
-    adaptation_min_command_variation_pa: 200.0 # Pa
-    adaptation_min_information: 1.0e-4   # kPa^2
+    adaptation_min_command_variation_pa: 400.0 # Pa
+    adaptation_min_information: 0.001    # kPa^2
     adaptation_max_ratio: 10.0
     adaptation_max_ratio_gain: 1.5
-    adaptation_max_rate_per_s: 1.0       # 1/s
+    adaptation_max_rate_per_s: 5.0       # 1/s
     adaptation_rebuild_threshold: 0.05
-    adaptation_min_rebuild_interval_s: 1.0 # s
+    adaptation_min_rebuild_interval_s: 0.3 # s
     adaptation_estimate_gain: false
-    adaptation_fit_tolerance_pa: 500.0   # Pa
+    adaptation_fit_tolerance_pa: .inf    # Pa
     adaptation_cautious_rate_fraction: 0.3

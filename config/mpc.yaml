@@ -19,7 +19,7 @@
     loop_monitor_enabled: true
     loop_monitor_window_s: 4.0           # s
     loop_monitor_amplitude_ul_s: 0.3     # uL/s
-    loop_monitor_crossings: 4
+    loop_monitor_crossings: 6
     loop_monitor_command_swing_pa: 3000.0 # Pa
     loop_monitor_growth_ratio: 3.0
     loop_monitor_settle_s: 3.0           # s
