@@ -38,7 +38,7 @@
     adaptation_forgetting: 0.99
     adaptation_prior_covariance: 2.0
     adaptation_window_s: 2.0             # s
-    adaptation_min_command_variation_pa: 400.0 # Pa
+    adaptation_min_command_variation_pa: 200.0 # Pa
     adaptation_min_information: 0.001    # kPa^2
     adaptation_max_ratio: 10.0
     adaptation_max_ratio_gain: 1.5

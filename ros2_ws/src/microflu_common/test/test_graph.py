@@ -47,7 +47,8 @@ def test_hardware_composition_is_the_scripts_order():
 def test_the_filter_comes_from_the_controllers_inputs():
     assert GRAPH.needs_filter("mpc") and not GRAPH.needs_filter("pi")
     assert [e.name for e in GRAPH.estimators_for("mpc")] == ["kalman"]
-    assert GRAPH.controllers() == ("mpc", "pi")
+    assert GRAPH.controllers() == ("mpc", "adaptive", "pi")
+    assert [e.name for e in GRAPH.estimators_for("adaptive")] == ["kalman"]
     # what the MPC subscribes, the filter publishes; each loop topic has a publisher
     sim = GRAPH.sim("mpc")
     assert set(sim.published(["estimator"])) >= {topics.STATE_ESTIMATE, topics.FLOW_ESTIMATE}

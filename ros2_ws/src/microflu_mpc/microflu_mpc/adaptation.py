@@ -74,7 +74,7 @@ class AdaptationSettings:
     forgetting: float = 0.99
     prior_covariance: float = 2.0
     window_s: float = 2.0
-    min_command_variation_pa: float = 400.0
+    min_command_variation_pa: float = 200.0
     min_information: float = 1.0e-3
     max_ratio: float = 10.0
     max_ratio_gain: float = 1.5
