@@ -60,7 +60,7 @@ def test_the_filter_comes_from_the_controllers_inputs():
 
 def test_a_controller_is_one_extra_entry():
     g = GRAPH.with_nodes(_toy())
-    assert g.controllers() == ("mpc", "pi", "toy")
+    assert g.controllers() == ("mpc", "adaptive", "pi", "toy")
     toy = g.sim("toy")
     assert toy.start_order == ("recorder", "toy", "reference", "plant")
     assert toy.listeners(topics.FLOW_RATES) == 2

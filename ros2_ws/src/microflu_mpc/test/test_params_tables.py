@@ -29,8 +29,24 @@ SHARED = {
     "stale_periods_warn": (3.0, (1.0, 1.0e6), False),
     "stale_periods_error": (10.0, (1.0, 1.0e6), False),
 }
+#: the loop monitor and PI fallback of the MPC controllers (issue 13)
+MONITOR = {
+    "loop_monitor_enabled": (True, None, False),
+    "loop_monitor_window_s": (4.0, (0.5, 600.0), False),
+    "loop_monitor_amplitude_ul_s": (0.3, (1.0e-3, 100.0), False),
+    "loop_monitor_crossings": (6, (2, 1000), False),
+    "loop_monitor_command_swing_pa": (3000.0, (1.0, 1.0e6), False),
+    "loop_monitor_growth_ratio": (3.0, (1.01, 1.0e3), False),
+    "loop_monitor_settle_s": (3.0, (0.0, 600.0), False),
+    "loop_monitor_innovation_ratio": (25.0, (1.0, 1.0e9), False),
+    "loop_monitor_reset": (False, None, False),
+    "fallback_enabled": (False, None, False),
+    "fallback_hold_s": (10.0, (0.0, 3600.0), False),
+    "fallback_kp_pa_s_m3": ([5.0e11, 8.5e10, 5.0e11], (0.0, INF), False),
+    "fallback_ki_pa_m3": ([2.5e12, 1.5e12, 2.5e12], (0.0, INF), False),
+}
 EXPECTED = {
-    "mpc": (mpc_params.TABLE, dict(SHARED, **{
+    "mpc": (mpc_params.TABLE, dict(SHARED, **MONITOR, **{
         "horizon": (10, (1, 200), False),
         "alpha": (1.0e-7, (1.0e-15, 1.0e6), False),
         "flow_bound_penalty": (1.0e3, (1.0e-3, 1.0e9), False),
