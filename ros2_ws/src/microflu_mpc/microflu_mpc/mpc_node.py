@@ -160,7 +160,6 @@ class MPCNode(ControllerNode):
             self.get_logger().warning(event)
         return u
 
-
     def reset_controller(self) -> None:
         self.controller.reset()
         self.matcher.clear()
