@@ -5,15 +5,15 @@ Everything :mod:`microflu_mpc.mpc_node` does (same topics, same parameters,
 the loop monitor and its PI fallback), plus the core
 :class:`microflu_mpc.adaptive.AdaptiveMPC`: each step feeds the measured
 regulator pressures of the estimate's stamp (``flow_rates.effort``, Pa gauge;
-a message without finite pressures for every line: no update at that step)
-and the command applied since the last step to the per-line estimators
-(:mod:`microflu_mpc.adaptation`), and when they have moved enough and are stable the prediction model is rebuilt
-(bumplessly) and the models are published on ``regulator_model``
-(std_msgs/Float64MultiArray, :mod:`microflu_common.regulator_model`,
-reliable + transient local: the filter adopts them, a late subscriber and the
-recorder get the last one).  The bench file's models are published at start.
-A rebuild also lets the PI fallback hand control back (the model was
-re-identified).
+a message without finite pressures for every line: no update at that step) and
+the command applied since the last step to the per-line estimators
+(:mod:`microflu_mpc.adaptation`), and when they have moved enough and are
+stable the prediction model is rebuilt (bumplessly) and the models are
+published on ``regulator_model`` (std_msgs/Float64MultiArray,
+:mod:`microflu_common.regulator_model`, reliable + transient local: the filter
+adopts them, a late subscriber and the recorder get the last one). The bench
+file's models are published at start. A rebuild also lets the PI fallback hand
+control back (the model was re-identified).
 
 Own parameters (:data:`microflu_mpc.adaptive_params.OWN`): ``adaptation_*``.
 Diagnostics add, per line, ``<line>.coefficients`` (c1.. in s^k),
