@@ -11,7 +11,9 @@ the command applied since the last step to the per-line estimators
 stable the prediction model is rebuilt (bumplessly) and the models are
 published on ``regulator_model`` (std_msgs/Float64MultiArray,
 :mod:`microflu_common.regulator_model`, reliable + transient local: the filter
-adopts them, a late subscriber and the recorder get the last one). The bench
+adopts them, a late subscriber gets the last one; the recorder's default
+topics do not include it yet, but the coefficients are in the recorded
+``/diagnostics`` and in every rebuild's log line on ``/rosout``). The bench
 file's models are published at start. A rebuild also lets the PI fallback hand
 control back (the model was re-identified).
 
