@@ -31,7 +31,7 @@ def test_sustained_oscillation_is_flagged_within_a_few_seconds():
     rng = np.random.default_rng(0)
     m = LoopMonitor(2)
     r = np.array([1.0, 2.0]) * UL
-    levels = _run(m, lambda t: r + np.array([0.8 * math.sin(2 * math.pi * 0.5 * t) * UL
+    levels = _run(m, lambda t: r + np.array([0.8 * math.sin(2 * math.pi * 1.0 * t) * UL
                                              * (t >= 5.0), 0.0])
                   + 0.1 * UL * rng.normal(size=2), lambda t: r)
     first = next(t for t, lv in levels if lv == ERROR)
@@ -124,7 +124,7 @@ def test_guard_reports_events_and_switches_only_when_enabled():
     for fallback in (False, True):
         g = LoopGuard(2, MonitorSettings(), _pi(), fallback_enabled=fallback)
         for k in range(100):
-            y = config.setpoints_m3_s + np.array([0.8 * math.sin(math.pi * k * DT), 0]) * UL
+            y = config.setpoints_m3_s + np.array([0.8 * math.sin(2 * math.pi * k * DT), 0]) * UL
             u, _ = g.step(k * DT, np.full(2, 3e4), np.full(2, 3e4), y, config, y)
         assert g.first_alarm_s is not None
         assert g.switch.fallback is fallback
