@@ -44,6 +44,9 @@ from .process_graph import HostPool, NodeSpec, ProcessGraph, choose_domain_id, p
 from .sim_graph import SimRun, loop_listeners, node_specs, recorded_first
 
 CONTROLLERS = GRAPH.controllers()
+#: the default run: the paper's MPC against its PI baseline (other controllers,
+#: e.g. ``adaptive``, are chosen with --controllers)
+PAPER_CONTROLLERS = ("mpc", "pi")
 #: wall-clock budget of one run: generous, the machine may be shared
 RUN_TIMEOUT_FACTOR = 10.0
 RUN_TIMEOUT_MIN_S = 120.0
@@ -88,8 +91,10 @@ def _parse_args(argv, controllers=CONTROLLERS):
                          "(default: the installed share/<package>/config folders)")
     ap.add_argument("--profiles", default="",
                     help="comma-separated profile names (default: all in profiles.yaml)")
-    ap.add_argument("--controllers", default=",".join(controllers),
-                    help="comma-separated: " + ", ".join(controllers))
+    default = [c for c in controllers if c in PAPER_CONTROLLERS] or list(controllers)
+    ap.add_argument("--controllers", default=",".join(default),
+                    help="comma-separated: " + ", ".join(controllers)
+                    + f" (default: {','.join(default)}, the paper's comparison)")
     ap.add_argument("--results", type=Path, default=None,
                     help="results folder (default: results/<date-time>)")
     ap.add_argument("--set", dest="overrides", action="append", default=[],
