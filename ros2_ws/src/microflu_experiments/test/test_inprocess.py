@@ -131,7 +131,7 @@ def test_a_controller_without_a_core_here_is_refused():
     comp = GRAPH.with_nodes(toy).sim("toy")
     run = SimRun(Path("/r/bag"), 1.0, 0, BENCH, BENCH, CONFIG / "profiles.yaml", "triangle")
     with pytest.raises(ValueError, match=r"--in-process has cores for the controllers "
-                                         r"\['mpc', 'pi'\], not 'toy'"):
+                                         r"\['adaptive', 'mpc', 'pi'\], not 'toy'"):
         Loop(comp, run, _files)
 
 
