@@ -48,12 +48,11 @@ from microflu_common.units import M3_S_PER_UL_S, s_to_ns
 from microflu_common.topics import (FLOW_ESTIMATE, FLOW_RATES, FLOW_SETPOINTS, JOINT_TOPICS,
                                     PLANT_STATE, PRESSURE_COMMANDS, STATE_ESTIMATE)
 from microflu_estimator import gate as gt
+from microflu_estimator.adoption import ModelAdopter
 from microflu_estimator import timeline as tl
-from microflu_estimator.kalman import KalmanFilter
-from microflu_estimator.kalman_params import tuning
+from microflu_estimator.kalman_params import build_filter, tuning
 from microflu_mpc.controller_config import config_from_values
 from microflu_mpc.controller_params import FLOW_SETPOINTS_PARAM, PRESSURE_MAX_PARAM
-from microflu_mpc.adaptation import adapted_model
 from microflu_mpc.adaptive import AdaptiveMPC
 from microflu_mpc.adaptive_params import adaptation_settings, core_options
 from microflu_mpc.mpc import MPCController, MPCSettings
@@ -303,7 +302,8 @@ class _Estimator:
         self.model = m = SimplifiedModel(bench)
         cfg = tuning(m, values)
         period_s = values["sample_time_s"]
-        self.kf = KalmanFilter(m.discretize(period_s), cfg.q, cfg.r, p0=cfg.p0)
+        self.kf, self.pressures = build_filter(m, cfg, period_s), cfg.pressures
+        self.line_names = bench.line_names
         self.gate = gt.MeasurementGate(cfg.gate)
         self.rejected = False        # the last estimate's measurement was rejected
         self.p0 = cfg.p0
@@ -311,9 +311,12 @@ class _Estimator:
                                           values["command_wait_s"])
         self.flow_idx = m.flow_indices[:bench.n_lines]
         self.reg_idx = m.regulator_pressure_indices
+        self.values, self.adopter = values, ModelAdopter(bench)
+        self.last_p_reg: np.ndarray | None = None
 
-    def measurement(self, t_ns: int, y: np.ndarray) -> bool:
-        """Screen and filter the measurement of ``t_ns`` (read at node-clock
+    def measurement(self, t_ns: int, y: np.ndarray, p_reg: np.ndarray) -> bool:
+        """Screen and filter the measurement of ``t_ns`` (flows ``y``,
+        read-backs ``p_reg``, used as the node does; read at node-clock
         ``t_ns``: lockstep); whether an estimate is out.
 
         Raises
@@ -324,18 +327,25 @@ class _Estimator:
             loop does not reproduce.
         """
         t = self.timeline
+        self.last_p_reg = np.asarray(p_reg, float)
+        if self.pressures:
+            y = np.concatenate((y, gt.read_back(p_reg, (), self.line_names)[0]))
         y, stamp_ns, kind, why = self.gate.screen(y, t_ns, t_ns, t.last_stamp_ns, t.period_ns)
         return self._run(t.measurement(tl.Measurement(stamp_ns, y, why, (kind, why))))
 
     def command(self, t_ns: int, u: np.ndarray) -> None:
         self._run(self.timeline.command(t_ns, u))
 
-    def adopt(self, bench, models) -> None:
-        """Predict with the published regulator ``models`` from now on (as
-        the filter adopts ``regulator_model``): estimate and covariance kept."""
-        kf = self.kf
-        model = adapted_model(bench, models).discretize(kf.model.dt)
-        self.kf = KalmanFilter(model, kf.q, kf.r, x0=kf.x, p0=kf.p)
+    def adopt(self, models) -> None:
+        """Adopt the published regulator ``models`` as ``kalman_node`` does
+        (:class:`microflu_estimator.adoption.ModelAdopter`: the estimate
+        mapped across, ``adopt_regulator_models`` respected)."""
+        measured = (self.last_p_reg if self.pressures and self.last_p_reg is not None
+                    else np.full(len(self.line_names), np.nan))      # as the node does
+        adoption = self.adopter.propose(self.kf, self.model, lambda: models, self.values,
+                                        measured, True)
+        if adoption is not None:
+            self.kf, self.model = adoption.kf, adoption.model
 
     def _run(self, events) -> bool:
         out = False
@@ -366,9 +376,7 @@ class _Reference:
     """``reference_node`` in lockstep: profile time 0 at node-clock 0 (the
     service is there from the start), then the setpoints of each next step."""
 
-    def __init__(self, values: dict, bench, controller: _Controller, on_change):
-        profile = load_profile(values["profile_file"], values["profile_name"],
-                               n_lines=bench.n_lines)
+    def __init__(self, values: dict, profile, controller: _Controller, on_change):
         self.player = ReferencePlayer(profile, values["ramp_update_period_s"],
                                       values["start_time_s"], values["sample_time_s"])
         self.controller, self.on_change = controller, on_change
@@ -452,7 +460,10 @@ class Loop:
                               ctrl_entry.load_table())
         self.estimator = (_Estimator(values("estimator", nominal), nominal)
                           if comp.role("estimator") else None)
-        self.reference_values = values("reference", nominal)
+        self.reference_values = rv = values("reference", nominal)
+        # read here, not in execute(): the loop's time is the loop's
+        self.profile = load_profile(rv["profile_file"], rv["profile_name"],
+                                    n_lines=nominal.n_lines)
         self.topics = self._recorded_topics()
         self.bag: LoopBag | None = None
 
@@ -477,13 +488,13 @@ class Loop:
         schedule = SimSchedule(pv["sensor_rate_hz"], 0.0, pv["sim_duration_s"])
         command = self.envelope.apply(pv["initial_command_pa"])
         self.bag = LoopBag(self.run.bag, self.topics, best_effort=["/" + FLOW_RATES],
-                           custom_data={"controller": self.comp.controller,
-                                        "profile": self.run.profile_name,
-                                        "in_process": "true"})
+                           custom_data=self.run.metadata or {
+                               "controller": self.comp.controller,
+                               "profile": self.run.profile_name, "runner": "in_process"})
         try:
             self._declare_parameters()
-            reference = _Reference(self.reference_values, load_bench(self.run.nominal_bench),
-                                   self.controller, self._parameters_changed)
+            reference = _Reference(self.reference_values, self.profile, self.controller,
+                                   self._parameters_changed)
             samples = 0
             while True:
                 command = self._sample(schedule.t_ns, reference)
@@ -510,7 +521,7 @@ class Loop:
         inp = q
         est = self.estimator
         if est is not None:
-            if not est.measurement(t_ns, q):
+            if not est.measurement(t_ns, q, p_reg):
                 raise RuntimeError(f"in-process loop: no estimate for t = {t_ns} ns")
             inp = est.kf.x.copy()
             frame = gt.REJECTED_FRAME_ID if est.rejected else ""
@@ -523,7 +534,7 @@ class Loop:
         u = self.controller.step(t_ns, inp, None if est is not None and est.rejected else q)
         published = getattr(self.controller.core, "published", None)
         if published and est is not None:
-            est.adopt(self.controller.bench, published)
+            est.adopt(published)
         self._write(PRESSURE_COMMANDS, t_ns, self.line_names, effort=u)
         self._write(FLOW_SETPOINTS, t_ns, self.line_names,
                     velocity=self.controller.config.setpoints_m3_s)

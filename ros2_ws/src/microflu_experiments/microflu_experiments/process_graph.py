@@ -25,6 +25,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import yaml
+
 from microflu_common.domains import free_domain_id
 from microflu_common.graph import GRAPH, NodeEntry
 
@@ -123,8 +125,22 @@ def format_parameter(value) -> str:
         mantissa = mantissa + "0" if mantissa.endswith(".") else mantissa
         return f"{mantissa}e{int(exponent):+03d}"
     if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(format_parameter(v) for v in value) + "]"
+        return "[" + ", ".join(_list_item(v) for v in value) + "]"
     return str(value)
+
+
+def _list_item(value) -> str:
+    """An item of a flow sequence: a string that YAML would not read back as
+    itself there (commas, brackets, ': ', quotes, 'true', '1') is double-quoted."""
+    text = format_parameter(value)
+    if isinstance(value, str):
+        try:
+            plain = yaml.safe_load(f"[{text}]") == [value]
+        except yaml.YAMLError:
+            plain = False
+        if not plain:
+            return json.dumps(value)
+    return text
 
 
 def parse_override(text: str) -> tuple[str, str, object]:
@@ -407,10 +423,17 @@ class NodeHost:
             elif line == "closed":
                 return self.proc.wait()
 
+    def end_input(self) -> None:
+        """Close the host's stdin: it exits once its current run is over."""
+        try:
+            self.proc.stdin.close()
+        except OSError:
+            pass
+
     def close(self, timeout_s: float = 10.0) -> None:
         """End the host (end of stdin); SIGKILL if it does not go."""
         try:
-            self.proc.stdin.close()
+            self.end_input()
             self.proc.wait(timeout_s)
         except (OSError, subprocess.TimeoutExpired):
             stop_process(self.proc, signal.SIGKILL, timeout_s)
@@ -455,6 +478,11 @@ class HostPool:
         return self.host(spec).run(spec, log, main_target(spec))
 
     def close(self) -> None:
+        """End every host: all are told at once, then waited for (each
+        takes a moment to tear down rclpy; one after the other they added
+        up to seconds)."""
+        for host in self.hosts.values():
+            host.end_input()
         for host in self.hosts.values():
             host.close()
         self.hosts.clear()
