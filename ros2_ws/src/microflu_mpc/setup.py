@@ -25,6 +25,7 @@ setup(
             "mpc_node = microflu_mpc.mpc_node:main",
             "pi_node = microflu_mpc.pi_node:main",
             "reference_node = microflu_mpc.reference_node:main",
+            "adaptive_node = microflu_mpc.adaptive_node:main",
         ],
     },
 )

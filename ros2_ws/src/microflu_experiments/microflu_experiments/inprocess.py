@@ -49,12 +49,15 @@ from microflu_common.units import M3_S_PER_UL_S, s_to_ns
 from microflu_common.topics import (FLOW_ESTIMATE, FLOW_RATES, FLOW_SETPOINTS, JOINT_TOPICS,
                                     PLANT_STATE, PRESSURE_COMMANDS, STATE_ESTIMATE)
 from microflu_estimator import gate as gt
+from microflu_estimator.adoption import ModelAdopter
 from microflu_estimator import timeline as tl
 from microflu_estimator.kalman_params import build_filter, tuning
 from microflu_mpc.controller_config import config_from_values
 from microflu_mpc.controller_params import FLOW_SETPOINTS_PARAM, PRESSURE_MAX_PARAM
+from microflu_mpc.adaptive import AdaptiveMPC
+from microflu_mpc.adaptive_params import adaptation_settings, core_options
 from microflu_mpc.mpc import MPCController, MPCSettings
-from microflu_mpc.mpc_settings import settings_from_values
+from microflu_mpc.mpc_settings import guard_from_values, settings_from_values
 from microflu_mpc.pi import PIController
 from microflu_mpc.profiles import load_profile
 from microflu_mpc.reference_player import PLAYING, ReferencePlayer
@@ -70,7 +73,7 @@ from .inprocess_bag import LoopBag
 from .sim_graph import SimRun, role_parameters
 
 #: the controllers this loop has cores for (graph name -> input topic)
-CONTROLLER_INPUTS = {"mpc": STATE_ESTIMATE, "pi": FLOW_RATES}
+CONTROLLER_INPUTS = {"mpc": STATE_ESTIMATE, "pi": FLOW_RATES, "adaptive": STATE_ESTIMATE}
 #: controller parameters written to /parameter_events: the limits, which the
 #: analysis reads from them (the setpoints are on flow_setpoints)
 _EVENT_PARAMETERS = ("pressure_min_pa", "pressure_max_pa", "pressure_rate_max_pa_s")
@@ -201,13 +204,25 @@ class _MPC(_Controller):
         return settings_from_values(self.core.settings if hasattr(self, "core") else None,
                                     config, values)
 
+    #: node-clock time of the step (s), set by the loop
+    t_s: float = 0.0
+
     def build(self) -> None:
         self.model = SimplifiedModel(self.bench)
         self.core = MPCController(self.model.discretize(self.config.sample_time_s),
                                   self.settings(self.config, self.values))
+        self.guard = guard_from_values(self.values, self.config, self.bench)
 
     def check(self, config, values) -> None:
         self.settings(config, values)
+        guard_from_values(values, config, self.bench)
+
+    def guarded(self, u: np.ndarray, inp, y_meas, u_prev) -> np.ndarray:
+        """The loop monitor and the fallback on the MPC's proposal ``u``."""
+        h = self.core.model.h_ctrl if hasattr(self.core, "model") else \
+            self.core.controller.model.h_ctrl
+        u, _ = self.guard.step(self.t_s, u, u_prev, y_meas, self.config, h @ inp)
+        return u
 
     def apply(self, changed: set) -> None:
         if changed <= {FLOW_SETPOINTS_PARAM}:
@@ -216,12 +231,52 @@ class _MPC(_Controller):
         if self.config.sample_time_s != self.core.model.dt:
             model = self.model.discretize(self.config.sample_time_s)
         self.core.update_settings(self.settings(self.config, self.values), model=model)
+        guard_from_values(self.values, self.config, self.bench, self.guard)
 
     def reset(self) -> None:
         self.core.reset()
 
     def compute(self, inp, y_meas, u_prev) -> np.ndarray:
-        return self.core.step(inp, self.config.setpoints_m3_s, u_prev, y_meas=y_meas)
+        u = self.core.step(inp, self.config.setpoints_m3_s, u_prev, y_meas=y_meas)
+        return self.guarded(u, inp, y_meas, u_prev)
+
+
+class _Adaptive(_MPC):
+    """
+    ``adaptive_node``'s core: the MPC with online regulator identification on
+    the measured pressures of the sample (``pressures``, set by the loop).
+    """
+
+    pressures: np.ndarray | None = None
+
+    def build(self) -> None:
+        v, c = self.values, self.config
+        self.core = AdaptiveMPC(self.bench, c.sample_time_s, self.settings(c, v),
+                                adaptation_settings(v), **core_options(v))
+        self.guard = guard_from_values(v, c, self.bench)
+
+    def settings(self, config, values) -> MPCSettings:
+        return settings_from_values(self.core.controller.settings if hasattr(self, "core")
+                                    else None, config, values)
+
+    def check(self, config, values) -> None:
+        super().check(config, values)
+        adaptation_settings(values)
+
+    def apply(self, changed: set) -> None:
+        if changed <= {FLOW_SETPOINTS_PARAM}:
+            return
+        v, c = self.values, self.config
+        self.core.configure(self.settings(c, v), adaptation_settings(v), c.sample_time_s,
+                            **core_options(v))
+        guard_from_values(v, c, self.bench, self.guard)
+
+    def compute(self, inp, y_meas, u_prev) -> np.ndarray:
+        u = self.core.step(inp, self.config.setpoints_m3_s, u_prev, y_meas=y_meas,
+                           p_meas=self.pressures)
+        if self.core.published:
+            self.guard.switch.allow_return()      # re-identified: the MPC may return
+        return self.guarded(u, inp, y_meas, u_prev)
 
 
 class _PI(_Controller):
@@ -269,6 +324,8 @@ class _Estimator:
                                           values["command_wait_s"])
         self.flow_idx = m.flow_indices[:bench.n_lines]
         self.reg_idx = m.regulator_pressure_indices
+        self.values, self.adopter = values, ModelAdopter(bench)
+        self.last_p_reg: np.ndarray | None = None
 
     def measurement(self, t_ns: int, y: np.ndarray, p_reg: np.ndarray) -> bool:
         """
@@ -285,6 +342,7 @@ class _Estimator:
 
         """
         t = self.timeline
+        self.last_p_reg = np.asarray(p_reg, float)
         if self.pressures:
             y = np.concatenate((y, gt.read_back(p_reg, (), self.line_names)[0]))
         y, stamp_ns, kind, why = self.gate.screen(y, t_ns, t_ns, t.last_stamp_ns, t.period_ns)
@@ -292,6 +350,19 @@ class _Estimator:
 
     def command(self, t_ns: int, u: np.ndarray) -> None:
         self._run(self.timeline.command(t_ns, u))
+
+    def adopt(self, models) -> None:
+        """
+        Adopt the published regulator ``models`` as ``kalman_node`` does
+        (:class:`microflu_estimator.adoption.ModelAdopter`: the estimate
+        mapped across, ``adopt_regulator_models`` respected).
+        """
+        measured = (self.last_p_reg if self.pressures and self.last_p_reg is not None
+                    else np.full(len(self.line_names), np.nan))      # as the node does
+        adoption = self.adopter.propose(self.kf, self.model, lambda: models, self.values,
+                                        measured, True)
+        if adoption is not None:
+            self.kf, self.model = adoption.kf, adoption.model
 
     def _run(self, events) -> bool:
         out = False
@@ -407,7 +478,7 @@ class Loop:
                                     pv["max_substep_s"],
                                     pressure_noise_std_pa=plant_bench.pressure_noise_std_pa)
         (ctrl_entry,) = comp.role("controller")
-        cls = _MPC if comp.controller == "mpc" else _PI
+        cls = {"mpc": _MPC, "adaptive": _Adaptive}.get(comp.controller, _PI)
         self.controller = cls(comp.controller, values("controller", nominal), nominal,
                               ctrl_entry.load_table())
         self.estimator = (_Estimator(values("estimator", nominal), nominal)
@@ -484,7 +555,11 @@ class Loop:
             self._write(FLOW_ESTIMATE, t_ns, self.line_names, velocity=inp[est.flow_idx],
                         effort=inp[est.reg_idx], frame_id=frame)
         # the MPC's matcher never hands a rejected measurement to the offset filter
+        self.controller.pressures, self.controller.t_s = p_reg, t_ns * 1e-9
         u = self.controller.step(t_ns, inp, None if est is not None and est.rejected else q)
+        published = getattr(self.controller.core, "published", None)
+        if published and est is not None:
+            est.adopt(published)
         self._write(PRESSURE_COMMANDS, t_ns, self.line_names, effort=u)
         self._write(FLOW_SETPOINTS, t_ns, self.line_names,
                     velocity=self.controller.config.setpoints_m3_s)

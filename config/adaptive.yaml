@@ -1,0 +1,1 @@
+../ros2_ws/src/microflu_mpc/config/adaptive.yaml
