@@ -9,6 +9,10 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+#: libyaml's safe loader where PyYAML has it (the same documents, ~10x faster:
+#: campaigns load the bench and params files for every run), else PyYAML's
+_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
 
 def read_yaml(path: str | Path, kind: str, error: type[ValueError] = ValueError):
     """Parse a YAML file; ``error`` says which ``kind`` of file could not be
@@ -19,7 +23,7 @@ def read_yaml(path: str | Path, kind: str, error: type[ValueError] = ValueError)
     except OSError as exc:
         raise error(f"cannot read {kind} file '{path}': {exc.strerror}") from None
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_SAFE_LOADER)
     except yaml.YAMLError as exc:
         raise error(f"{kind} file '{path}' is not valid YAML: {exc}") from None
 

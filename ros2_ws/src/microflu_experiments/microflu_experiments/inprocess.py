@@ -365,6 +365,10 @@ class Loop:
         A controller without a core here, or a parameter its table refuses.
     """
 
+    #: what records the run: the bag (default), or e.g.
+    #: :class:`~microflu_experiments.inprocess_memory.MemoryBag` (same methods)
+    bag_factory = LoopBag
+
     def __init__(self, comp: Composition, run: SimRun,
                  params_file: Callable[[NodeEntry], Path | None], overrides: dict | None = None):
         if comp.controller not in CONTROLLER_INPUTS:
@@ -416,7 +420,7 @@ class Loop:
         pv = self.plant_values
         schedule = SimSchedule(pv["sensor_rate_hz"], 0.0, pv["sim_duration_s"])
         command = self.envelope.apply(pv["initial_command_pa"])
-        self.bag = LoopBag(self.run.bag, self.topics, best_effort=["/" + FLOW_RATES],
+        self.bag = self.bag_factory(self.run.bag, self.topics, best_effort=["/" + FLOW_RATES],
                            custom_data={"controller": self.comp.controller,
                                         "profile": self.run.profile_name,
                                         "in_process": "true"})

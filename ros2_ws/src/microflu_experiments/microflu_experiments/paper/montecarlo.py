@@ -13,8 +13,9 @@ Every run is written once, atomically; a run whose file exists is not run
 again, so an interrupted campaign resumes where it stopped (with the same
 seed, profiles and controllers: :func:`prepare` refuses another).  Rig ``i``
 and its plant noise depend only on (seed, i): the same seed gives the same
-results with any number of workers.  The bags are deleted once analysed
-(``keep_bags`` keeps them).  Workers: a process pool (all cores by default),
+results with any number of workers.  The runs are analysed in memory
+(:class:`~microflu_experiments.inprocess_memory.MemoryBag`: no bag file
+written and read back); ``keep_bags`` writes the bags instead.  Workers: a process pool (all cores by default),
 one rig per task.  No rclpy.
 """
 
@@ -25,6 +26,7 @@ import math
 import multiprocessing
 import os
 import shutil
+import signal
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -117,7 +119,8 @@ def run_one(c: Campaign, rig: int | None, profile: str, controller: str,
     bag = c.out_dir / "bags" / out.stem / "bag"
     if bag.parent.exists():
         shutil.rmtree(bag.parent)
-    bag.parent.mkdir(parents=True)
+    if c.keep_bags:
+        bag.parent.mkdir(parents=True)
     result = {"rig": rig, "profile": profile, "controller": controller, "ok": False}
     t0 = time.monotonic()
     try:
@@ -125,13 +128,12 @@ def run_one(c: Campaign, rig: int | None, profile: str, controller: str,
         res = run_loop(bag, controller=controller, config_dir=cfg,
                        profile_file=cfg / "profiles.yaml", profile_name=profile,
                        plant_bench=plant_bench, seed=overrides["plant"]["seed"],
-                       overrides=overrides, duration_s=c.duration_s)
+                       overrides=overrides, duration_s=c.duration_s,
+                       in_memory=not c.keep_bags, time_steps=False)
         result.update(ok=True, rmse_ul_s=res.rmse_ul_s)
     except (ValueError, RuntimeError, OSError) as exc:
         result["error"] = str(exc)
     result["wall_s"] = time.monotonic() - t0
-    if not c.keep_bags:
-        shutil.rmtree(bag.parent, ignore_errors=True)
     _write_json(out, result)
     return result
 
@@ -176,14 +178,28 @@ def run_campaign(c: Campaign, workers: int | None = None, log=print) -> float:
         f"controllers, seed {c.seed}: {done_before} rigs already done, {len(tasks)} to run "
         f"on {workers} workers -> {c.out_dir}")
     if tasks:
-        ctx = multiprocessing.get_context("fork" if hasattr(os, "fork") else "spawn")
+        _pool_run(tasks, workers, lambda k, rig, n: log(
+            f"[{done_before + k}/{c.n_rigs}] rig {rig}: {n} runs; "
+            f"{time.monotonic() - t0:.0f} s elapsed, ETA "
+            f"{(time.monotonic() - t0) / k * (len(tasks) - k):.0f} s"))
+    return time.monotonic() - t0
+
+
+def _interrupted(signum, frame):
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def _pool_run(tasks, workers: int, progress) -> None:
+    """The tasks on a process pool; SIGTERM (like Ctrl-C) stops the workers
+    too, and the runs written so far stay for the resume."""
+    ctx = multiprocessing.get_context("fork" if hasattr(os, "fork") else "spawn")
+    previous = signal.signal(signal.SIGTERM, _interrupted)
+    try:
         with ctx.Pool(workers) as pool:
             for k, (rig, n) in enumerate(pool.imap_unordered(_task, tasks), 1):
-                el = time.monotonic() - t0
-                eta = el / k * (len(tasks) - k)
-                log(f"[{done_before + k}/{c.n_rigs}] rig {rig}: {n} runs; {el:.0f} s elapsed, "
-                    f"ETA {eta:.0f} s")
-    return time.monotonic() - t0
+                progress(k, rig, n)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def load_results(c: Campaign) -> tuple[dict, dict]:

@@ -20,6 +20,7 @@ from microflu_mpc.profiles import load_profile
 
 from ..analysis import BagAnalysis, analyze_bag
 from ..inprocess import Loop
+from ..inprocess_memory import MemoryBag
 from ..sim_graph import SimRun
 
 
@@ -61,12 +62,16 @@ def _timed(controller, times: list[float]):
 def run_loop(bag: Path, *, controller: str, config_dir: Path, profile_file: Path,
              profile_name: str, plant_bench: Path | None = None, seed: int = 0,
              overrides: dict | None = None, settling_floor_m3_s: float = 0.0,
-             duration_s: float | None = None) -> LoopResult:
+             duration_s: float | None = None, in_memory: bool = False,
+             time_steps: bool = True) -> LoopResult:
     """Run ``profile_name`` with ``controller`` in process into ``bag`` and analyse it.
 
     ``overrides`` is ``{node: {param: value}}`` as ``--set`` gives; the nominal
     bench is ``config_dir/bench.yaml``, the plant's ``plant_bench`` (default
-    the nominal one).
+    the nominal one).  ``in_memory``: keep the recording in memory
+    (:class:`~microflu_experiments.inprocess_memory.MemoryBag`, the same
+    analysis) instead of writing the bag, for campaigns of many runs;
+    ``time_steps``: measure the CPU time of every controller step.
 
     Raises
     ------
@@ -83,9 +88,13 @@ def run_loop(bag: Path, *, controller: str, config_dir: Path, profile_file: Path
     run = SimRun(Path(bag), duration, seed, nominal, Path(plant_bench or nominal),
                  Path(profile_file), profile_name)
     loop = Loop(GRAPH.sim(controller), run, config_params_file(config_dir), overrides or {})
+    if in_memory:
+        loop.bag_factory = MemoryBag
     times: list[float] = []
-    loop.controller.compute = _timed(loop.controller, times)
+    if time_steps:
+        loop.controller.compute = _timed(loop.controller, times)
     loop.execute()
     analysis = analyze_bag(bag, source=PLANT_STATE, limits_node=controller,
-                           bench_file=str(nominal), settling_abs_tol_m3_s=settling_floor_m3_s)
+                           bench_file=str(nominal), settling_abs_tol_m3_s=settling_floor_m3_s,
+                           data=loop.bag.data() if in_memory else None)
     return LoopResult(analysis, times, time.monotonic() - t0)
