@@ -21,3 +21,4 @@
     flow_bound_penalty: 1000.0           # cost/(uL/s)
     offset_filter_time_s: 1.0            # s
     qp_solver: daqp                      # daqp | osqp
+    use_preview: false

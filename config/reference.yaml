@@ -14,3 +14,4 @@
     response_timeout_s: 5.0              # s
     lockstep: false
     sample_time_s: 0.1                   # s
+    preview_steps: 0                     # steps

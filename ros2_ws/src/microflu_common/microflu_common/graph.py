@@ -62,7 +62,7 @@ from typing import Iterable, Sequence
 
 from .topics import (CLOCK, DIAGNOSTICS, FLOW_ESTIMATE, FLOW_RATES, FLOW_SETPOINTS,
                      JOINT_TOPICS, PARAMETER_EVENTS, PLANT_STATE, PRESSURE_COMMANDS,
-                     REFERENCE_ACK, STATE_ESTIMATE, TOPICS)
+                     REFERENCE_ACK, SETPOINT_PREVIEW, STATE_ESTIMATE, TOPICS)
 
 #: what a node is for; a composition picks nodes by role
 ROLES = ("plant", "driver", "estimator", "controller", "reference", "recorder", "replay",
@@ -365,18 +365,21 @@ def _entries() -> tuple[NodeEntry, ...]:
                   publishes=(STATE_ESTIMATE, FLOW_ESTIMATE, DIAGNOSTICS),
                   description="Kalman filter on the simplified model"),
         NodeEntry("mpc", "controller", "microflu_mpc", "mpc_node", "mpc.yaml",
-                  "microflu_mpc.mpc_params:TABLE", subscribes=(STATE_ESTIMATE, FLOW_RATES),
+                  "microflu_mpc.mpc_params:TABLE",
+                  subscribes=(STATE_ESTIMATE, FLOW_RATES, SETPOINT_PREVIEW),
                   publishes=loop, description="model predictive controller (DAQP or OSQP)"),
         NodeEntry("pi", "controller", "microflu_mpc", "pi_node", "pi.yaml",
                   "microflu_mpc.pi_params:TABLE", subscribes=(FLOW_RATES,), publishes=loop,
                   description="PI baseline, one loop per line on the measured flow"),
         NodeEntry("reference", "reference", "microflu_mpc", "reference_node",
                   "reference.yaml", "microflu_mpc.reference_params:TABLE",
-                  subscribes=(FLOW_SETPOINTS,), publishes=(REFERENCE_ACK, DIAGNOSTICS),
+                  subscribes=(FLOW_SETPOINTS,),
+                  publishes=(REFERENCE_ACK, SETPOINT_PREVIEW, DIAGNOSTICS),
                   description="plays a setpoint profile into the controller"),
         NodeEntry("recorder", "recorder", "microflu_experiments", "recorder",
                   "recorder.yaml", "microflu_experiments.recorder_params:TABLE",
-                  subscribes=JOINT_TOPICS + (DIAGNOSTICS, PARAMETER_EVENTS, CLOCK),
+                  subscribes=JOINT_TOPICS + (SETPOINT_PREVIEW, DIAGNOSTICS, PARAMETER_EVENTS,
+                                             CLOCK),
                   publishes=(DIAGNOSTICS,), description="MCAP bag of the contract's topics"),
         NodeEntry("excitation", "excitation", "microflu_experiments", "excitation",
                   "excitation.yaml", "microflu_experiments.excitation_params:TABLE",

@@ -28,11 +28,12 @@ from rclpy.node import Node
 from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile,
                        QoSReliabilityPolicy, qos_profile_sensor_data)
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
 from .params import Param, ParamTable
 from .topics import (CLOCK, DIAGNOSTICS, FLOW_ESTIMATE, FLOW_RATES,  # noqa: F401 (re-export)
                      FLOW_SETPOINTS, PLANT_STATE, PRESSURE_COMMANDS, REFERENCE_ACK,
-                     STATE_ESTIMATE)
+                     SETPOINT_PREVIEW, STATE_ESTIMATE)
 from .units import M3_S_PER_UL_S, UL_S_PER_M3_S  # noqa: F401 (re-export)
 
 #: measurement streams, both ends: the sensor-data profile (best effort,
@@ -113,6 +114,20 @@ def joint_state_field(msg: JointState, field: str, expected_names: Sequence[str]
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"'{field}' has non-finite values {arr.tolist()}")
     return arr
+
+
+def multiarray(dims: Sequence[tuple[str, int, int]], data: Sequence[float]) -> Float64MultiArray:
+    """A Float64MultiArray of ``dims`` (label, size, stride) and ``data``."""
+    layout = MultiArrayLayout(dim=[MultiArrayDimension(label=label, size=int(size),
+                                                       stride=int(stride))
+                                   for label, size, stride in dims])
+    return Float64MultiArray(layout=layout, data=[float(v) for v in data])
+
+
+def multiarray_parts(msg: Float64MultiArray) -> tuple[list[tuple[str, int, int]], list[float]]:
+    """``(dims, data)`` of a Float64MultiArray, the inverse of :func:`multiarray`."""
+    return ([(d.label, int(d.size), int(d.stride)) for d in msg.layout.dim],
+            list(msg.data)[msg.layout.data_offset:])
 
 
 # ----------------------------------------------------------------- parameters

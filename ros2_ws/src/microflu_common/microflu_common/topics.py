@@ -19,6 +19,9 @@ PLANT_STATE = "plant_state"
 STATE_ESTIMATE = "state_estimate"
 FLOW_ESTIMATE = "flow_estimate"
 FLOW_SETPOINTS = "flow_setpoints"
+#: std_msgs/Float64MultiArray: the setpoints of the coming controller steps
+#: (microflu_mpc.preview describes the layout)
+SETPOINT_PREVIEW = "setpoint_preview"
 #: std_msgs/Header stamped t: "my work for sample t is done" (sim lockstep)
 REFERENCE_ACK = "reference_ack"
 DIAGNOSTICS = "/diagnostics"
@@ -53,6 +56,10 @@ TOPICS: tuple[Topic, ...] = (
           "command"),
     Topic(FLOW_SETPOINTS, "sensor_msgs/msg/JointState",
           "`velocity` = setpoints being tracked (m³/s)", "command"),
+    Topic(SETPOINT_PREVIEW, "std_msgs/msg/Float64MultiArray",
+          "reference with `preview_steps` > 0: the setpoints of the coming controller "
+          "steps, a row `[t (node-clock s), q_1 .. q_n (m³/s)]` per step "
+          "(layout: `microflu_mpc.preview`)", "command"),
     Topic(PLANT_STATE, "sensor_msgs/msg/JointState",
           "simulator only: full-model state names and true values (`position`)", "command"),
     Topic(REFERENCE_ACK, "std_msgs/msg/Header",

@@ -44,7 +44,7 @@ import numpy as np
 
 from microflu_common.checks import read_yaml
 from microflu_common.graph import Composition, NodeEntry
-from microflu_common.units import M3_S_PER_UL_S, s_to_ns
+from microflu_common.units import M3_S_PER_UL_S, ns_to_s, s_to_ns
 from microflu_common.topics import (FLOW_ESTIMATE, FLOW_RATES, FLOW_SETPOINTS, JOINT_TOPICS,
                                     PLANT_STATE, PRESSURE_COMMANDS, STATE_ESTIMATE)
 from microflu_estimator import gate as gt
@@ -56,6 +56,8 @@ from microflu_mpc.controller_params import FLOW_SETPOINTS_PARAM, PRESSURE_MAX_PA
 from microflu_mpc.mpc import MPCController, MPCSettings
 from microflu_mpc.mpc_settings import settings_from_values
 from microflu_mpc.pi import PIController
+from microflu_mpc.preview import horizon_rows
+from microflu_mpc.preview import parse as parse_preview
 from microflu_mpc.profiles import load_profile
 from microflu_mpc.reference_player import PLAYING, ReferencePlayer
 from microflu_mpc.supervisor import Supervisor
@@ -130,6 +132,7 @@ class _Controller:
 
     def __init__(self, name: str, values: dict, bench, table):
         self.name, self.values, self.table = name, dict(values), table
+        self.preview = None     # (times s, setpoints m^3/s) of the reference's setpoint_preview
         self.n_lines, self.line_names = bench.n_lines, bench.line_names
         self.config = config_from_values(self.values, self.n_lines)
         self.supervisor = Supervisor(self.config, CONTROLLER_INPUTS[name], self.line_names)
@@ -162,6 +165,7 @@ class _Controller:
     def step(self, t_ns: int, inp: np.ndarray, y_meas: np.ndarray) -> np.ndarray:
         """A control step on the fresh input of sample ``t_ns``: the final command."""
         sup = self.supervisor
+        self.t_ns = t_ns                # the step's stamp (the MPC's preview look-up)
         sup.input_arrived(t_ns)
         if sup.begin_step():
             self.reset()
@@ -213,7 +217,11 @@ class _MPC(_Controller):
         self.core.reset()
 
     def compute(self, inp, y_meas, u_prev) -> np.ndarray:
-        return self.core.step(inp, self.config.setpoints_m3_s, u_prev, y_meas=y_meas)
+        y_ref = self.config.setpoints_m3_s
+        if self.values["use_preview"] and self.preview is not None:    # as mpc_node
+            y_ref = horizon_rows(*self.preview, ns_to_s(self.t_ns), self.config.sample_time_s,
+                                 self.core.horizon, y_ref)
+        return self.core.step(inp, y_ref, u_prev, y_meas=y_meas)
 
 
 class _PI(_Controller):
@@ -312,14 +320,19 @@ class _Reference:
         self.player = ReferencePlayer(profile, values["ramp_update_period_s"],
                                       values["start_time_s"], values["sample_time_s"])
         self.controller, self.on_change = controller, on_change
+        self.preview_steps, self.line_names = values["preview_steps"], bench.line_names
         self.player.start(0.0)
         if profile.pressure_max_pa is not None:
             self._set(0, {PRESSURE_MAX_PARAM: float(profile.pressure_max_pa)})
         self._play(0, 0.0 - self.player.t0_s)
 
     def controller_stepped(self, t_ns: int) -> None:
-        """The controller published its step ``t_ns``: prepare its next one."""
+        """The controller published its step ``t_ns``: prepare its next one
+        (the preview first, as reference_node publishes it)."""
         if self.player.state == PLAYING:
+            parts = self.player.preview_due(ns_to_s(t_ns), self.preview_steps, self.line_names)
+            if parts is not None:
+                self.controller.preview = parse_preview(*parts, self.line_names)
             self._play(t_ns, self.player.step_time_s(t_ns))
 
     def _play(self, t_ns: int, t: float) -> None:

@@ -12,13 +12,13 @@ from __future__ import annotations
 from microflu_common.params import Param, ParamTable
 from microflu_common.topics import (DIAGNOSTICS, FLOW_ESTIMATE, FLOW_RATES, FLOW_SETPOINTS,
                                     PARAMETER_EVENTS, PLANT_STATE, PRESSURE_COMMANDS,
-                                    ROSOUT, STATE_ESTIMATE)
+                                    ROSOUT, SETPOINT_PREVIEW, STATE_ESTIMATE)
 
 from .bag import COMPRESSIONS, DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S
 
 #: the whole contract, in the order the recorder subscribes (and the bag lists) them
 DEFAULT_TOPICS = [FLOW_RATES, PRESSURE_COMMANDS, PLANT_STATE, STATE_ESTIMATE, FLOW_ESTIMATE,
-                  FLOW_SETPOINTS, DIAGNOSTICS, ROSOUT, PARAMETER_EVENTS]
+                  FLOW_SETPOINTS, SETPOINT_PREVIEW, DIAGNOSTICS, ROSOUT, PARAMETER_EVENTS]
 #: the end of a control step: the controller has answered
 DEFAULT_WAKE_TOPICS = [PRESSURE_COMMANDS]
 

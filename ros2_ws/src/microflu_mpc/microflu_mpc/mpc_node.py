@@ -38,8 +38,10 @@ import time
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
 from microflu_common import ros_edge as rc
+from microflu_common.units import ns_to_s
 from microflu_plant.simplified_model import SimplifiedModel
 
 from . import mpc_params
@@ -49,6 +51,7 @@ from .matching import WAIT_S as MEASUREMENT_WAIT_S  # noqa: F401 (re-export)
 from .matching import EstimateMatcher
 from .mpc import MPCController, MPCSettings
 from .mpc_settings import settings_from_values
+from .preview import horizon_rows, parse
 
 
 class MPCNode(ControllerNode):
@@ -62,6 +65,9 @@ class MPCNode(ControllerNode):
                          **kwargs)
         self.create_subscription(JointState, rc.FLOW_RATES, self._on_measurement,
                                  rc.SENSOR_QOS)
+        self.preview = None         # (times s, setpoints m^3/s) of setpoint_preview
+        self.create_subscription(Float64MultiArray, rc.SETPOINT_PREVIEW, self._on_preview,
+                                 rc.COMMAND_QOS)
         self.create_timer(0.01, self._release_deferred,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         s = self.controller.settings
@@ -84,6 +90,7 @@ class MPCNode(ControllerNode):
         self._settings(config, values)       # MPCSettings validates N, alpha, penalty
 
     def apply_parameters(self, config: ControllerConfig, values: dict, changed: set) -> None:
+        self.use_preview = bool(values["use_preview"])
         settings = self._settings(config, values)
         if self.controller is None:
             self.model = SimplifiedModel(self.bench)
@@ -122,6 +129,13 @@ class MPCNode(ControllerNode):
         self._forward(self.matcher.on_measurement(rc.stamp_to_ns(msg.header.stamp), q,
                                                   time.monotonic()))
 
+    def _on_preview(self, msg: Float64MultiArray) -> None:
+        try:
+            self.preview = parse(*rc.multiarray_parts(msg), self.line_names)
+        except ValueError as exc:
+            self.get_logger().warning(f"{rc.SETPOINT_PREVIEW} ignored: {exc}",
+                                      throttle_duration_sec=5.0)
+
     def parse_input(self, msg) -> np.ndarray:
         x_hat = rc.joint_state_field(msg, "position", self.model.state_names)
         self._estimate_stamp_ns = rc.stamp_to_ns(msg.header.stamp)
@@ -130,7 +144,11 @@ class MPCNode(ControllerNode):
     def compute_command(self, inp: np.ndarray, config: ControllerConfig,
                         u_prev: np.ndarray) -> np.ndarray:
         y_meas = self.matcher.measurement(self._estimate_stamp_ns)
-        return self.controller.step(inp, config.setpoints_m3_s, u_prev, y_meas=y_meas)
+        y_ref = config.setpoints_m3_s
+        if self.use_preview and self.preview is not None:   # the coming setpoints
+            y_ref = horizon_rows(*self.preview, ns_to_s(self._estimate_stamp_ns),
+                                 config.sample_time_s, self.controller.horizon, y_ref)
+        return self.controller.step(inp, y_ref, u_prev, y_meas=y_meas)
 
     def reset_controller(self) -> None:
         self.controller.reset()

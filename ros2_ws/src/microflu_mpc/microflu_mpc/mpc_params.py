@@ -46,6 +46,10 @@ OWN = ParamTable(
               "QP back-end of the MPC step: 'daqp' (dense active set, exact) or 'osqp' "
               "(ADMM + polish); the same commands to 1e-6 Pa", read_only=True,
               choices=tuple(sorted(BACKENDS)), yaml_comment=" | ".join(sorted(BACKENDS))),
+        Param("use_preview", "bool", False, "-",
+              "Track the coming setpoints published on setpoint_preview (reference_node's "
+              "preview_steps) over the horizon instead of holding the current setpoint: "
+              "the MPC anticipates steps and ramps; false = the paper's MPC"),
     ])
 
 #: every mpc_node parameter (bench_file aside)

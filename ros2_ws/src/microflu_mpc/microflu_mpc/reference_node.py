@@ -30,7 +30,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Header
+from std_msgs.msg import Float64MultiArray, Header
 
 from microflu_common import ros_edge as rc
 from microflu_common.units import ns_to_s
@@ -75,6 +75,9 @@ class ReferenceNode(Node):
         self.last_play_time_s: float | None = None     # node clock of the last check
         self._wait_started = time.monotonic()
         self._last_wait_log = 0.0
+        self.line_names, self.preview_steps = bench.line_names, v["preview_steps"]
+        self.preview_pub = self.create_publisher(Float64MultiArray, rc.SETPOINT_PREVIEW,
+                                                 rc.COMMAND_QOS)
         if self.lockstep:
             self.ack_pub = self.create_publisher(Header, rc.REFERENCE_ACK, rc.COMMAND_QOS)
             self.create_subscription(JointState, rc.FLOW_SETPOINTS, self._on_controller_step,
@@ -149,6 +152,7 @@ class ReferenceNode(Node):
         stamp = msg.header.stamp
         rid = None
         if self.state == PLAYING:
+            self._publish_preview(ns_to_s(rc.stamp_to_ns(stamp)))
             rid = self._play_at(self.player.step_time_s(rc.stamp_to_ns(stamp)))
         if rid is None:
             self.ack_pub.publish(Header(stamp=stamp))
@@ -157,7 +161,13 @@ class ReferenceNode(Node):
 
     def _play(self) -> None:
         if self.state == PLAYING:
+            self._publish_preview(self._now_s())
             self._play_at(self._now_s() - self.t0_s)
+
+    def _publish_preview(self, now_s: float) -> None:
+        parts = self.player.preview_due(now_s, self.preview_steps, self.line_names)
+        if parts is not None:
+            self.preview_pub.publish(rc.multiarray(*parts))
 
     def _play_at(self, t: float) -> int | None:
         """Send the setpoints due at profile time ``t`` if they are new;

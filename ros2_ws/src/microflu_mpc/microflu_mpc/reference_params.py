@@ -44,4 +44,8 @@ TABLE = ParamTable(
         Param("sample_time_s", "float", 0.1, "s",
               "lockstep: the controller's sample time, the preview of one step",
               range=(1.0e-4, 60.0), read_only=True),
+        Param("preview_steps", "int", 0, "steps",
+              "Publish the setpoints of the coming controller steps on setpoint_preview, this "
+              "many rows (>= the MPC's horizon + 1 for a full preview; the MPC reads it with "
+              "use_preview); 0 = no preview", range=(0, 10000), read_only=True),
     ])

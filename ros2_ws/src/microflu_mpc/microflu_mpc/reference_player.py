@@ -42,8 +42,9 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from microflu_common.units import ns_to_s
+from microflu_common.units import M3_S_PER_UL_S, ns_to_s
 
+from . import preview
 from .profiles import Profile
 from .supervisor import ERROR, OK, WARN
 
@@ -89,6 +90,7 @@ class ReferencePlayer:
         self.t0_s: float | None = None
         self.next_index = 0
         self.last_setpoints_ul_s: list[float] = []
+        self._next_preview_s = -np.inf
 
     def start(self, found_s: float) -> float:
         """The service was found at node-clock ``found_s``: the profile starts.
@@ -124,6 +126,28 @@ class ReferencePlayer:
         if self.next_index >= len(self.schedule) and t >= self.profile.duration_s - TIME_EPS_S:
             self.state = FINISHED
         return out
+
+
+    def preview(self, now_s: float, steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """The setpoints this player will set at the controller steps
+        ``now_s + T, .., now_s + steps T`` (node clock), as :meth:`due` would
+        evaluate them: ``(node-clock times (steps,), setpoints (steps, n) uL/s)``
+        (the message of :mod:`microflu_mpc.preview`).  Started players only."""
+        times = now_s + self.sample_time_s * np.arange(1, steps + 1)
+        idx = np.searchsorted(self.schedule, times - self.t0_s + TIME_EPS_S, side="right") - 1
+        at = self.schedule[np.clip(idx, 0, len(self.schedule) - 1)]
+        return times, np.array([self.profile.setpoints_ul_s(float(t)) for t in at], dtype=float)
+
+    def preview_due(self, now_s: float, steps: int, line_names):
+        """The ``setpoint_preview`` message parts ``(dims, data)``
+        (:func:`microflu_mpc.preview.layout`, m^3/s) of the steps after
+        ``now_s`` if a sample has passed since the last one, else None (also
+        with ``steps`` = 0, or before the start)."""
+        if steps <= 0 or self.state != PLAYING or now_s < self._next_preview_s:
+            return None
+        self._next_preview_s = now_s + (1.0 - 1e-3) * self.sample_time_s
+        times, values = self.preview(now_s, steps)
+        return preview.layout(times, values * M3_S_PER_UL_S, line_names)
 
 
 class RequestBook:

@@ -35,7 +35,8 @@ EXPECTED = {
         "alpha": (1.0e-7, (1.0e-15, 1.0e6), False),
         "flow_bound_penalty": (1.0e3, (1.0e-3, 1.0e9), False),
         "offset_filter_time_s": (1.0, (1.0e-3, INF), False),
-        "qp_solver": ("daqp", None, True)})),
+        "qp_solver": ("daqp", None, True),
+        "use_preview": (False, None, False)})),
     "pi": (pi_params.TABLE, dict(SHARED, **{
         "kp_pa_s_m3": ([5.0e11] * 3, (0.0, INF), False),
         "ki_pa_m3": ([2.5e12] * 3, (0.0, INF), False)})),
@@ -47,7 +48,8 @@ EXPECTED = {
         "start_time_s": (0.0, (0.0, 1.0e10), True),
         "response_timeout_s": (5.0, (0.01, 600.0), False),
         "lockstep": (False, None, True),
-        "sample_time_s": (0.1, (1.0e-4, 60.0), True)}),
+        "sample_time_s": (0.1, (1.0e-4, 60.0), True),
+        "preview_steps": (0, (0, 10000), True)}),
 }
 
 

@@ -69,6 +69,7 @@ def paper(args) -> int:
     t0 = time.monotonic()
     print(f"paper: the design studies -> {out}", flush=True)
     run = study_runner.run_studies(out, cfg, quick=args.quick, seed=args.seed)
+    study_runner.preview(run, cfg, quick=args.quick, seed=args.seed)
     if not args.no_graph_check:
         study_runner.graph_check(run, cfg, args.seed)
         print(f"graph check: {run.graph_check}", flush=True)

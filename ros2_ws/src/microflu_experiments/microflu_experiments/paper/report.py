@@ -25,6 +25,10 @@ CAPTIONS = {
                    "Simulation under constraints on the variation of the inputs."),
     "flow_limits": ("Flow limits", "fig:ResCaudalesSalida",
                     "Simulation under constraints on the flow rates."),
+    "preview": ("Beyond the paper: setpoint preview", "tab:comparativaPIMPC",
+                "Table 1 (tracking errors of each flow for the three references and each "
+                "controller) with an MPC + preview row; the figure: different_steps with "
+                "the paper's MPC (solid) and with preview (dashed)."),
 }
 SETUP = ("Every case runs the complete loop in process (the full nonlinear plant, the "
          "Kalman filter, the MPC with the project's defaults: N = 10, α = 1e-7, "
@@ -58,6 +62,8 @@ def markdown(run, command: str = "") -> str:
         if fig is not None:
             out += [f"![{title}]({Path(fig).relative_to(run.out_dir)})", ""]
         out += _table(outcome.header, outcome.rows) + [""]
+        if outcome.text:
+            out += ["```"] + outcome.text + ["```", ""]
         out += [f"- {'✅ confirmed' if c.confirmed else '❌ not confirmed'}: {c.paper}. "
                 f"Measured: {c.measured}." for c in outcome.claims] + [""]
     if run.errors:

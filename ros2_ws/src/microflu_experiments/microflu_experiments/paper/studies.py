@@ -111,6 +111,7 @@ class StudyOutcome:
     header: list[str]
     rows: list[list[str]] = field(default_factory=list)
     claims: list[Claim] = field(default_factory=list)
+    text: list[str] = field(default_factory=list)       # preformatted (e.g. Table 1)
 
 
 def free_overrides(n_lines: int, **mpc) -> dict:

@@ -108,6 +108,21 @@ def run_studies(out_dir: Path, config_dir: Path, *, quick: bool = False, seed: i
     return out
 
 
+def preview(run: PaperRun, config_dir: Path, *, quick: bool = False, seed: int = 0,
+            log=print) -> None:
+    """Beyond the paper: Table 1 with the MPC + preview row (:mod:`.preview_study`),
+    added to ``run`` as the study ``preview``."""
+    from . import preview_study
+    profiles = ("different_steps", "equal_steps", "triangle")
+    runs, outcome = preview_study.run(run.out_dir, config_dir, profiles, seed, log,
+                                      duration_s=12.0 if quick else None)
+    run.outcomes["preview"] = outcome
+    run.runs["preview"] = {label: runs[("different_steps", label)]
+                           for label, _, _ in preview_study.ROWS[:2]}
+    run.figures["preview"] = figures.pressures_and_flows(
+        run.runs["preview"], run.out_dir / "figures" / "preview.png")
+
+
 # ------------------------------------------------------------------ node graph check
 def set_arguments(overrides: dict) -> list[str]:
     """``--set node.param=value`` arguments of ``run_experiments`` for ``overrides``."""
