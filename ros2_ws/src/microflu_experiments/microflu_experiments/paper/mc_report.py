@@ -59,6 +59,20 @@ def summarise(c: Campaign, nominal: dict, runs: dict) -> dict:
         out["profiles"][p] = entry
     out["win_rate_cells"] = wins / cells if cells else math.nan
     out["win_rate_runs_all_lines"] = run_wins / run_cells if run_cells else math.nan
+    out["cells_compared"], out["runs_compared"] = cells, run_cells
+    out["stopped"] = _stopped(runs)
+    return out
+
+
+def _stopped(runs: dict) -> dict:
+    """Runs that stopped, counted by profile, controller and reason (its
+    first sentence)."""
+    out: dict = {}
+    for (_, p, k), r in sorted(runs.items()):
+        if not r.get("ok"):
+            why = r.get("error", "?").split(" (")[0].split(";")[0]
+            key = f"{p} / {k.upper()}: {why}"
+            out[key] = out.get(key, 0) + 1
     return out
 
 
@@ -113,8 +127,13 @@ def markdown(c: Campaign, s: dict, wall_s: float, figure_path: Path) -> str:
             f"`{n}.{k}={v}`" for n, k, v in c.overrides) + ".", ""]
     out += [f"**MPC beats PI in {100 * s['win_rate_cells']:.1f} % of the (rig, profile, line) "
             f"cells** and on every line in {100 * s['win_rate_runs_all_lines']:.1f} % of the "
-            f"(rig, profile) runs.  Failure = the run stopped or an RMSE above "
-            f"{FAIL_FACTOR:g}x the nominal bench's.", "",
+            f"(rig, profile) runs ({s['cells_compared']} cells of {s['runs_compared']} runs "
+            f"that both controllers completed).  Failure = the run stopped or an RMSE above "
+            f"{FAIL_FACTOR:g}x the nominal bench's.", ""]
+    if s["stopped"]:
+        out += ["Runs that stopped:", ""] + [f"- {k}: {v}" for k, v in s["stopped"].items()]
+        out += [""]
+    out += [
             f"![Monte Carlo]({figure_path.name})", "",
             "| profile | controller | line | nominal | median | p10 | p90 | failure rate |",
             "| --- | --- | --- | --- | --- | --- | --- | --- |"]

@@ -189,13 +189,18 @@ def _interrupted(signum, frame):
     raise KeyboardInterrupt(f"signal {signum}")
 
 
+def _worker_init() -> None:
+    """Workers end quietly on the pool's SIGTERM (the parent handles the interrupt)."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def _pool_run(tasks, workers: int, progress) -> None:
     """The tasks on a process pool; SIGTERM (like Ctrl-C) stops the workers
     too, and the runs written so far stay for the resume."""
     ctx = multiprocessing.get_context("fork" if hasattr(os, "fork") else "spawn")
     previous = signal.signal(signal.SIGTERM, _interrupted)
     try:
-        with ctx.Pool(workers) as pool:
+        with ctx.Pool(workers, initializer=_worker_init) as pool:
             for k, (rig, n) in enumerate(pool.imap_unordered(_task, tasks), 1):
                 progress(k, rig, n)
     finally:

@@ -93,17 +93,22 @@ def evaluate(runs: dict, profiles: dict, horizon: int, sample_time_s: float = 0.
             if label == "MPC + preview" and base is not None:
                 b = list(base.rmse_ul_s.values())
                 ratio = " / ".join(f"{x / y:.2f}" for x, y in zip(rmse, b))
-                changes = [t for t in prof.change_times() if t > 0]
-                t_free = (changes[0] if changes else prof.duration_s) - horizon * sample_time_s
-                bound = " / ".join(f"{x / y:.2f}" for x, y in
-                                   zip(_causal_bound(base, t_free), b))
+                bound = " / ".join(f"{x:.2f}" for x in
+                                   _bound_ratios(base, prof, horizon * sample_time_s))
             out.rows.append([p, label, " / ".join(f"{v:.3f}" for v in rmse), ratio, bound,
                              str(_violations(res))])
-    out.claims += _claims(runs, profiles)
+    out.claims += _claims(runs, profiles, horizon * sample_time_s)
     return out
 
 
-def _claims(runs: dict, profiles: dict) -> list[Claim]:
+def _bound_ratios(base, prof, horizon_s: float) -> list[float]:
+    """Per line: the causal bound over the paper MPC's RMSE (see the module docstring)."""
+    changes = [t for t in prof.change_times() if t > 0]
+    t_free = (changes[0] if changes else prof.duration_s) - horizon_s
+    return [x / y for x, y in zip(_causal_bound(base, t_free), base.rmse_ul_s.values())]
+
+
+def _claims(runs: dict, profiles: dict, horizon_s: float) -> list[Claim]:
     cells, worst, viol = [], 0.0, 0
     for p, prof in profiles.items():
         m, q = runs.get((p, "MPC")), runs.get((p, "MPC + preview"))
@@ -112,15 +117,18 @@ def _claims(runs: dict, profiles: dict) -> list[Claim]:
         viol += _violations(q)
         if prof.kind != "steps":
             continue
-        for n in m.rmse_ul_s:
+        bounds = _bound_ratios(m, prof, horizon_s)
+        for n, b in zip(m.rmse_ul_s, bounds):
             r = q.rmse_ul_s[n] / m.rmse_ul_s[n]
-            cells.append((p, n, r))
+            cells.append((p, n, r, b))
             worst = max(worst, r)
     ok = [c for c in cells if c[2] <= TARGET_RATIO]
     text = (f"{len(ok)} of {len(cells)} step-profile cells at or below {TARGET_RATIO}x "
-            f"(worst {worst:.2f}x: " + ", ".join(f"{p}/{n} {r:.2f}" for p, n, r in cells
-                                                 if r > TARGET_RATIO) + "); "
-            f"{viol} constraint violations with preview")
+            f"(worst {worst:.2f}x); " + "; ".join(
+                f"{p}/{n} {r:.2f}x where causality alone allows no less than {b:.2f}x (its "
+                f"error before the first change can enter the horizon: the start-up from "
+                f"rest)" for p, n, r, b in cells if r > TARGET_RATIO)
+            + f"; {viol} constraint violations with preview")
     return [Claim("preview", f"with preview the MPC's RMSE is at most {TARGET_RATIO}x the "
                   "paper's MPC in every cell of the step profiles, without constraint "
                   "violations", text, bool(cells) and len(ok) == len(cells) and viol == 0)]
