@@ -30,6 +30,7 @@ from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile,
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
+from . import regulator_model
 from .params import Param, ParamTable
 from .topics import (CLOCK, DIAGNOSTICS, FLOW_ESTIMATE, FLOW_RATES,  # noqa: F401 (re-export)
                      FLOW_SETPOINTS, PLANT_STATE, PRESSURE_COMMANDS, REFERENCE_ACK,
@@ -54,6 +55,10 @@ COMMAND_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=10,
 CLOCK_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=1,
                        reliability=QoSReliabilityPolicy.RELIABLE,
                        durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+#: latched state (``regulator_model``): reliable, transient local, the last one
+LATCHED_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=QoSReliabilityPolicy.RELIABLE,
+                         durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
 
 OK = DiagnosticStatus.OK
 WARN = DiagnosticStatus.WARN
@@ -128,6 +133,16 @@ def multiarray_parts(msg: Float64MultiArray) -> tuple[list[tuple[str, int, int]]
     """``(dims, data)`` of a Float64MultiArray, the inverse of :func:`multiarray`."""
     return ([(d.label, int(d.size), int(d.stride)) for d in msg.layout.dim],
             list(msg.data)[msg.layout.data_offset:])
+
+
+def regulator_model_msg(line_names: Sequence[str], models) -> Float64MultiArray:
+    """``std_msgs/Float64MultiArray`` of :func:`microflu_common.regulator_model.encode`."""
+    return multiarray(*regulator_model.encode(line_names, models))
+
+
+def regulator_model_from_msg(msg: Float64MultiArray, line_names: Sequence[str]) -> list:
+    """:func:`microflu_common.regulator_model.decode` of a received message (ValueError)."""
+    return regulator_model.decode(*multiarray_parts(msg), line_names)
 
 
 # ----------------------------------------------------------------- parameters
