@@ -8,14 +8,4 @@
 #   scripts/montecarlo.sh [--rigs 200] [--seed 0] [--workers N] [--out DIR]
 #                         [--set kalman.nis_gate_quantile=1.0 ...]
 set -euo pipefail
-ROOT="$(cd "$(dirname "$0")/.." && pwd)"
-start=$(date +%s)
-bash "$ROOT/scripts/setup.sh"
-# shellcheck disable=SC1091
-. "$ROOT/scripts/env.sh"
-set +e
-python -m microflu_experiments.paper.cli montecarlo --config-dir "$ROOT/config" "$@"
-code=$?
-set -e
-echo "[montecarlo] whole command (set-up included) took $(( $(date +%s) - start )) s"
-exit $code
+exec bash "$(cd "$(dirname "$0")" && pwd)/paper.sh" montecarlo "$@"

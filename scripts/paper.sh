@@ -7,15 +7,18 @@
 # and confirmed or not; writes results/paper_<time>/report.md with the figures.
 #   scripts/paper.sh [--out DIR] [--no-graph-check] [--quick] [--seed N]
 # Also: scripts/run.sh --paper [the same options]
+#   scripts/paper.sh montecarlo [...]   is scripts/montecarlo.sh
 set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 start=$(date +%s)
 bash "$ROOT/scripts/setup.sh"
 # shellcheck disable=SC1091
 . "$ROOT/scripts/env.sh"
+command=paper
+if [ "${1:-}" = "montecarlo" ]; then command=montecarlo; shift; fi
 set +e
-python -m microflu_experiments.paper.cli paper --config-dir "$ROOT/config" "$@"
+python -m microflu_experiments.paper.cli "$command" --config-dir "$ROOT/config" "$@"
 code=$?
 set -e
-echo "[paper] whole command (set-up included) took $(( $(date +%s) - start )) s"
+echo "[$command] whole command (set-up included) took $(( $(date +%s) - start )) s"
 exit $code

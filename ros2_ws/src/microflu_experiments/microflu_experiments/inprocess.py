@@ -434,9 +434,9 @@ class Loop:
         schedule = SimSchedule(pv["sensor_rate_hz"], 0.0, pv["sim_duration_s"])
         command = self.envelope.apply(pv["initial_command_pa"])
         self.bag = self.bag_factory(self.run.bag, self.topics, best_effort=["/" + FLOW_RATES],
-                           custom_data={"controller": self.comp.controller,
-                                        "profile": self.run.profile_name,
-                                        "in_process": "true"})
+                                    custom_data={"controller": self.comp.controller,
+                                                 "profile": self.run.profile_name,
+                                                 "in_process": "true"})
         try:
             self._declare_parameters()
             reference = _Reference(self.reference_values, load_bench(self.run.nominal_bench),

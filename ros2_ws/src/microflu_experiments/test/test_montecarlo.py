@@ -13,8 +13,7 @@ import pytest
 import yaml
 
 from microflu_experiments.paper import mc_report, rigs
-from microflu_experiments.paper.montecarlo import (Campaign, failed, load_results, prepare,
-                                                   run_campaign)
+from microflu_experiments.paper.montecarlo import Campaign, failed, prepare, run_campaign
 from microflu_experiments.paper.runs import run_loop
 from microflu_plant.bench import load_bench
 

@@ -127,7 +127,6 @@ class ReferencePlayer:
             self.state = FINISHED
         return out
 
-
     def preview(self, now_s: float, steps: int) -> tuple[np.ndarray, np.ndarray]:
         """The setpoints this player will set at the controller steps
         ``now_s + T, .., now_s + steps T`` (node clock), as :meth:`due` would

@@ -36,7 +36,8 @@ def test_layout_round_trip_in_any_column_order():
 @pytest.mark.parametrize("dims, data, match", [
     ([("rows", 1, 4), ("time_s,line_1,line_2,line_3", 4, 4)], [0.0] * 4, "expected dims"),
     ([("step", 2, 8), ("time_s,line_1,line_2,line_3", 4, 4)], [0.0] * 4, "do not make 2 rows"),
-    ([("step", 1, 3), ("time_s,line_1,line_2", 3, 3)], [0.0] * 3, r"no column for lines \['line_3'\]"),
+    ([("step", 1, 3), ("time_s,line_1,line_2", 3, 3)], [0.0] * 3,
+     r"no column for lines \['line_3'\]"),
     ([("step", 2, 8), ("time_s,line_1,line_2,line_3", 4, 4)], [1.0, 0, 0, 0, 1.0, 0, 0, 0],
      "increasing"),
     ([("step", 1, 4), ("time_s,line_1,line_2,line_3", 4, 4)], [0.0, np.nan, 0, 0], "finite"),

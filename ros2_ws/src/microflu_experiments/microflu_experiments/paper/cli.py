@@ -50,8 +50,7 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.choices["montecarlo"]
     p.add_argument("--rigs", type=int, default=200)
     p.add_argument("--workers", type=int, default=None, help="default: every core")
-    p.add_argument("--profiles", default=",".join(("different_steps", "equal_steps",
-                                                    "triangle")))
+    p.add_argument("--profiles", default="different_steps,equal_steps,triangle")
     p.add_argument("--controllers", default="mpc,pi")
     p.add_argument("--keep-bags", action="store_true")
     p.add_argument("--set", dest="overrides", action="append", default=[],

@@ -94,7 +94,11 @@ def figure(c: Campaign, runs: dict, nominal: dict, path: Path) -> Path:
             nom = nominal.get((p, k), {}).get("rmse_ul_s")
             if nom:
                 ax.axvline(np.mean(list(nom.values())), color=f"C{j}", ls="--", lw=1.2)
-        ax.set(title=p, xlabel="RMSE, mean of the lines (uL/s)", ylabel="rigs")
+        stopped = {k: sum(1 for i in range(c.n_rigs) if (r := runs.get((i, p, k)))
+                          and not r.get("ok")) for k in c.controllers}
+        gone = ", ".join(f"{k.upper()} {v}" for k, v in stopped.items())
+        ax.set(title=f"{p} (stopped: {gone})",
+               xlabel="RMSE, mean of the lines (uL/s)", ylabel="rigs")
         ax.legend(fontsize=8)
         for i in range(c.n_rigs):
             m, q = _rmse(runs, i, p, "mpc"), _rmse(runs, i, p, "pi")

@@ -15,8 +15,8 @@ seed, profiles and controllers: :func:`prepare` refuses another).  Rig ``i``
 and its plant noise depend only on (seed, i): the same seed gives the same
 results with any number of workers.  The runs are analysed in memory
 (:class:`~microflu_experiments.inprocess_memory.MemoryBag`: no bag file
-written and read back); ``keep_bags`` writes the bags instead.  Workers: a process pool (all cores by default),
-one rig per task.  No rclpy.
+written and read back); ``keep_bags`` writes the bags instead.  Workers: a
+process pool (all cores by default), one rig per task.  No rclpy.
 """
 
 from __future__ import annotations

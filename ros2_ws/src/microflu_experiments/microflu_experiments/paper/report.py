@@ -27,8 +27,9 @@ CAPTIONS = {
                     "Simulation under constraints on the flow rates."),
     "preview": ("Beyond the paper: setpoint preview", "tab:comparativaPIMPC",
                 "Table 1 (tracking errors of each flow for the three references and each "
-                "controller) with an MPC + preview row; the figure: different_steps with "
-                "the paper's MPC (solid) and with preview (dashed)."),
+                "controller) with an MPC + preview row, in Table 1's conditions (flow-meter "
+                "noise on, seed 0); the figure: different_steps with the paper's MPC (solid) "
+                "and with preview (dashed)."),
 }
 SETUP = ("Every case runs the complete loop in process (the full nonlinear plant, the "
          "Kalman filter, the MPC with the project's defaults: N = 10, α = 1e-7, "
@@ -49,7 +50,8 @@ def markdown(run, command: str = "") -> str:
     ok = sum(c.confirmed for c in claims)
     out = ["# The paper's design studies, measured", "",
            f"{ok} of {len(claims)} claims confirmed; {len(run.errors)} failed runs; "
-           f"studies {run.wall_s:.0f} s wall." + (f"  Command: `{command}`." if command else ""),
+           f"{run.wall_s:.0f} s wall (the node-graph check included)."
+           + (f"  Command: `{command}`." if command else ""),
            "", SETUP, ""]
     if run.graph_check:
         verdict = {True: "same result", False: "DIFFERENT", None: "not checked"}
