@@ -4,7 +4,7 @@
 # bag too (a snapshot through their parameter services), whenever it is started.
 /**:
   ros__parameters:
-    topics: [flow_rates, pressure_commands, plant_state, state_estimate, flow_estimate, flow_setpoints, /diagnostics, /rosout, /parameter_events] # relative names resolve in the node's namespace
+    topics: [flow_rates, pressure_commands, plant_state, state_estimate, flow_estimate, flow_setpoints, setpoint_preview, /diagnostics, /rosout, /parameter_events] # relative names resolve in the node's namespace
     bag_path: ''                         # empty: <bag_root>/<bag_prefix>_<YYYY_MM_DD-HH_MM_SS>
     bag_root: .
     bag_prefix: microflu
