@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-#: libyaml's safe loader where PyYAML has it (the same documents, ~10x faster:
-#: campaigns load the bench and params files for every run), else PyYAML's
+#: yaml.safe_load's loader, LibYAML's C one where PyYAML has it (the same
+#: documents, several times faster: every node reads its bench file at start)
 _SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
@@ -88,6 +88,6 @@ def finite_vector(value, n: int, name: str, what: str) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.shape != (n,):
         raise ValueError(f"{name} must have shape ({n},) ({what}), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise ValueError(f"{name} must be finite ({what}), got {arr.tolist()}")
     return arr
