@@ -21,12 +21,14 @@ CONFIG = Path(__file__).resolve().parents[4] / "config"
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper")
-    return study_runner.run_studies(out, CONFIG, quick=True, log=lambda *_: None)
+    run = study_runner.run_studies(out, CONFIG, quick=True, log=lambda *_: None)
+    study_runner.preview(run, CONFIG, quick=True, log=lambda *_: None)
+    return run
 
 
 def test_every_study_runs_draws_and_states_its_claims(quick):
     assert not quick.errors
-    assert set(quick.outcomes) == set(claims.EVALUATORS)
+    assert set(quick.outcomes) == set(claims.EVALUATORS) | {"preview"}
     for study, outcome in quick.outcomes.items():
         assert outcome.rows and outcome.claims, study
         assert quick.figures[study].stat().st_size > 10_000      # a real PNG
@@ -83,6 +85,18 @@ def test_alpha_claim_follows_its_stated_criterion(monkeypatch):
     runs["alpha=1e-08"].over = [4.0] * 3
     claim = claims.alpha(runs).claims[0]
     assert not claim.confirmed and "best alpha=1e-08" in claim.measured
+
+
+def test_preview_row_beats_the_paper_mpc_after_the_start_up(quick):
+    """12 s of each profile: equal_steps changes at 8 s, inside the run; the
+    preview MPC's table row, ratios and causal bound are there, no violation."""
+    rows = {(r[0], r[1]): r for r in quick.outcomes["preview"].rows}
+    assert set(rows) == {(p, c) for p in ("different_steps", "equal_steps", "triangle")
+                         for c in ("MPC", "MPC + preview", "PI")}
+    ratios = [float(x) for x in rows[("equal_steps", "MPC + preview")][3].split(" / ")]
+    assert all(r < 1.0 for r in ratios)
+    assert all(rows[k][5] == "0" for k in rows if k[1] == "MPC + preview")
+    assert "MPC + preview" in "\n".join(quick.outcomes["preview"].text)
 
 
 def test_set_arguments_are_what_run_experiments_parses():
