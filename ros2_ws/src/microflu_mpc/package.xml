@@ -11,7 +11,6 @@
   <exec_depend>microflu_common</exec_depend>
   <exec_depend>microflu_plant</exec_depend>
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>

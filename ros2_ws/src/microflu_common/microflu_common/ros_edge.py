@@ -33,7 +33,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile,
                        QoSReliabilityPolicy, qos_profile_sensor_data)
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
 from . import diagnostics as diag
 from . import regulator_model
@@ -41,7 +41,7 @@ from .param_file import Spec, plan_load, read_params_file
 from .params import Param, ParamTable
 from .topics import (CLOCK, DIAGNOSTICS, FLOW_ESTIMATE, FLOW_RATES,  # noqa: F401 (re-export)
                      FLOW_SETPOINTS, PLANT_STATE, PRESSURE_COMMANDS, REFERENCE_ACK,
-                     STATE_ESTIMATE)
+                     SETPOINT_PREVIEW, STATE_ESTIMATE)
 from .units import M3_S_PER_UL_S, UL_S_PER_M3_S  # noqa: F401 (re-export)
 
 #: measurement streams, both ends: the sensor-data profile (best effort,
@@ -130,19 +130,28 @@ def joint_state_field(msg: JointState, field: str, expected_names: Sequence[str]
     return arr
 
 
+def multiarray(dims: Sequence[tuple[str, int, int]], data: Sequence[float]) -> Float64MultiArray:
+    """A Float64MultiArray of ``dims`` (label, size, stride) and ``data``."""
+    layout = MultiArrayLayout(dim=[MultiArrayDimension(label=label, size=int(size),
+                                                       stride=int(stride))
+                                   for label, size, stride in dims])
+    return Float64MultiArray(layout=layout, data=[float(v) for v in data])
+
+
+def multiarray_parts(msg: Float64MultiArray) -> tuple[list[tuple[str, int, int]], list[float]]:
+    """``(dims, data)`` of a Float64MultiArray, the inverse of :func:`multiarray`."""
+    return ([(d.label, int(d.size), int(d.stride)) for d in msg.layout.dim],
+            list(msg.data)[msg.layout.data_offset:])
+
+
 def regulator_model_msg(line_names: Sequence[str], models) -> Float64MultiArray:
     """``std_msgs/Float64MultiArray`` of :func:`microflu_common.regulator_model.encode`."""
-    dims, data = regulator_model.encode(line_names, models)
-    msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=lb, size=n, stride=st) for lb, n, st in dims]
-    msg.data = data
-    return msg
+    return multiarray(*regulator_model.encode(line_names, models))
 
 
 def regulator_model_from_msg(msg: Float64MultiArray, line_names: Sequence[str]) -> list:
     """:func:`microflu_common.regulator_model.decode` of a received message (ValueError)."""
-    dims = [(d.label, d.size, d.stride) for d in msg.layout.dim]
-    return regulator_model.decode(dims, list(msg.data), line_names)
+    return regulator_model.decode(*multiarray_parts(msg), line_names)
 
 
 # ----------------------------------------------------------------- parameters

@@ -165,8 +165,7 @@ def paper_process_noise(model: SimplifiedModel, beta: float = PAPER_BETA,
     and ``Q_P`` on ``P_M`` and the regulator states
     (``model.pressure_indices``).  The outlet entry is ``N^2`` (9 for the
     paper's three lines) because the outlet carries the sum of the ``N`` inlet
-    flows, so its characteristic value, hence its noise std, is ``N`` times
-    larger.
+    flows, so its characteristic value (hence noise std) is ``N`` times larger.
 
     Parameters
     ----------

@@ -35,6 +35,7 @@
     flow_bound_penalty: 1000.0           # cost/(uL/s)
     offset_filter_time_s: 1.0            # s
     qp_solver: daqp                      # daqp | osqp
+    use_preview: false
     adaptation_enabled: true
     adaptation_forgetting: 0.99
     adaptation_prior_covariance: 2.0

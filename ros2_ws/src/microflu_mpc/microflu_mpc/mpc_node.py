@@ -52,9 +52,11 @@ import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.logging import LoggingSeverity
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
 from microflu_common import ros_edge as rc
 from microflu_common.diagnostics import QuantileWindow, solve_time_values
+from microflu_common.units import ns_to_s
 from microflu_plant.simplified_model import SimplifiedModel
 
 from . import mpc_params
@@ -64,6 +66,7 @@ from .matching import WAIT_S as MEASUREMENT_WAIT_S  # noqa: F401 (re-export)
 from .matching import EstimateMatcher
 from .mpc import MPCController, MPCSettings
 from .mpc_settings import guard_from_values, settings_from_values
+from .preview import horizon_rows, parse
 
 
 #: solves kept for the solve-time quantiles (10 min at 10 Hz)
@@ -83,6 +86,9 @@ class MPCNode(ControllerNode):
                          **kwargs)
         self.create_subscription(JointState, rc.FLOW_RATES, self._on_measurement,
                                  rc.SENSOR_QOS)
+        self.preview = None         # (times s, setpoints m^3/s) of setpoint_preview
+        self.create_subscription(Float64MultiArray, rc.SETPOINT_PREVIEW, self._on_preview,
+                                 rc.COMMAND_QOS)
         self.create_timer(0.01, self._release_deferred,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         s = self.controller.settings
@@ -111,6 +117,7 @@ class MPCNode(ControllerNode):
             self.guard.reset()
             self.get_logger().info(f"loop monitor reset by the operator; control mode "
                                    f"{self.guard.switch.mode}")
+        self.use_preview = bool(values["use_preview"])
         settings = self._settings(config, values)
         if self.controller is None:
             self.model = SimplifiedModel(self.bench)
@@ -151,6 +158,13 @@ class MPCNode(ControllerNode):
         self._forward(self.matcher.on_measurement(rc.stamp_to_ns(msg.header.stamp), q,
                                                   time.monotonic()))
 
+    def _on_preview(self, msg: Float64MultiArray) -> None:
+        try:
+            self.preview = parse(*rc.multiarray_parts(msg), self.line_names)
+        except ValueError as exc:
+            self.get_logger().warning(f"{rc.SETPOINT_PREVIEW} ignored: {exc}",
+                                      throttle_duration_sec=5.0)
+
     def parse_input(self, msg) -> np.ndarray:
         x_hat = rc.joint_state_field(msg, "position", self.model.state_names)
         self._estimate_stamp_ns = rc.stamp_to_ns(msg.header.stamp)
@@ -159,7 +173,11 @@ class MPCNode(ControllerNode):
     def compute_command(self, inp: np.ndarray, config: ControllerConfig,
                         u_prev: np.ndarray) -> np.ndarray:
         y_meas = self.matcher.measurement(self._estimate_stamp_ns)
-        u = self.controller.step(inp, config.setpoints_m3_s, u_prev, y_meas=y_meas)
+        y_ref = config.setpoints_m3_s
+        if self.use_preview and self.preview is not None:   # the coming setpoints
+            y_ref = horizon_rows(*self.preview, ns_to_s(self._estimate_stamp_ns),
+                                 config.sample_time_s, self.controller.horizon, y_ref)
+        u = self.controller.step(inp, y_ref, u_prev, y_meas=y_meas)
         st = self.controller.last_status
         self.solve_times.add(st.solve_time_s * 1e3)
         log = self.get_logger()
