@@ -15,8 +15,8 @@ from microflu_experiments.replay_params import TABLE as REPLAY
 #: parameter of both nodes was read-only
 RECORDER_BEFORE = {
     "topics": (["flow_rates", "pressure_commands", "plant_state", "state_estimate",
-                "flow_estimate", "flow_setpoints", "setpoint_preview", "/diagnostics", "/rosout",
-                "/parameter_events"], None, "strs"),
+                "flow_estimate", "flow_setpoints", "setpoint_preview", "regulator_model",
+                "/diagnostics", "/rosout", "/parameter_events"], None, "strs"),
     "bag_path": ("", None, "str"),
     "bag_root": (".", None, "str"),
     "bag_prefix": ("microflu", None, "str"),

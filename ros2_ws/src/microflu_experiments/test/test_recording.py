@@ -68,8 +68,8 @@ def test_config_resolves_dedupes_and_names_the_bag(tmp_path):
 def test_config_defaults_record_the_contract_and_wake_on_commands():
     cfg = RecorderConfig.from_values(values(bag_path="~/b"))
     assert cfg.topics == ["flow_rates", "pressure_commands", "plant_state", "state_estimate",
-                          "flow_estimate", "flow_setpoints", "setpoint_preview", "/diagnostics",
-                          "/rosout", "/parameter_events"]
+                          "flow_estimate", "flow_setpoints", "setpoint_preview", "regulator_model",
+                          "/diagnostics", "/rosout", "/parameter_events"]
     assert cfg.wake_topics == {"pressure_commands"}
     assert cfg.bag_path == os.path.expanduser("~/b")
 

@@ -1,24 +1,18 @@
 """
 ``reference_node``: plays a setpoint profile into a controller.
 
-It sets the controller's ``flow_setpoints_ul_s`` (and first its
-``pressure_max_pa`` when the profile has ``pressure_max``) through the
-controller's standard parameter service ``<controller_node>/set_parameters``
--- exactly what ``ros2 param set /mpc flow_setpoints_ul_s "[1.0, 2.0, 3.0]"``
-calls -- so a profile and a person at the keyboard take the same path, and
-swapping the MPC for the PI baseline is ``-p controller_node:=pi``.  ``steps``
-profiles send one request per change, ``ramp`` profiles one every
-``ramp_update_period_s`` and at each breakpoint.
-
-Time is the node clock (``use_sim_time:=true``: the plant's simulated time);
-when profile time 0 is and which update is due is
-:class:`microflu_mpc.reference_player.ReferencePlayer`'s.  The node waits for
-the service before it starts.  A refused request, a missing service or no
-answer within ``response_timeout_s`` is logged with the reason and counted on
-``/diagnostics``.  With ``lockstep:=true`` (simulated experiments) it plays in
-step with the control loop instead of on a timer, answering the controller's
-``flow_setpoints`` with ``reference_ack`` as :mod:`microflu_common.lockstep`
-describes.
+It sets the controller's ``flow_setpoints_ul_s`` (first its ``pressure_max_pa``
+when the profile has ``pressure_max``) through ``<controller_node>/set_parameters``,
+exactly what ``ros2 param set /mpc flow_setpoints_ul_s "[1.0, 2.0, 3.0]"`` calls,
+so a profile and a person take the same path (``-p controller_node:=pi`` swaps
+the controller).  ``steps`` profiles send one request per change, ``ramp``
+profiles one every ``ramp_update_period_s`` and at each breakpoint; with
+``preview_steps`` > 0 the coming setpoints go out on ``setpoint_preview``.
+Time is the node clock; what is due when is
+:class:`microflu_mpc.reference_player.ReferencePlayer`'s.  A refused request, a
+missing service or no answer within ``response_timeout_s`` is logged and counted
+on ``/diagnostics``.  With ``lockstep:=true`` it plays in step with the loop,
+answering ``flow_setpoints`` with ``reference_ack`` (:mod:`microflu_common.lockstep`).
 """
 
 from __future__ import annotations
