@@ -228,6 +228,13 @@ def _recovery(t: np.ndarray, err: np.ndarray, t_end: float, t_next: float, band:
     return float(ts[outside[-1] + 1] - t_end)
 
 
+
+def _node(status_name: str) -> str:
+    """``/kalman`` for diagnostic_updater's ``kalman: kalman filter`` (a topic
+    status, ``kalman: /flow_rates topic status``, is not the node's own)."""
+    head, sep, task = status_name.partition(": ")
+    return "/" + head if sep and not task.endswith("topic status") else status_name
+
 def evaluate(rec: dict, faults: list[Fault], duration_s: float, band_ul_s: float = 0.1,
              p_bounds=(0.0, 150_000.0)) -> list[Row]:
     """One :class:`Row` per fault from the records of :func:`run_loop`."""
@@ -242,9 +249,9 @@ def evaluate(rec: dict, faults: list[Fault], duration_s: float, band_ul_s: float
         t_next = faults[k + 1].start_s if k + 1 < len(faults) else duration_s + 1.0
         during, after = (t >= f.start_s) & (t < f.end_s), (t >= f.end_s) & (t < t_next)
         diag = [d for d in rec["diagnostics"] if f.start_s <= d[1] < t_next]
-        levels = {name: max([d[3] for d in diag if d[2] == name], default=0)
+        levels = {name: max([d[3] for d in diag if _node(d[2]) == name], default=0)
                   for name in ("/kalman", "/mpc")}
-        first = next((d for d in rec["diagnostics"] if d[2] == "/kalman" and d[3] >= 1
+        first = next((d for d in rec["diagnostics"] if _node(d[2]) == "/kalman" and d[3] >= 1
                       and d[1] >= f.start_s and f.first_wall_s is not None
                       and d[0] >= f.first_wall_s), None)
         window = (ct >= f.start_s) & (ct < t_next)

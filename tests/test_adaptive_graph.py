@@ -27,7 +27,7 @@ def test_adaptive_controller_identifies_a_faster_regulator(tmp_path, monkeypatch
     assert logs == ["adaptive", "kalman", "plant", "recorder", "reference"]
     run = json.loads((results / "results.json").read_text())["runs"][0]
     assert run["controller"] == "adaptive" and run["ok"] and run["violations"] == 0
-    diags = [d for d in load_bag(run_dir / "bag").diagnostics if d.name == "/adaptive"]
+    diags = [d for d in load_bag(run_dir / "bag").diagnostics if d.name.startswith("adaptive: ")]
     assert diags, "no adaptive_node diagnostics in the bag"
     last = diags[-1].values
     assert int(last["model_rebuilds"]) >= 1

@@ -70,15 +70,18 @@ def test_kalman_waits_for_its_first_measurement_without_error(harness):
         "bench_file": str(CONFIG / "bench.yaml"), "measurement_timeout_error_s": 2.0})
     reports = _reports(harness)
     assert kalman.diagnostics.name == "kalman: kalman filter"
+    own = next(s for s in _update(harness, kalman, reports).status
+               if s.name == kalman.diagnostics.name)
+    assert own.level == rc.OK and own.message == "waiting for first measurement"
+    assert own.hardware_id == "none"
     kalman._start_wall -= 5.0           # 5 s since start: past the 2 s error timeout
     own = next(s for s in _update(harness, kalman, reports).status
                if s.name == kalman.diagnostics.name)
-    assert own.level == rc.OK and own.message == "waiting for first measurement on flow_rates"
-    assert own.hardware_id == "none"
-    kalman._start_wall -= 30.0          # past the start-up grace period: WARN, still no ERROR
+    assert own.level == rc.WARN and "waiting for first measurement" in own.message
+    kalman._start_wall -= 30.0          # past the start-up grace period (10 s): now ERROR
     own = next(s for s in _update(harness, kalman, reports).status
                if s.name == kalman.diagnostics.name)
-    assert own.level == rc.WARN and "waiting for first measurement" in own.message
+    assert own.level == rc.ERROR and "no measurement since start" in own.message
     names = {s.name for s in reports[-1].status}
     assert {"kalman: /flow_rates topic status", "kalman: /state_estimate topic status"} <= names
 

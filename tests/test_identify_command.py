@@ -37,7 +37,7 @@ def test_prepare_builds_the_identification_graph(tmp_path):
     exc = specs["excitation"].parameters
     assert exc == {"bench_file": str(nominal), "lockstep": True, "use_sim_time": True,
                    "step_cycles": 1}
-    assert specs["excitation"].params_file == CONFIG / "excitation.yaml"
+    assert specs["excitation"].params_file.resolve() == (CONFIG / "excitation.yaml").resolve()
     assert specs["recorder"].parameters["bag_path"] == str(
         (tmp_path / "out" / "identification" / "bag").resolve())
     # one cycle of the 6 levels, 4.4 s each, 2 x 20 s of PRBS, the 4.4 s end

@@ -587,7 +587,7 @@ def test_a_bad_regulator_model_is_refused_with_a_warning(harness):
     reports = []
     probe = harness.node("diag_probe")
     probe.create_subscription(DiagnosticArray, rc.DIAGNOSTICS, lambda m: reports.extend(
-        s for s in m.status if s.name == kalman.get_fully_qualified_name()), 10)
+        s for s in m.status if s.name == kalman.diagnostics.name), 10)
     harness.spin_until(lambda: probe.count_publishers(rc.DIAGNOSTICS) > 0, what="diagnostics")
     f = kalman.kf
     msg = rc.regulator_model_msg(LINES, bench_regulator_models(BENCH))

@@ -301,8 +301,7 @@ def test_debug_logging_shows_each_step(rig, capfd):
     import rclpy.logging
     rig.mpc.get_logger().set_level(rclpy.logging.LoggingSeverity.DEBUG)
     try:
-        rig.clock(NS)
-        rig.estimate()
+        rig.estimate()                     # at t = 0: no applied pressure to wait for
         rig.wait_commands(1)
     finally:
         rig.mpc.get_logger().set_level(rclpy.logging.LoggingSeverity.INFO)

@@ -26,10 +26,12 @@ from microflu_common.graph import GRAPH
 from microflu_estimator.kalman_node import KalmanNode
 from microflu_experiments.bag import BagWriter, TopicInfo
 from microflu_experiments.excitation_node import ExcitationNode
+from microflu_experiments.live_node import LiveNode
 from microflu_experiments.msgdefs import full_definition
 from microflu_experiments.recorder_node import RecorderNode
 from microflu_experiments.replay import ReplayNode
 from microflu_fluigent_driver.fluigent_node import FluigentNode
+from microflu_mpc.adaptive_node import AdaptiveNode
 from microflu_mpc.mpc_node import MPCNode
 from microflu_mpc.pi_node import PINode
 from microflu_mpc.reference_node import ReferenceNode
@@ -37,7 +39,8 @@ from microflu_plant.plant_node import PlantNode
 
 CLASSES = {"plant": PlantNode, "fluigent": FluigentNode, "kalman": KalmanNode,
            "mpc": MPCNode, "pi": PINode, "reference": ReferenceNode,
-           "recorder": RecorderNode, "excitation": ExcitationNode, "replay": ReplayNode}
+           "recorder": RecorderNode, "excitation": ExcitationNode, "replay": ReplayNode,
+           "adaptive": AdaptiveNode, "live": LiveNode}
 JS = "sensor_msgs/msg/JointState"
 
 
@@ -100,12 +103,14 @@ def small_bag(tmp_path):
 @pytest.mark.parametrize("name", sorted(CLASSES))
 def test_dump_load_dump_gives_the_same_file(name, tmp_path, small_bag):
     entry = GRAPH.node(name)
-    extra = {"bench_file": str(CONFIG / "bench.yaml")} if name not in ("recorder", "replay") \
-        else {}
+    extra = {"bench_file": str(CONFIG / "bench.yaml")} \
+        if name not in ("recorder", "replay", "live") else {}
     if name == "replay":
         extra["bag_path"] = str(small_bag)
     if name == "recorder":
         extra["bag_root"] = str(tmp_path)
+    if name == "live":
+        extra["png_path"] = str(tmp_path / "live.png")
     rig.reset()
     if name == "fluigent":
         rig.add_instrument("LineUP", 1001, pressure_channels=3, sensor_channels=3)

@@ -50,14 +50,25 @@ PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 PROFILE_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 
 
+def _ours(path: str) -> bool:
+    """``path`` is a profile this module wrote (its comment says so)."""
+    try:
+        return "written by microflu_experiments.dds_profile" in Path(path).read_text()[:200]
+    except OSError:
+        return False
+
+
 def discovery_env(folder: Path, env) -> str:
     """
     Point ``env`` (e.g. ``os.environ``, before any participant exists) at
     :data:`PROFILE`, written to ``folder/fastdds_discovery.xml``; returns
     what was done, for the runner's log.  Nothing changes when ``env``
-    already names a profile file or an RMW other than Fast DDS.
+    already names a profile file of the user's or an RMW other than Fast
+    DDS; one that an earlier run in this process wrote is replaced (a
+    program that runs experiments one after another, e.g. a test session,
+    must not inherit the previous results folder's file).
     """
-    chosen = [v for v in PROFILE_VARIABLES if env.get(v)]
+    chosen = [v for v in PROFILE_VARIABLES if env.get(v) and not _ours(env[v])]
     if chosen:
         return f"DDS profile: {chosen[0]}={env[chosen[0]]} (yours)"
     rmw = env.get("RMW_IMPLEMENTATION", "")

@@ -108,7 +108,8 @@ class FluigentNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.diagnostics = rc.Diagnostics(   # hardware id: the instruments' serial numbers
             self, self._diagnostic_status, "Fluigent instruments", self.driver.session.hardware_id,
-            topics={rc.FLOW_RATES: self.config.sensor_rate_hz, rc.PRESSURE_COMMANDS: (1.0, None)})
+            topics={rc.FLOW_RATES: self.config.sensor_rate_hz,
+                    rc.FLOW_SETPOINTS if self.vendor else rc.PRESSURE_COMMANDS: (1.0, None)})
         self.create_timer(1.0, self.diagnostics.update, clock=steady)
         self._poll = DeadlineLoop(1.0 / self.config.sensor_rate_hz, self._tick, "fluigent-poll",
                                   on_error=self._poll_failed)
