@@ -42,7 +42,7 @@ from pathlib import Path
 from microflu_common.graph import GRAPH, Composition, Graph
 from microflu_common.topics import FLOW_RATES
 
-from .dds_profile import discovery_env
+from .dds_profile import PROFILE_VARIABLES, discovery_env
 from .process_graph import HostPool, NodeSpec, ProcessGraph, choose_domain_id, parse_override
 from .run_metadata import run_metadata
 from .sim_graph import SimRun, loop_listeners, node_specs, recorded_first
@@ -448,6 +448,7 @@ def _run_all(args, plan, overrides: dict, graph: Graph) -> list[RunResult]:
                                            len(results) + 1, len(plan), graph))
         return results
     from .graph_watch_node import GraphWatch
+    saved_env = {v: os.environ.get(v) for v in PROFILE_VARIABLES}   # given back at the end
     if plan:    # before any participant (hosts, watcher) exists
         print(discovery_env(plan[0][2].parent, os.environ), flush=True)
     hosts = None
@@ -471,6 +472,11 @@ def _run_all(args, plan, overrides: dict, graph: Graph) -> list[RunResult]:
         if hosts is not None:
             hosts.close()
         analyst.shutdown(wait=True)
+        for name, value in saved_env.items():   # a caller's later participants: its own
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
     for done in analyses:
         done.result()           # an error of the analysis is raised as if it ran here
     return results
