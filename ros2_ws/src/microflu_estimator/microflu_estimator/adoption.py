@@ -28,9 +28,10 @@ from typing import Sequence
 
 import numpy as np
 
-from microflu_common.regulator_model import RegulatorModel, check_model
+from microflu_common.regulator_model import RegulatorModel
 from microflu_plant.bench import Bench
-from microflu_plant.simplified_model import SimplifiedModel
+from microflu_plant.simplified_model import (SimplifiedModel,  # noqa: F401 (re-export)
+                                             adapted_model)
 
 from .kalman import KalmanFilter
 from .kalman_params import KalmanTuning, build_filter, tuning
@@ -39,31 +40,6 @@ from .kalman_params import KalmanTuning, build_filter, tuning
 def bench_regulator_models(bench: Bench) -> list[RegulatorModel]:
     """The bench file's regulators as models (gain 1)."""
     return [RegulatorModel(1.0, tuple(float(c) for c in coefs)) for coefs in bench.regulators]
-
-
-def adapted_model(bench: Bench, models: Sequence[RegulatorModel]) -> SimplifiedModel:
-    """
-    The simplified model of ``bench`` with ``models`` as its regulators.
-
-    Raises
-    ------
-    ValueError
-        Not one model per line, or a model that is not finite, positive-gain
-        and stable (:func:`~microflu_common.regulator_model.check_model`).
-
-    """
-    if len(models) != bench.n_lines:
-        raise ValueError(f"{len(models)} regulator models for the {bench.n_lines} lines "
-                         f"{bench.line_names}; one per line is expected")
-    for name, m in zip(bench.line_names, models):
-        check_model(m, f"regulator model of '{name}'")
-    adapted = dataclasses.replace(bench, regulators=tuple(tuple(m.coefficients) for m in models))
-    model = SimplifiedModel(adapted)
-    b = model.b.copy()
-    for i, (start, m) in enumerate(zip(model.regulator_pressure_indices, models)):
-        b[start + m.order - 1, i] *= m.gain
-    model.b = b
-    return model
 
 
 def regulator_blocks(model: SimplifiedModel) -> list[np.ndarray]:

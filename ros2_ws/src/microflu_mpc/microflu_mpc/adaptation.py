@@ -54,7 +54,8 @@ import numpy as np
 
 from microflu_common.regulator_model import RegulatorModel, is_stable
 from microflu_plant.bench import Bench
-from microflu_plant.simplified_model import SimplifiedModel
+from microflu_plant.simplified_model import (SimplifiedModel,  # noqa: F401 (re-export)
+                                             adapted_model)
 
 from .rls import RecursiveLeastSquares
 
@@ -149,20 +150,6 @@ def zoh_arx(coefficients, dt: float, gain: float = 1.0) -> tuple[np.ndarray, np.
         num = num + np.convolve([1.0, -1.0], r * rest)
     n = c.size
     return np.real(a_poly[1:n + 1]), np.real(num[1:n + 1])
-
-
-def adapted_model(bench: Bench, models) -> SimplifiedModel:
-    """
-    The simplified model of ``bench`` with each line's regulator replaced by
-    ``models[i]`` (:class:`RegulatorModel`; its gain scales the line's input).
-    """
-    if len(models) != bench.n_lines:
-        raise ValueError(f"{len(models)} regulator models for {bench.n_lines} lines")
-    changed = dataclasses.replace(bench, regulators=tuple(tuple(m.coefficients)
-                                                          for m in models))
-    model = SimplifiedModel(changed)
-    model.b = model.b * np.array([m.gain for m in models], float)[None, :]
-    return model
 
 
 # ------------------------------------------------------------------ one line

@@ -23,9 +23,13 @@ plus the regulator blocks ``u_i = P + c_1 P' + ... + c_n P^{(n)}``.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
+
+from microflu_common.regulator_model import RegulatorModel, check_model
 
 from .bench import Bench
 from .hydraulics import LumpedBench, lumped_elements
@@ -171,3 +175,32 @@ class SimplifiedModel:
         f, g = zoh_discretize(self.a, self.b, dt)
         return DiscreteModel(f=f, g=g, h_ctrl=self.h_ctrl.copy(), dt=float(dt),
                              state_names=self.state_names, h_meas=self.h_meas.copy())
+
+
+def adapted_model(bench: Bench, models: Sequence[RegulatorModel]) -> SimplifiedModel:
+    """
+    The simplified model of ``bench`` with ``models`` as its regulators.
+
+    Each line's regulator becomes ``models[i]`` (order and coefficients);
+    its gain scales the reference where it enters the regulator block.  Used
+    by the filter adopting published models and by the adaptive MPC.
+
+    Raises
+    ------
+    ValueError
+        Not one model per line, or a model that is not finite, positive-gain
+        and stable (:func:`~microflu_common.regulator_model.check_model`).
+
+    """
+    if len(models) != bench.n_lines:
+        raise ValueError(f"{len(models)} regulator models for the {bench.n_lines} lines "
+                         f"{bench.line_names}; one per line is expected")
+    for name, m in zip(bench.line_names, models):
+        check_model(m, f"regulator model of '{name}'")
+    adapted = dataclasses.replace(bench, regulators=tuple(tuple(m.coefficients) for m in models))
+    model = SimplifiedModel(adapted)
+    b = model.b.copy()
+    for i, (start, m) in enumerate(zip(model.regulator_pressure_indices, models)):
+        b[start + m.order - 1, i] *= m.gain
+    model.b = b
+    return model
