@@ -88,6 +88,8 @@ def run_mpc_loop(harness, bench_file: str, bag_path: str, sim_s: float,
                                            "flow_setpoints_ul_s": list(setpoints[0][1])})
     plant = harness.add(PlantNode, parameters={"bench_file": bench_file, "clock_mode": "sim",
                                                "lockstep": True, "start_wait_s": 0.5,
+                                               # the filter and the recorder hear t = 0
+                                               "min_listeners": 2, "min_state_listeners": 1,
                                                "sim_duration_s": float(sim_s)})
     for t_change, sp in setpoints[1:]:
         harness.spin_until(lambda: plant.sim_time_ns >= t_change * 1e9, timeout_s=120,

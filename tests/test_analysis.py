@@ -35,8 +35,13 @@ def run_step_experiment(bag: Path, profile, sim_s: float, before_start=None):
         cmd = StepCommander(BENCH, profile, context=h.context)
         h.executor.add_node(cmd)
         h.nodes.append(cmd)
+        # discovery under load can take seconds: the recorder must hear the
+        # commander's first setpoint, and the plant waits for both listeners
+        h.spin_until(lambda: cmd.sp_pub.get_subscription_count() >= 1, timeout_s=30,
+                     what="the recorder subscribed to the commander's setpoints")
         plant = h.add(PlantNode, parameters={"bench_file": BENCH, "clock_mode": "sim",
                                              "lockstep": True, "start_wait_s": 0.5,
+                                             "min_listeners": 2, "min_state_listeners": 1,
                                              "sim_duration_s": sim_s})
         seen = capture_plant(plant)
         if extra is not None:
