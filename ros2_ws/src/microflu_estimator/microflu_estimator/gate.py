@@ -34,6 +34,19 @@ covariance is widened and the sample used): after a long prediction the
 filter, not the meter, is the likely culprit, and without this a gate could
 lock itself out for good.
 
+*Re-synchronisation.*  A run of ``resync_run`` samples rejected by the
+innovation test alone (bounds and stamps plausible) is not a faulty meter
+but a model that no longer explains the rig (a drifted or unidentified
+regulator, a changed viscosity): every sample of a sustained mismatch fails
+the test.  The next such sample is used with the covariance widened, as in
+re-acquisition, and counted (:attr:`MeasurementGate.resyncs`); the gate is
+then in *mismatch* (WARN in the diagnostics): samples that fail only the
+innovation test are used by the plain update, as without the test, until
+``error_run`` samples in a row pass it again.  The filter follows the meters
+with a WARN instead of predicting over most samples, reaching ERROR,
+withholding its estimate and stopping the loop.  Runs that contain a bounds,
+stamp or unreadable rejection still make ERROR.
+
 Measured pressures.  With the regulators' read-back among the measurements
 (rows after the ``n_flows`` flows, ``NaN`` = not measured) the *pressure
 part* of a sample is judged on its own, and only it is dropped (set to NaN:
@@ -155,6 +168,9 @@ class GateSettings:
     nis_quantile : float or None
         Chi-square quantile of the pressure part's innovation test, whose
         dimension changes with the sample (None or 1: no test).
+    resync_run : int
+        Consecutive innovation-only rejections after which the next one is
+        used with a widened covariance (0: never; then below ``error_run``).
 
     """
 
@@ -166,6 +182,7 @@ class GateSettings:
     n_flows: int | None = None
     pressure_range_pa: tuple[float, float] = (-math.inf, math.inf)
     nis_quantile: float | None = None
+    resync_run: int = 0
 
     def pressure_nis_max(self, dimension: int) -> float:
         """NIS above which the pressure part (``dimension`` read-backs) is dropped."""
@@ -182,6 +199,10 @@ class GateSettings:
         if not (self.stamp_tolerance_ns > 0 and self.error_run >= 1):
             raise ValueError(f"need stamp_tolerance_ns > 0 and error_run >= 1, got "
                              f"{self.stamp_tolerance_ns}, {self.error_run}")
+        if not (self.resync_run == 0 or 1 <= self.resync_run < self.error_run):
+            raise ValueError(f"resync_run must be 0 (off) or in [1, error_run - 1] = "
+                             f"[1, {self.error_run - 1}] (a run reaches ERROR at error_run), "
+                             f"got {self.resync_run}")
         lo, hi = self.pressure_range_pa
         if not lo < hi:
             raise ValueError(f"pressure_range_pa must be (low, high) with low < high (Pa), "
@@ -207,6 +228,16 @@ class MeasurementGate:
         Longest run so far.
     reacquisitions : int
         Samples used although they failed the innovation test (ERROR state).
+    nis_run : int
+        Innovation-test rejections at the end of the current run.
+    resyncs : int
+        Samples used with a widened covariance after ``resync_run``
+        innovation-only rejections (a model mismatch, not a meter fault).
+    mismatch : bool
+        After a re-synchronisation, until ``error_run`` samples in a row
+        pass the innovation test.
+    mismatch_samples : int
+        Samples used in mismatch although they failed the innovation test.
     last_reason : str
         Why the last rejected sample was rejected.
     nis_rejected_max : float
@@ -225,6 +256,12 @@ class MeasurementGate:
         self.run = 0
         self.longest_run = 0
         self.reacquisitions = 0
+        self.nis_run = 0
+        self.resyncs = 0
+        self.mismatch = False
+        self.mismatch_samples = 0
+        self._consistent = 0                          # samples in a row passing the NIS test
+        self._mismatch_reported = 0
         self.last_reason = ""
         self.nis_rejected_max = float("nan")
         self._verdict = ("accept", float("nan"))    # of the last step, for settle
@@ -326,12 +363,19 @@ class MeasurementGate:
     def nis_verdict(self, nis: float) -> str:
         """
         For a sample that passed bounds and stamp: ``'accept'``,
-        ``'reject'`` (NIS above the threshold) or ``'reacquire'`` (above it,
-        but in the ERROR state: use it with a widened covariance).
+        ``'reject'`` (NIS above the threshold), ``'reacquire'`` (above it,
+        but in the ERROR state), ``'resync'`` (above it after ``resync_run``
+        innovation-only rejections; these two use the sample with a widened
+        covariance) or ``'mismatch'`` (above it in mismatch: plain update).
         """
         if not nis > self.settings.nis_max:      # NaN (no prediction) accepts
             return "accept"
-        return "reacquire" if self.in_error else "reject"
+        if self.in_error:
+            return "reacquire"
+        if self.mismatch:
+            return "mismatch"
+        k = self.settings.resync_run
+        return "resync" if k and self.nis_run >= k else "reject"
 
     def nis_reason(self, nis: float) -> str:
         return f"NIS {nis:.4g} above the gate {self.settings.nis_max:.4g}"
@@ -344,14 +388,21 @@ class MeasurementGate:
         self.run += 1
         self.longest_run = max(self.longest_run, self.run)
         self.last_reason = reason
+        self.nis_run = self.nis_run + 1 if kind == NIS else 0
         if kind == NIS and not nis <= self.nis_rejected_max:
             self.nis_rejected_max = float(nis)
 
-    def accept(self, reacquired: bool = False) -> None:
-        """Count a used sample (ends a run of rejections)."""
-        self.run = 0
-        if reacquired:
-            self.reacquisitions += 1
+    def accept(self, verdict: str = "accept") -> None:
+        """Count a used sample of ``verdict`` (:meth:`nis_verdict`; ends a run of rejections)."""
+        self.run = self.nis_run = 0
+        self.reacquisitions += int(verdict == "reacquire")
+        self.resyncs += int(verdict == "resync")
+        self.mismatch_samples += int(verdict == "mismatch")
+        self._consistent = self._consistent + 1 if verdict == "accept" else 0
+        if verdict == "resync":
+            self.mismatch = True
+        elif self._consistent >= self.settings.error_run:
+            self.mismatch = False
 
     # ------------------------------------------------------------ the node's steps
     def screen(self, y: np.ndarray | None, stamp_ns: int, now_ns: int,
@@ -395,7 +446,7 @@ class MeasurementGate:
             y = self._pressure_innovation(kf, y)
             nis = kf.innovation_nis(y, np.arange(len(self.flows_of(y))))
             self._verdict = (self.nis_verdict(nis), nis)
-            if self._verdict[0] == "reacquire":
+            if self._verdict[0] in ("reacquire", "resync"):
                 kf.widen(p_widen)
             if self._verdict[0] != "reject":
                 kf.update(y)
@@ -461,7 +512,7 @@ class MeasurementGate:
         if kind:
             self.reject(kind, reason, nis)
         else:
-            self.accept(reacquired=verdict == "reacquire")
+            self.accept(verdict)
         return kind
 
     def health(self) -> tuple[int, str] | None:
@@ -474,9 +525,17 @@ class MeasurementGate:
         self._reported = self.total_rejected
         total_p = sum(self.pressure_rejected.values())
         new_p, self._pressure_reported = total_p - self._pressure_reported, total_p
+        used = self.resyncs + self.mismatch_samples
+        new_m, self._mismatch_reported = used - self._mismatch_reported, used
         if self.in_error:
             return 2, (f"{self.run} consecutive measurements rejected, no estimate "
                        f"published: {self.last_reason}")
+        if new_m or self.mismatch:
+            return 1, (f"model mismatch: {new_m} samples used although the model could not "
+                       f"explain them (NIS above the gate {self.settings.nis_max:.4g}; "
+                       f"re-synchronised {self.resyncs} times after "
+                       f"{self.settings.resync_run} in a row; {new} rejected); identify the "
+                       "rig or run the adaptive MPC")
         if new:
             return 1, f"{new} measurements rejected (predicted over): {self.last_reason}"
         if new_p:
@@ -488,7 +547,8 @@ class MeasurementGate:
         """The counters for the diagnostics' key/values."""
         return {**{f"rejected_{kind}": n for kind, n in self.rejected.items()},
                 "rejection_run": self.run, "rejection_run_longest": self.longest_run,
-                "reacquisitions": self.reacquisitions,
+                "reacquisitions": self.reacquisitions, "resyncs": self.resyncs,
+                "mismatch": self.mismatch, "mismatch_samples": self.mismatch_samples,
                 "nis_rejected_max": self.nis_rejected_max, "nis_gate": self.settings.nis_max,
                 **{f"pressure_rejected_{kind}": n for kind, n in self.pressure_rejected.items()}}
 

@@ -140,6 +140,13 @@ TABLE = ParamTable("kalman", (
           "Measurement gate: this many consecutive rejected samples make the ERROR state, "
           "in which the filter publishes no estimate (the MPC's staleness supervisor holds)",
           range=(1, 100000), yaml_comment="consecutive rejections -> ERROR, no estimate"),
+    Param("nis_resync_count", "int", 3, "samples",
+          "Measurement gate: after this many consecutive samples rejected by the innovation "
+          "test alone (bounds and stamps plausible), the next such sample is used with the "
+          "covariance widened (WARN 'model mismatch'): a model that no longer fits the rig "
+          "re-synchronises instead of locking the filter out; 0 = off (the run reaches "
+          "ERROR); must be below rejection_error_count",
+          range=(0, 100000), yaml_comment="innovation-only rejections -> re-synchronise (0 off)"),
 ])
 
 #: the parameters that retune the running filter (the rest are structural)
@@ -196,7 +203,8 @@ def tuning(model, values: Mapping) -> KalmanTuning:
     ValueError
         A rule across values or against the model: ``beta`` > 0, block
         lengths of the explicit diagonals, variances > 0, ``0 <
-        measurement_timeout_warn_s <= measurement_timeout_error_s``, one
+        measurement_timeout_warn_s <= measurement_timeout_error_s``,
+        ``nis_resync_count`` 0 or below ``rejection_error_count``, one
         initial command per input; the message names the key and the
         expected value.
 
@@ -227,6 +235,11 @@ def tuning(model, values: Mapping) -> KalmanTuning:
 def gate_settings(model, values: Mapping) -> GateSettings:
     """The measurement gate's limits (SI) from the checked ``values``."""
     limits, margin = model.bench.limits, float(values["pressure_margin_pa"])
+    resync, error = int(values["nis_resync_count"]), int(values["rejection_error_count"])
+    if not (resync == 0 or resync < error):
+        raise ValueError(f"nis_resync_count ({resync}) must be 0 (off) or below "
+                         f"rejection_error_count ({error}): a run of rejections reaches ERROR "
+                         "at rejection_error_count")
     return GateSettings(
         flow_range_m3_s=ul_s_to_m3_s(float(values["flow_range_ul_s"])),
         flow_tolerance_m3_s=ul_s_to_m3_s(float(values["flow_tolerance_ul_s"])),
@@ -235,7 +248,8 @@ def gate_settings(model, values: Mapping) -> GateSettings:
         error_run=int(values["rejection_error_count"]),
         n_flows=model.n_outputs,
         pressure_range_pa=(limits.pressure_min_pa - margin, limits.pressure_max_pa + margin),
-        nis_quantile=float(values["nis_gate_quantile"]))
+        nis_quantile=float(values["nis_gate_quantile"]),
+        resync_run=int(values["nis_resync_count"]))
 
 
 def build_filter(model, cfg: KalmanTuning, dt: float, x0: np.ndarray | None = None,

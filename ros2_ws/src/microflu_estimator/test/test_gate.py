@@ -172,6 +172,59 @@ def test_step_rejects_updates_or_reacquires():
     assert g.longest_run == 2
 
 
+def test_a_sustained_model_mismatch_resynchronises_with_warn_not_error():
+    # the meters read 20 % above what the model predicts, every sample: each
+    # one fails the innovation test, a run that is the model's, not a meter's
+    u = np.full(3, 5000.0)
+    kf, g = _filter(), _gate(nis_max=30.0, error_run=5, resync_run=2)
+    for _ in range(50):                       # converged on a rig the model fits
+        kf.predict(u)
+        kf.update(DISCRETE.h_meas @ kf.x)
+    verdicts = []
+    for _ in range(12):
+        verdicts.append(g.step(kf, u, 1.2 * (DISCRETE.h_meas @ kf.x) + 2.0 * UL,
+                               initial_covariance(MODEL)))
+        g.settle("", "")
+        assert not g.in_error
+    # two predicted over, one re-synchronisation, then used as without the test
+    assert verdicts[:3] == ["reject", "reject", "resync"] and g.mismatch
+    assert set(verdicts[3:]) <= {"mismatch", "accept"} and "mismatch" in verdicts[3:]
+    assert g.resyncs == 1 and g.mismatch_samples == verdicts.count("mismatch")
+    assert g.reacquisitions == 0 and g.total_rejected == 2
+    level, text = g.health()
+    assert level == 1 and text.startswith(f"model mismatch: {g.resyncs + g.mismatch_samples} "
+                                          "samples used although the model could not")
+    assert "re-synchronised 1 times after 2 in a row" in text
+    assert g.values()["resyncs"] == 1 and g.values()["mismatch"] is True
+    assert g.health()[0] == 1                 # WARN while in mismatch, nothing new
+    # the rig is the model's again: error_run consistent samples end the mismatch
+    for _ in range(4):
+        g.accept()
+        assert g.mismatch
+    g.accept()
+    assert not g.mismatch and g.health() is None
+    # a run with a bounds rejection in it is a meter's: it reaches ERROR
+    g = _gate(error_run=3, resync_run=2)
+    g.reject(gt.NIS, "n", 100.0)
+    g.reject(gt.BOUNDS, "b")
+    assert g.nis_run == 0
+    assert g.nis_verdict(1e6) == "reject"
+    g.reject(gt.NIS, "n", 1e6)
+    assert g.in_error and g.health()[0] == 2
+
+
+def test_without_resynchronisation_a_mismatch_reaches_error():
+    u = np.full(3, 5000.0)
+    kf, g = _filter(), _gate(nis_max=30.0, error_run=3)      # resync_run 0: off
+    for _ in range(50):
+        kf.predict(u)
+        kf.update(DISCRETE.h_meas @ kf.x)
+    for _ in range(3):
+        g.step(kf, u, 1.2 * (DISCRETE.h_meas @ kf.x) + 2.0 * UL, initial_covariance(MODEL))
+        g.settle("", "")
+    assert g.in_error and g.resyncs == 0
+
+
 def test_a_run_of_rejections_is_error_and_a_used_sample_ends_it():
     g = _gate(error_run=3)
     levels = []
@@ -195,6 +248,9 @@ def test_a_run_of_rejections_is_error_and_a_used_sample_ends_it():
     (dict(nis_max=0.0), "nis_max must be > 0"),
     (dict(stamp_tolerance_ns=0), "need stamp_tolerance_ns > 0 and error_run >= 1"),
     (dict(error_run=0), "error_run >= 1"),
+    (dict(error_run=3, resync_run=3),
+     r"resync_run must be 0 \(off\) or in \[1, error_run - 1\] = \[1, 2\]"),
+    (dict(resync_run=-1), "resync_run must be 0"),
 ])
 def test_bad_settings_are_rejected(kw, match):
     with pytest.raises(ValueError, match=match):
@@ -204,11 +260,17 @@ def test_bad_settings_are_rejected(kw, match):
 def test_parameters_convert_to_si():
     values = TABLE.defaults(BENCH)
     values.update(flow_range_ul_s=20.0, flow_tolerance_ul_s=0.5, nis_gate_quantile=0.999,
-                  stamp_tolerance_s=0.25, rejection_error_count=7, pressure_margin_pa=5000.0)
+                  stamp_tolerance_s=0.25, rejection_error_count=7, pressure_margin_pa=5000.0,
+                  nis_resync_count=2)
     s = gate_settings(MODEL, values)
     lim = BENCH.limits
     assert s == GateSettings(20.0 * UL, 0.5 * UL, nis_threshold(0.999, 3), S // 4, 7, 3,
-                             (lim.pressure_min_pa - 5000.0, lim.pressure_max_pa + 5000.0), 0.999)
+                             (lim.pressure_min_pa - 5000.0, lim.pressure_max_pa + 5000.0), 0.999,
+                             2)
+    values.update(nis_resync_count=7)
+    with pytest.raises(ValueError, match=r"nis_resync_count \(7\) must be 0 \(off\) or below "
+                                         r"rejection_error_count \(7\)"):
+        gate_settings(MODEL, values)
     assert s.pressure_nis_max(2) == pytest.approx(nis_threshold(0.999, 2))
 
 
