@@ -176,3 +176,43 @@ def test_lockstep_waits_for_every_ack_topic_and_times_out_without_it(harness):
     harness.spin_until(lambda: plant.lockstep_timeouts == 1, timeout_s=5, what="a timeout")
     harness.spin_until(lambda: len(stamps) == 3, what="sample 2 after the timeout")
     assert plant.answers.missing() == [rc.PRESSURE_COMMANDS, rc.REFERENCE_ACK]
+
+
+def _plant_statuses(probe) -> list:
+    from diagnostic_msgs.msg import DiagnosticArray
+    seen = []
+    probe.create_subscription(DiagnosticArray, rc.DIAGNOSTICS, lambda m: seen.extend(
+        (int.from_bytes(s.level, "little"), s.message) for s in m.status
+        if s.name == "plant: simulated bench"), 10)
+    return seen
+
+
+def test_the_plant_warns_when_the_commands_stop_or_a_listener_leaves(harness):
+    _plant(harness, clock_mode="wall", command_timeout_s=1.0)
+    probe = harness.node("probe")
+    seen = _plant_statuses(probe)
+    cmd_pub = probe.create_publisher(JointState, rc.PRESSURE_COMMANDS, rc.COMMAND_QOS)
+    harness.spin_until(lambda: cmd_pub.get_subscription_count() > 0, what="plant subscription")
+    harness.spin_for(1.5)
+    assert seen and all(level == 0 for level, _ in seen)     # no command yet: nothing missed
+
+    def send():
+        cmd_pub.publish(rc.joint_state(probe.get_clock().now().to_msg(), BENCH.line_names,
+                                       effort=np.full(3, 5000.0)))
+    send()                                   # one command, then the controller "dies"
+    harness.spin_until(lambda: any("no pressure_commands for" in m for _, m in seen),
+                       timeout_s=10, what="the plant's WARN on the stopped commands")
+    assert [lv for lv, m in seen if "no pressure_commands" in m][0] == 1
+    del seen[:]
+    for _ in range(30):                      # the controller is back at 10 Hz
+        send()
+        harness.spin_for(0.1)
+    assert seen and seen[-1] == (0, "running")
+    listener = harness.node("listener")
+    listener.create_subscription(JointState, rc.PLANT_STATE, lambda m: None, rc.COMMAND_QOS)
+    harness.spin_for(1.0)
+    harness.nodes.remove(listener)
+    harness.executor.remove_node(listener)
+    listener.destroy_node()
+    harness.spin_until(lambda: any("listener(s) of plant_state left" in m for _, m in seen),
+                       timeout_s=15, what="the plant's WARN on the recorder leaving")

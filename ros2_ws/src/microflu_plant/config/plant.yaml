@@ -17,4 +17,5 @@
     real_time_factor: 0.0                # sim: simulated s per wall s at most (1 = real time; 0 = no cap)
     sim_duration_s: 0.0                  # s
     max_substep_s: 0.02                  # s, integrator sub-step
+    command_timeout_s: 0.5               # s (wall) without a command -> WARN, last command held
     initial_command_pa: [0.0, 0.0, 0.0]  # Pa gauge

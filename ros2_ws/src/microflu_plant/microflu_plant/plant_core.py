@@ -104,17 +104,96 @@ def timeout_message(late: list[str], t_ns: int, timeout_s: float, count: int) ->
             f"with the last one ({count} times so far)")
 
 
+class LoopWatch:
+    """
+    What the plant notices of the loop around it, on the wall clock: the
+    commands stopping (the controller died or hangs: the simulated
+    regulators hold the last command, as the instruments do) and listeners
+    of its topics leaving (a filter or recorder gone; DDS tells when the
+    dead participant's lease ends, 5 s with the experiments' discovery
+    profile, 20 s by default).
+
+    Parameters
+    ----------
+    command_timeout_s : float
+        Wall seconds without a command, after the first one, that count as
+        the commands having stopped (> 0).
+
+    Examples
+    --------
+    >>> w = LoopWatch(0.5)
+    >>> w.command(10.0); w.check(10.4, {"plant_state": 1})
+    False
+    >>> w.check(10.6, {"plant_state": 0})
+    True
+    >>> w.problems(10.6)
+    ['no pressure_commands for 0.6 s (timeout 0.5 s): holding the last command; is the \
+controller running?', '1 listener(s) of plant_state left (1 -> 0)']
+
+    """
+
+    def __init__(self, command_timeout_s: float):
+        if not command_timeout_s > 0:
+            raise ValueError(f"command_timeout_s must be > 0 (s), got {command_timeout_s}")
+        self.command_timeout_s = float(command_timeout_s)
+        self.last_command_s: float | None = None
+        self.silent = False
+        self.command_stops = 0                  # times the commands stopped
+        self.listeners: dict[str, int] = {}
+        self.listeners_left = 0
+        self._news: list[str] = []              # listeners left since the last status
+
+    def command(self, now_s: float) -> None:
+        """A command arrived at wall ``now_s``."""
+        self.last_command_s, self.silent = now_s, False
+
+    def check(self, now_s: float, listeners: dict) -> bool:
+        """
+        Look at wall ``now_s`` with the current ``{topic: subscribers}``;
+        True when something new is wrong (report it now, not at the next tick).
+        """
+        new = False
+        age = math.inf if self.last_command_s is None else now_s - self.last_command_s
+        if not self.silent and self.command_timeout_s < age < math.inf:
+            self.silent, new = True, True
+            self.command_stops += 1
+        for topic, n in listeners.items():
+            before = self.listeners.get(topic, n)
+            if n < before:
+                self.listeners_left += before - n
+                self._news.append(f"{before - n} listener(s) of {topic} left ({before} -> {n})")
+                new = True
+            self.listeners[topic] = n
+        return new
+
+    def problems(self, now_s: float) -> list[str]:
+        """What is wrong now; a listener leaving is told once."""
+        out = []
+        if self.silent:
+            out.append(f"no pressure_commands for {now_s - self.last_command_s:.1f} s (timeout "
+                       f"{self.command_timeout_s:g} s): holding the last command; is the "
+                       "controller running?")
+        out, self._news = out + self._news, []
+        return out
+
+    def values(self) -> dict:
+        return {"command_stops": self.command_stops, "listeners_left": self.listeners_left}
+
+
 def plant_status(clock_mode: str, t_s: float | None, command: list[float], rejected: int,
-                 timeouts: int, clamped: int = 0, last_clamp: str = ""
-                 ) -> tuple[str, str, dict]:
+                 timeouts: int, clamped: int = 0, last_clamp: str = "",
+                 watched: tuple[list[str], dict] = ((), {})) -> tuple[str, str, dict]:
     """
     The plant's diagnostic: level name (``OK`` / ``WARN``), message, values.
 
     ``t_s`` is the simulated time (None in wall mode); ``clamped``: commands
     clamped to the regulators' range so far, ``last_clamp`` the last one
-    (:class:`microflu_plant.envelope.CommandEnvelope`).
+    (:class:`microflu_plant.envelope.CommandEnvelope`); ``watched``: the
+    problems and values of a :class:`LoopWatch`.
     """
-    problems = [f"{rejected} malformed commands dropped"] if rejected else []
+    problems = list(watched[0])
+    if rejected:
+        problems.append(f"{rejected} malformed commands dropped")
     if clamped:
         problems.append(f"{clamped} commands clamped to the regulators' range "
                         f"(last: {last_clamp})")
@@ -129,6 +208,7 @@ def plant_status(clock_mode: str, t_s: float | None, command: list[float], rejec
         "rejected_commands": rejected,
         "lockstep_timeouts": timeouts,
         "clamped_commands": clamped,
+        **watched[1],
     }
 
 

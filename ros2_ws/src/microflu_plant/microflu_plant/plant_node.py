@@ -17,7 +17,8 @@ Two clock modes (``clock_mode``, read-only):
   most at ``real_time_factor``.
 
 The node translates; the cores decide: :class:`~microflu_common.lockstep.PlantLockstep`,
-:class:`~microflu_common.lockstep.StartGate`, :class:`~microflu_plant.plant_core.SimSchedule`.
+:class:`~microflu_common.lockstep.StartGate`, :class:`~microflu_plant.plant_core.SimSchedule`,
+:class:`~microflu_plant.plant_core.LoopWatch` (commands stopping, listeners leaving: WARN).
 """
 
 from __future__ import annotations
@@ -36,8 +37,8 @@ from microflu_common.lockstep import PlantLockstep, StartGate
 from .bench import load_bench
 from .envelope import CommandEnvelope
 from .full_model import FullModel
-from .plant_core import (DeadlineLoop, SimSchedule, plant_status, timeout_message,
-                         timeout_to_log)
+from .plant_core import (DeadlineLoop, LoopWatch, SimSchedule, plant_status,
+                         timeout_message, timeout_to_log)
 from .plant_params import TABLE
 from .simulator import SimulatedBench
 
@@ -50,7 +51,7 @@ class PlantNode(Node):
         super().__init__("plant", **kwargs)
         bench = load_bench(rc.declare_bench_file(self))
         self.line_names = bench.line_names
-        v = self._declare(bench)
+        v = rc.declare_table(self, TABLE, bench=bench)
         self.clock_mode, self.lockstep = v["clock_mode"], v["lockstep"]
         self.sensor_rate_hz = v["sensor_rate_hz"]
         self.envelope = CommandEnvelope(bench.limits.pressure_min_pa, bench.limits.pressure_max_pa)
@@ -63,6 +64,7 @@ class PlantNode(Node):
         self.answers = PlantLockstep(v["lockstep_ack_topics"], v["lockstep_timeout_s"])
         self.gate = StartGate(v["min_listeners"], v["min_state_listeners"], v["start_wait_s"])
         self.rejected_commands = 0
+        self.watch = LoopWatch(v["command_timeout_s"])
         self.add_on_set_parameters_callback(
             rc.parameter_validator(self, TABLE, len(self.line_names)))
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -87,6 +89,7 @@ class PlantNode(Node):
             topics={rc.FLOW_RATES: self.sensor_rate_hz, rc.PRESSURE_COMMANDS: (1.0, None)})
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0, self.diagnostics.update, clock=self._wall)
+        self.create_timer(0.1, self._watch_loop, clock=self._wall)
         if self.clock_mode == "wall":
             self._wall_loop = DeadlineLoop(1.0 / self.sensor_rate_hz, self._wall_step,
                                            "plant-sampling", on_error=self._wall_failed)
@@ -101,9 +104,6 @@ class PlantNode(Node):
         self.create_timer(0.01 if self.lockstep else 0.001, self._sim_poll, clock=self._wall)
 
     # ------------------------------------------------------------ parameters
-    def _declare(self, bench) -> dict:
-        return rc.declare_table(self, TABLE, bench=bench)
-
     def _apply_parameters(self, params) -> None:
         for param in params:
             if param.name not in _LIVE:
@@ -129,6 +129,7 @@ class PlantNode(Node):
                 f"{self.command.tolist()} ({self.rejected_commands} so far)",
                 throttle_duration_sec=1.0)
             return
+        self.watch.command(time.monotonic())
         self.command = (env := self.envelope).apply(u)   # the regulators' range, as on the bench
         if env.clamped:
             self.get_logger().warning(f"{env.last_clamp} ({env.clamped_commands} so far)",
@@ -145,10 +146,7 @@ class PlantNode(Node):
             self._step_when_due()
 
     def _step_when_due(self) -> None:
-        """
-        Step now if the next sample's wall time has come (``real_time_factor``), else once,
-        at that time, from a one-shot timer (a paced plant sleeps between samples).
-        """
+        """Step now if the sample's wall time has come, else from a one-shot timer then."""
         wait_s = self.schedule.wait_s(time.monotonic())
         if wait_s == 0.0:
             self._sim_step()
@@ -179,8 +177,7 @@ class PlantNode(Node):
         self._publish_sample()
 
     def _wall_failed(self, exc: BaseException) -> None:
-        if self.context.ok():
-            self.get_logger().error(f"wall-clock sampling stopped: {exc!r}")
+        self.context.ok() and self.get_logger().error(f"wall-clock sampling stopped: {exc!r}")
 
     def destroy_node(self):
         loop = getattr(self, "_wall_loop", None)
@@ -214,6 +211,13 @@ class PlantNode(Node):
                 rc.FLOW_RATES: self.count_subscribers(rc.FLOW_RATES),
                 rc.PLANT_STATE: self.count_subscribers(rc.PLANT_STATE)}
 
+    def _watch_loop(self) -> None:
+        """WARN at once when the commands stop or a listener leaves (not after a run)."""
+        if self.clock_mode == "wall" or not self.schedule.finished():
+            counts = {t: self.count_subscribers(t) for t in (rc.FLOW_RATES, rc.PLANT_STATE)}
+            if self.watch.check(time.monotonic(), counts):
+                self.diagnostics.update()
+
     def _start(self, now: float) -> None:
         """Time starts: publish sample 0 (t = 0)."""
         self._started = True
@@ -226,19 +230,15 @@ class PlantNode(Node):
     def sim_time_ns(self) -> int:
         return self.schedule.t_ns
 
-    @property
-    def pacer(self):
-        return self.schedule.pacer
-
-    @property
-    def lockstep_timeouts(self) -> int:
-        return self.answers.counters.timeouts
+    pacer = property(lambda self: self.schedule.pacer)
+    lockstep_timeouts = property(lambda self: self.answers.counters.timeouts)
 
     def _diagnostic_status(self):
         level, message, values = plant_status(
             self.clock_mode, self.schedule.t_s if self.clock_mode == "sim" else None,
             self.command.tolist(), self.rejected_commands, self.lockstep_timeouts,
-            self.envelope.clamped_commands, self.envelope.last_clamp)
+            self.envelope.clamped_commands, self.envelope.last_clamp,
+            (self.watch.problems(time.monotonic()), self.watch.values()))
         return getattr(rc, level), message, values
 
 

@@ -71,6 +71,11 @@ TABLE = ParamTable("plant", (
           range=(0.0, 1.0e7)),
     Param("max_substep_s", "float", DEFAULT_MAX_SUBSTEP_S, "s", "Longest integrator sub-step",
           range=(1.0e-5, 1.0), read_only=True, yaml_comment="s, integrator sub-step"),
+    Param("command_timeout_s", "float", 0.5, "s",
+          "Wall seconds without a pressure command (after the first) before the plant "
+          "reports WARN at once (the controller died or hangs); it holds the last command, "
+          "as the instruments do", range=(0.01, 3600.0), read_only=True,
+          yaml_comment="s (wall) without a command -> WARN, last command held"),
     Param("initial_command_pa", "floats", PerLine(0.0), "Pa gauge",
           "Pressure references held until the first command arrives; one per line",
           per_line=True),

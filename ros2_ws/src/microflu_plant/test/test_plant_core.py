@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pytest
 from microflu_plant.bench import load_bench
-from microflu_plant.plant_core import SimSchedule, plant_status, timeout_message, timeout_to_log
+from microflu_plant.plant_core import (LoopWatch, SimSchedule, plant_status, timeout_message,
+                                       timeout_to_log)
 from microflu_plant.plant_params import TABLE
 
 BENCH = load_bench(Path(__file__).resolve().parents[4] / "config" / "bench.yaml")
@@ -87,6 +88,35 @@ def test_status_warns_on_dropped_commands_and_timeouts(rejected, timeouts, level
                       "clamped_commands": 0}
 
 
+def test_the_watch_warns_once_when_the_commands_stop_and_again_after_they_resume():
+    w = LoopWatch(0.5)
+    assert not w.check(100.0, {})                  # no command yet: nothing to miss
+    w.command(100.0)
+    assert not w.check(100.5, {}) and w.problems(100.5) == []
+    assert w.check(100.51, {}) and not w.check(101.0, {})     # reported once, at once
+    level, message, values = plant_status("wall", None, [0.0], 0, 0,
+                                          watched=(w.problems(101.25), w.values()))
+    assert (level, message) == ("WARN", "no pressure_commands for 1.2 s (timeout 0.5 s): "
+                                        "holding the last command; is the controller running?")
+    assert values["command_stops"] == 1 and values["listeners_left"] == 0
+    w.command(102.0)
+    assert w.problems(102.0) == [] and not w.check(102.4, {})
+    assert w.check(103.0, {}) and w.command_stops == 2
+
+
+def test_the_watch_tells_each_listener_leaving_once():
+    w = LoopWatch(0.5)
+    assert not w.check(0.0, {"flow_rates": 3, "plant_state": 1})
+    assert not w.check(0.1, {"flow_rates": 4, "plant_state": 1})    # one more: fine
+    assert w.check(0.2, {"flow_rates": 2, "plant_state": 0})
+    assert w.problems(0.2) == ["2 listener(s) of flow_rates left (4 -> 2)",
+                               "1 listener(s) of plant_state left (1 -> 0)"]
+    assert w.problems(0.3) == [] and w.values()["listeners_left"] == 3
+    assert not w.check(0.3, {"flow_rates": 3, "plant_state": 1})    # back: no news
+    with pytest.raises(ValueError, match=r"command_timeout_s must be > 0 \(s\), got 0"):
+        LoopWatch(0)
+
+
 def test_wall_mode_reports_no_sim_time():
     assert plant_status("wall", None, [0.0], 0, 0)[2]["sim_time_s"] == ""
 
@@ -108,6 +138,7 @@ BEFORE = {
     "real_time_factor": (0.0, (0.0, 1.0e6), False),
     "sim_duration_s": (0.0, (0.0, 1.0e7), False),
     "max_substep_s": (0.02, (1.0e-5, 1.0), True),
+    "command_timeout_s": (0.5, (0.01, 3600.0), True),      # added with the loop watch
     "initial_command_pa": ([0.0, 0.0, 0.0], None, False),
 }
 
