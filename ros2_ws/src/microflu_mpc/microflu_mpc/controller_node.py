@@ -24,10 +24,9 @@ is in rclpy-free modules:
   ``t`` is stamped ``t``.
 * **publishing** ``pressure_commands`` (JointState ``effort`` = Pa gauge,
   ``name`` = bench lines, COMMAND_QOS) and ``flow_setpoints`` (``velocity`` =
-  m^3/s, same stamp: the clamp's time), ``/diagnostics`` at ~1 Hz (steady).
+  m^3/s, same stamp), ``/diagnostics`` at ~1 Hz and at once on a hold or ramp.
 
-Subclass contract: :class:`microflu_mpc.controller_hooks.ControllerHooks`
-(a ``TABLE`` and the hooks; :class:`microflu_mpc.pi_node.PINode` is a small one).
+Subclass contract (a ``TABLE``, hooks): :class:`~microflu_mpc.controller_hooks.ControllerHooks`.
 """
 
 from __future__ import annotations
@@ -198,6 +197,8 @@ class ControllerNode(ControllerHooks, Node):
             self.get_logger().warning(action.log)
         elif action.log:
             self.get_logger().error(action.log)
+        if action.log:                      # a hold or a ramp-down begins: report it now
+            self.diagnostics.update()
         if action.command is not None:
             self._publish(action.command, now_ns)
 
