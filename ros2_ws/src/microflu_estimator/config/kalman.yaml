@@ -26,4 +26,4 @@
     nis_gate_quantile: 0.999999          # chi-square quantile of the NIS gate (1 = off)
     stamp_tolerance_s: 1.0               # s, |stamp - clock| accepted
     rejection_error_count: 10            # consecutive rejections -> ERROR, no estimate
-    nis_resync_count: 3                  # innovation-only rejections -> re-synchronise (0 off)
+    nis_resync_count: 6                  # innovation-only rejections -> re-synchronise (0 off)

@@ -140,7 +140,7 @@ TABLE = ParamTable("kalman", (
           "Measurement gate: this many consecutive rejected samples make the ERROR state, "
           "in which the filter publishes no estimate (the MPC's staleness supervisor holds)",
           range=(1, 100000), yaml_comment="consecutive rejections -> ERROR, no estimate"),
-    Param("nis_resync_count", "int", 3, "samples",
+    Param("nis_resync_count", "int", 6, "samples",
           "Measurement gate: after this many consecutive samples rejected by the innovation "
           "test alone (bounds and stamps plausible), the next such sample is used with the "
           "covariance widened (WARN 'model mismatch'): a model that no longer fits the rig "
