@@ -34,15 +34,11 @@ def test_round_trip_through_a_fresh_kalman_node_at_10x(tmp_path):
                (40.0, [5000.0, 12000.0, 7000.0])]
     with RosHarness() as h:
         rec = h.add(RecorderNode, parameters={"bag_path": str(bag), "use_sim_time": True})
-        kalman = h.add(KalmanNode, parameters={"bench_file": BENCH, "use_sim_time": True})
+        h.add(KalmanNode, parameters={"bench_file": BENCH, "use_sim_time": True})
         cmd = StepCommander(BENCH, profile, context=h.context)
         h.executor.add_node(cmd)
         h.nodes.append(cmd)
-        # discovery under load can take seconds: the recorder hears the
-        # filter's first estimate, the plant waits for its three listeners
-        h.spin_until(lambda: kalman.count_subscribers("state_estimate") >= 1
-                     and kalman.count_subscribers("flow_estimate") >= 1, timeout_s=30,
-                     what="the recorder subscribed to the filter's estimates")
+        h.spin_for(0.5)
         plant = h.add(PlantNode, parameters={"bench_file": BENCH, "clock_mode": "sim",
                                              "lockstep": True, "start_wait_s": 0.5,
                                              "min_listeners": 3, "min_state_listeners": 1,

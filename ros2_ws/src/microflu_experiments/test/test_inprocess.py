@@ -216,4 +216,5 @@ def test_rejected_measurements_are_flagged_and_a_run_of_them_stops_the_loop(tmp_
     assert frames[0] == ""                       # at rest at t = 0: a plausible reading
     with pytest.raises(RuntimeError, match="gate is in ERROR"):
         _run(tmp_path, duration=6.0, name="b",
-             overrides={"kalman": {"flow_range_ul_s": 2.5, "rejection_error_count": 5}})
+             overrides={"kalman": {"flow_range_ul_s": 2.5, "rejection_error_count": 5,
+                                   "nis_resync_count": 3}})
