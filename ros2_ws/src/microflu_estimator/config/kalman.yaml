@@ -18,7 +18,7 @@
     measurement_timeout_warn_s: 0.5      # s wall without flow_rates -> WARN
     measurement_timeout_error_s: 2.0     # s wall without flow_rates -> ERROR
     startup_grace_s: 10.0                # s wall, start-up without flow_rates -> ERROR
-    command_wait_s: 0.05                 # s wall; the experiment runner passes 1.0
+    command_wait_s: 0.02                 # s wall; the experiment runner passes 1.0
     initial_command_pa: [0.0, 0.0, 0.0]  # Pa gauge, assumed until the first command
     flow_range_ul_s: 16.666666666666668  # uL/s, meter range (Flow Unit L: 1 mL/min)
     flow_tolerance_ul_s: 1.0             # uL/s, most negative plausible reading

@@ -113,11 +113,13 @@ TABLE = ParamTable("kalman", (
           "OK 'waiting for first measurement' until measurement_timeout_warn_s, then WARN, "
           "ERROR after this (>= measurement_timeout_warn_s)",
           range=(1.0e-3, 3600.0), yaml_comment="s wall, start-up without flow_rates -> ERROR"),
-    Param("command_wait_s", "float", 0.05, "s",
+    Param("command_wait_s", "float", 0.02, "s",
           "Wall seconds a measurement may wait for the command answering the previous one "
           "once a controller has answered every sample (lockstep simulation, see "
-          "microflu_common.lockstep); then the previous command is held. 0 = never wait; "
-          "structural", range=(0.0, 10.0), read_only=True,
+          "microflu_common.lockstep); then the previous command is held. 0 = never wait. "
+          "On the wall clock keep it well below half the control period: at half a period "
+          "(0.05 s) it and the controllers' half-period command spacing lock each other "
+          "into 50-100 ms latencies; structural", range=(0.0, 10.0), read_only=True,
           yaml_comment="s wall; the experiment runner passes 1.0"),
     Param("initial_command_pa", "floats", PerLine(0.0), "Pa",
           "Pressure references (Pa gauge) assumed applied before the first pressure_commands "

@@ -53,7 +53,8 @@ nanoseconds, and publishes what it is told to:
   plant's or driver's read-back ``flow_rates.effort``, else the last
   ``pressure_commands`` of another controller) as ``u(k-1)``, so its first
   command moves at most one rate-limit step from them; the first step waits
-  up to ``stale_periods_warn`` periods for such a reading.  Nothing is taken
+  up to ``stale_periods_error`` periods for such a reading (after a restart
+  the plant's or driver's topic may be matched well after the filter's).  Nothing is taken
   (and nothing waited for) if the first input is stamped 0 (a simulated run
   starting: nothing was applied before it), so a fresh lockstep run starts
   from ``pressure_min_pa``, as the in-process loop does.
@@ -207,7 +208,7 @@ class Supervisor:
         one early only on the last command is skipped (the next input steps),
         so the loop cannot lock onto the timer's phase.  The first input
         (``stamp_ns`` not 0) also waits while no applied pressure has been
-        read yet, up to ``stale_periods_warn`` periods (:meth:`awaiting_applied`).
+        read yet, up to ``stale_periods_error`` periods (:meth:`awaiting_applied`).
         """
         if self._first_input is None:
             self._first_input = (now_ns, stamp_ns)
@@ -236,12 +237,12 @@ class Supervisor:
         """
         True while the first step waits for a reading of the applied
         pressures: before the first command, none read yet, the first input
-        not stamped 0 and less than ``stale_periods_warn`` periods ago.
+        not stamped 0 and less than ``stale_periods_error`` periods ago.
         """
         first = self._first_input
         if self.last_publish_ns is not None or self._applied or first is None or not first[1]:
             return False
-        wait_ns = round(self.config.stale_periods_warn * s_to_ns(self.config.sample_time_s))
+        wait_ns = round(self.config.stale_periods_error * s_to_ns(self.config.sample_time_s))
         return 0 <= now_ns - first[0] < wait_ns
 
     def may_publish(self, now_ns: int) -> bool:

@@ -485,7 +485,7 @@ def test_rejected_inputs_make_the_next_status_a_warning_with_the_reason():
 
 
 def test_the_first_step_waits_a_little_for_a_reading_of_the_applied_pressures():
-    sup = supervisor()                                     # warn: 3 periods
+    sup = supervisor()                                     # error: 10 periods
     assert sup.input_arrived(10 * NS, stamp_ns=10 * NS) is False   # nothing read yet
     assert sup.tick(10 * NS + T_NS).kind == "wait"
     sup.note_applied(10 * NS, [5_000.0] * 3, EFFORT)
@@ -493,7 +493,7 @@ def test_the_first_step_waits_a_little_for_a_reading_of_the_applied_pressures():
     assert sup.adopt_applied(10 * NS) and sup.seed_source == EFFORT
     alone = supervisor()                                   # no read-back anywhere
     assert alone.input_arrived(10 * NS, stamp_ns=10 * NS) is False
-    assert alone.tick(10 * NS + 2 * T_NS).kind == "wait"
-    assert alone.tick(10 * NS + 3 * T_NS).kind == "step"   # ... but not for ever
+    assert alone.tick(10 * NS + 9 * T_NS).kind == "wait"
+    assert alone.tick(10 * NS + 10 * T_NS).kind == "step"  # ... but not for ever
     lockstep = supervisor()                                # a simulated run from 0: no wait
     assert lockstep.input_arrived(0, stamp_ns=0) is True
