@@ -33,7 +33,7 @@ def test_defaults_are_the_papers_simulation_tuning():
     assert d["sample_time_s"] == 0.1 and d["beta"] == 1.0e-4
     assert d["r_diag_m6_s2"] == [1.0e-20] * N
     assert d["q_flow_diag_m6_s2"] == [] and d["q_pressure_diag"] == []
-    assert d["initial_command_pa"] == [0.0] * N and d["command_wait_s"] == 0.05
+    assert d["initial_command_pa"] == [0.0] * N and d["command_wait_s"] == 0.02
     cfg = tuning(MODEL, _values())
     assert not cfg.pressures                              # the paper's flows-only filter
     np.testing.assert_array_equal(cfg.q, paper_process_noise(MODEL, 1.0e-4))
