@@ -142,10 +142,22 @@ controller running?', '1 listener(s) of plant_state left (1 -> 0)']
         self.listeners: dict[str, int] = {}
         self.listeners_left = 0
         self._news: list[str] = []              # listeners left since the last status
+        self.graph_period_s = 1.0
+        self._graph_s: float | None = None
 
     def command(self, now_s: float) -> None:
         """A command arrived at wall ``now_s``."""
         self.last_command_s, self.silent = now_s, False
+
+    def graph_due(self, now_s: float) -> bool:
+        """
+        True at most once per :attr:`graph_period_s`: time to count the
+        listeners again (a graph query costs the sampling thread jitter).
+        """
+        if self._graph_s is not None and 0 <= now_s - self._graph_s < self.graph_period_s:
+            return False
+        self._graph_s = now_s
+        return True
 
     def check(self, now_s: float, listeners: dict) -> bool:
         """

@@ -211,11 +211,12 @@ class PlantNode(Node):
                 rc.FLOW_RATES: self.count_subscribers(rc.FLOW_RATES),
                 rc.PLANT_STATE: self.count_subscribers(rc.PLANT_STATE)}
 
-    def _watch_loop(self) -> None:
-        """WARN at once when the commands stop or a listener leaves (not after a run)."""
+    def _watch_loop(self) -> None:  # WARN at once: the commands stop, a listener leaves
         if self.clock_mode == "wall" or not self.schedule.finished():
-            counts = {t: self.count_subscribers(t) for t in (rc.FLOW_RATES, rc.PLANT_STATE)}
-            if self.watch.check(time.monotonic(), counts):
+            now = time.monotonic()       # the graph (listeners) once a second: it costs
+            counts = {t: self.count_subscribers(t) for t in (rc.FLOW_RATES, rc.PLANT_STATE)
+                      } if self.watch.graph_due(now) else {}
+            if self.watch.check(now, counts):
                 self.diagnostics.update()
 
     def _start(self, now: float) -> None:
@@ -226,10 +227,7 @@ class PlantNode(Node):
         self._publish_sample()
 
     # ------------------------------------------------------------ state
-    @property
-    def sim_time_ns(self) -> int:
-        return self.schedule.t_ns
-
+    sim_time_ns = property(lambda self: self.schedule.t_ns)
     pacer = property(lambda self: self.schedule.pacer)
     lockstep_timeouts = property(lambda self: self.answers.counters.timeouts)
 

@@ -113,6 +113,8 @@ def test_the_watch_tells_each_listener_leaving_once():
                                "1 listener(s) of plant_state left (1 -> 0)"]
     assert w.problems(0.3) == [] and w.values()["listeners_left"] == 3
     assert not w.check(0.3, {"flow_rates": 3, "plant_state": 1})    # back: no news
+    assert [w.graph_due(t) for t in (5.0, 5.5, 5.99, 6.0, 6.2, 3.0)] == [
+        True, False, False, True, False, True]           # once a second; a clock going back
     with pytest.raises(ValueError, match=r"command_timeout_s must be > 0 \(s\), got 0"):
         LoopWatch(0)
 
