@@ -17,7 +17,7 @@ def test_adaptive_controller_identifies_a_faster_regulator(tmp_path, monkeypatch
     results = tmp_path / "results"
     code = run_experiments.main([
         "--config-dir", str(CONFIG), "--results", str(results), "--profiles", "equal_steps",
-        "--controllers", "adaptive", "--duration", "9",
+        "--controllers", "adaptive", "--duration", "12",
         "--plant-bench", str(CONFIG / "rigs" / "fast_barely_damped.yaml")])
     out = capsys.readouterr().out
     run_dir = results / "equal_steps_adaptive"
