@@ -27,3 +27,4 @@
     stamp_tolerance_s: 1.0               # s, |stamp - clock| accepted
     rejection_error_count: 10            # consecutive rejections -> ERROR, no estimate
     nis_resync_count: 6                  # innovation-only rejections -> re-synchronise (0 off)
+    nis_window_samples: 50               # mean-NIS window -> re-synchronise (0 off)

@@ -42,10 +42,23 @@ the test.  The next such sample is used with the covariance widened, as in
 re-acquisition, and counted (:attr:`MeasurementGate.resyncs`); the gate is
 then in *mismatch* (WARN in the diagnostics): samples that fail only the
 innovation test are used by the plain update, as without the test, until
-``error_run`` samples in a row pass it again.  The filter follows the meters
-with a WARN instead of predicting over most samples, reaching ERROR,
-withholding its estimate and stopping the loop.  Runs that contain a bounds,
-stamp or unreadable rejection still make ERROR.
+``error_run`` samples in a row pass it again (and the window below is
+consistent).  The filter follows the meters with a WARN instead of
+predicting over most samples, reaching ERROR, withholding its estimate and
+stopping the loop.  Runs that contain a bounds, stamp or unreadable
+rejection still make ERROR.
+
+A model that is only a little off (a 10 % viscosity change: a steady
+innovation of two or three noise sigmas) fails the test now and then, never
+``resync_run`` times in a row; rejecting just those samples, the tail on
+one side, biases the filter and everything downstream of the gate (the
+MPC's offset filter reads only used samples): 0.06-0.08 uL/s of steady
+offset in the measured case.  So the gate also keeps the flow NIS of the
+last ``consistency_window`` tested samples: for a consistent filter their
+mean is chi-square with ``n_flows x window`` degrees of freedom over the
+window, and a mean above that distribution's ``nis_quantile`` quantile
+(:meth:`GateSettings.window_nis_max`) makes the next innovation rejection a
+re-synchronisation, and holds the mismatch until the window passes again.
 
 Measured pressures.  With the regulators' read-back among the measurements
 (rows after the ``n_flows`` flows, ``NaN`` = not measured) the *pressure
@@ -82,6 +95,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -171,6 +185,9 @@ class GateSettings:
     resync_run : int
         Consecutive innovation-only rejections after which the next one is
         used with a widened covariance (0: never; then below ``error_run``).
+    consistency_window : int
+        Samples whose mean flow NIS is tested (:meth:`window_nis_max`); a
+        failed window re-synchronises like ``resync_run`` (0: no window test).
 
     """
 
@@ -183,6 +200,22 @@ class GateSettings:
     pressure_range_pa: tuple[float, float] = (-math.inf, math.inf)
     nis_quantile: float | None = None
     resync_run: int = 0
+    consistency_window: int = 0
+
+    def window_nis_max(self) -> float:
+        """
+        Mean flow NIS over ``consistency_window`` samples above which the
+        filter is inconsistent (``inf``: no window test).
+        """
+        w = self.consistency_window
+        if not w or self.nis_quantile is None or self.n_flows is None:
+            return math.inf
+        return nis_threshold(self.nis_quantile, w * self.n_flows) / w
+
+    @staticmethod
+    def resync_ok(resync_run: int, error_run: int) -> bool:
+        """The rule on ``resync_run``: 0 (off) or in ``[1, error_run - 1]``."""
+        return resync_run == 0 or 1 <= resync_run < error_run
 
     def pressure_nis_max(self, dimension: int) -> float:
         """NIS above which the pressure part (``dimension`` read-backs) is dropped."""
@@ -199,10 +232,13 @@ class GateSettings:
         if not (self.stamp_tolerance_ns > 0 and self.error_run >= 1):
             raise ValueError(f"need stamp_tolerance_ns > 0 and error_run >= 1, got "
                              f"{self.stamp_tolerance_ns}, {self.error_run}")
-        if not (self.resync_run == 0 or 1 <= self.resync_run < self.error_run):
+        if not self.resync_ok(self.resync_run, self.error_run):
             raise ValueError(f"resync_run must be 0 (off) or in [1, error_run - 1] = "
                              f"[1, {self.error_run - 1}] (a run reaches ERROR at error_run), "
                              f"got {self.resync_run}")
+        if self.consistency_window < 0:
+            raise ValueError(f"consistency_window must be >= 0 samples (0 = off), got "
+                             f"{self.consistency_window}")
         lo, hi = self.pressure_range_pa
         if not lo < hi:
             raise ValueError(f"pressure_range_pa must be (low, high) with low < high (Pa), "
@@ -261,6 +297,7 @@ class MeasurementGate:
         self.mismatch = False
         self.mismatch_samples = 0
         self._consistent = 0                          # samples in a row passing the NIS test
+        self._window: deque = deque()                 # flow NIS of the last samples tested
         self._mismatch_reported = 0
         self.last_reason = ""
         self.nis_rejected_max = float("nan")
@@ -375,7 +412,21 @@ class MeasurementGate:
         if self.mismatch:
             return "mismatch"
         k = self.settings.resync_run
-        return "resync" if k and self.nis_run >= k else "reject"
+        return "resync" if (k and self.nis_run >= k) or self.window_inconsistent() else "reject"
+
+    def window_inconsistent(self) -> bool:
+        """True once the mean flow NIS of a full window is above its quantile."""
+        w = self.settings.consistency_window
+        return bool(w) and len(self._window) >= w and (
+            sum(self._window) / len(self._window) > self.settings.window_nis_max())
+
+    def observe_nis(self, nis: float) -> None:
+        """Count the flow NIS of a tested sample into the window (NaN: not tested)."""
+        if not math.isfinite(nis):
+            return
+        self._window.append(nis)
+        while len(self._window) > self.settings.consistency_window:
+            self._window.popleft()
 
     def nis_reason(self, nis: float) -> str:
         return f"NIS {nis:.4g} above the gate {self.settings.nis_max:.4g}"
@@ -401,7 +452,7 @@ class MeasurementGate:
         self._consistent = self._consistent + 1 if verdict == "accept" else 0
         if verdict == "resync":
             self.mismatch = True
-        elif self._consistent >= self.settings.error_run:
+        elif self._consistent >= self.settings.error_run and not self.window_inconsistent():
             self.mismatch = False
 
     # ------------------------------------------------------------ the node's steps
@@ -445,6 +496,7 @@ class MeasurementGate:
         if y is not None:
             y = self._pressure_innovation(kf, y)
             nis = kf.innovation_nis(y, np.arange(len(self.flows_of(y))))
+            self.observe_nis(nis)
             self._verdict = (self.nis_verdict(nis), nis)
             if self._verdict[0] in ("reacquire", "resync"):
                 kf.widen(p_widen)

@@ -149,6 +149,15 @@ TABLE = ParamTable("kalman", (
           "re-synchronises instead of locking the filter out; 0 = off (the run reaches "
           "ERROR); must be below rejection_error_count",
           range=(0, 100000), yaml_comment="innovation-only rejections -> re-synchronise (0 off)"),
+    Param("nis_window_samples", "int", 50, "samples",
+          "Measurement gate: the mean flow NIS of the last this-many tested samples is checked "
+          "against its own chi-square quantile (nis_gate_quantile, flow meters x window "
+          "degrees of freedom); above it the filter is inconsistent with the rig and the next "
+          "sample the innovation test rejects re-synchronises, as after nis_resync_count in a "
+          "row; mismatch lasts until the window is consistent again. A model that is a little "
+          "off fails the test only now and then, and rejecting just those samples (the tail on "
+          "one side) biases the filter and the MPC's offset filter; 0 = off",
+          range=(0, 100000), yaml_comment="mean-NIS window -> re-synchronise (0 off)"),
 ])
 
 #: the parameters that retune the running filter (the rest are structural)
@@ -238,7 +247,7 @@ def gate_settings(model, values: Mapping) -> GateSettings:
     """The measurement gate's limits (SI) from the checked ``values``."""
     limits, margin = model.bench.limits, float(values["pressure_margin_pa"])
     resync, error = int(values["nis_resync_count"]), int(values["rejection_error_count"])
-    if not (resync == 0 or resync < error):
+    if not GateSettings.resync_ok(resync, error):
         raise ValueError(f"nis_resync_count ({resync}) must be 0 (off) or below "
                          f"rejection_error_count ({error}): a run of rejections reaches ERROR "
                          "at rejection_error_count")
@@ -251,7 +260,8 @@ def gate_settings(model, values: Mapping) -> GateSettings:
         n_flows=model.n_outputs,
         pressure_range_pa=(limits.pressure_min_pa - margin, limits.pressure_max_pa + margin),
         nis_quantile=float(values["nis_gate_quantile"]),
-        resync_run=int(values["nis_resync_count"]))
+        resync_run=int(values["nis_resync_count"]),
+        consistency_window=int(values["nis_window_samples"]))
 
 
 def build_filter(model, cfg: KalmanTuning, dt: float, x0: np.ndarray | None = None,

@@ -213,6 +213,62 @@ def test_a_sustained_model_mismatch_resynchronises_with_warn_not_error():
     assert g.in_error and g.health()[0] == 2
 
 
+def test_the_window_threshold_is_the_chi_square_quantile_of_the_mean():
+    # the mean of W chi-square(p) variables is chi-square(p W) / W
+    from scipy.stats import chi2
+    s = _gate(n_flows=3, nis_quantile=0.999, consistency_window=20).settings
+    assert s.window_nis_max() == pytest.approx(chi2.ppf(0.999, 60) / 20, rel=1e-12)
+    assert _gate(n_flows=3, nis_quantile=0.999).settings.window_nis_max() == float("inf")
+    assert _gate(n_flows=3, consistency_window=20).settings.window_nis_max() == float("inf")
+
+
+def _feed(g, nis_values):
+    """The gate's decisions on a stream of flow NIS values (no filter needed)."""
+    verdicts = []
+    for nis in nis_values:
+        g.observe_nis(nis)
+        v = g.nis_verdict(nis)
+        verdicts.append(v)
+        if v == "reject":
+            g.reject(gt.NIS, g.nis_reason(nis), nis)
+        else:
+            g.accept(v)
+    return verdicts
+
+
+def test_a_slight_mismatch_is_caught_by_the_window_not_by_a_run():
+    """
+    A model a little off: the NIS is a non-central chi-square (3 dof,
+    non-centrality 6, mean 9) that crosses the gate (16.27, the 0.999
+    quantile) one sample in ten, never six times in a row here.  Without the window
+    those samples are rejected for good, one side's tail (a bias); with it
+    the first crossing after a full inconsistent window re-synchronises and
+    every later sample is used, however many pass the test in a row.
+    """
+    rng = np.random.default_rng(3)
+    nis = rng.noncentral_chisquare(3, 6.0, size=400)
+    base = dict(nis_max=nis_threshold(0.999, 3), error_run=10, resync_run=6, n_flows=3,
+                nis_quantile=0.999)
+    off = _feed(_gate(**base), nis)
+    assert off.count("reject") > 25 and "resync" not in off and "mismatch" not in off
+    g = _gate(**base, consistency_window=20)
+    on = _feed(g, nis)
+    first = on.index("resync")
+    assert first >= 19 and set(on[:first]) <= {"accept", "reject"}
+    assert "reject" not in on[first:] and g.mismatch and g.resyncs == 1
+    # the rig fits again (central chi-square): the window clears, the mismatch ends
+    _feed(g, rng.chisquare(3, size=60))
+    assert not g.mismatch and g.total_rejected == on.count("reject")
+
+
+def test_a_consistent_filter_never_fails_the_window():
+    rng = np.random.default_rng(4)
+    g = _gate(nis_max=nis_threshold(0.999999, 3), error_run=10, resync_run=6, n_flows=3,
+              nis_quantile=0.999999, consistency_window=50)
+    verdicts = _feed(g, rng.chisquare(3, size=20000))
+    assert set(verdicts) == {"accept"} and not g.mismatch
+
+
 def test_without_resynchronisation_a_mismatch_reaches_error():
     u = np.full(3, 5000.0)
     kf, g = _filter(), _gate(nis_max=30.0, error_run=3)      # resync_run 0: off
@@ -251,6 +307,7 @@ def test_a_run_of_rejections_is_error_and_a_used_sample_ends_it():
     (dict(error_run=3, resync_run=3),
      r"resync_run must be 0 \(off\) or in \[1, error_run - 1\] = \[1, 2\]"),
     (dict(resync_run=-1), "resync_run must be 0"),
+    (dict(consistency_window=-1), r"consistency_window must be >= 0 samples \(0 = off\), got -1"),
 ])
 def test_bad_settings_are_rejected(kw, match):
     with pytest.raises(ValueError, match=match):
@@ -266,7 +323,7 @@ def test_parameters_convert_to_si():
     lim = BENCH.limits
     assert s == GateSettings(20.0 * UL, 0.5 * UL, nis_threshold(0.999, 3), S // 4, 7, 3,
                              (lim.pressure_min_pa - 5000.0, lim.pressure_max_pa + 5000.0), 0.999,
-                             2)
+                             2, 50)
     values.update(nis_resync_count=7)
     with pytest.raises(ValueError, match=r"nis_resync_count \(7\) must be 0 \(off\) or below "
                                          r"rejection_error_count \(7\)"):

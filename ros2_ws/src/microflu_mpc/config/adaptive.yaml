@@ -48,5 +48,5 @@
     adaptation_rebuild_threshold: 0.05
     adaptation_min_rebuild_interval_s: 0.3 # s
     adaptation_estimate_gain: false
-    adaptation_fit_tolerance_pa: .inf    # Pa
+    adaptation_fit_tolerance_pa: 1000.0  # Pa
     adaptation_cautious_rate_fraction: 0.3

@@ -55,10 +55,12 @@ OWN = ParamTable(
               "Shortest time between two rebuilds", range=(0.0, 3600.0)),
         Param("adaptation_estimate_gain", "bool", _D.estimate_gain, "-",
               "Estimate each regulator's DC gain too (false: 1, a pressure controller's)"),
-        Param("adaptation_fit_tolerance_pa", "float", math.inf, "Pa",
+        Param("adaptation_fit_tolerance_pa", "float", 1000.0, "Pa",
               "Caution: while a line's one-step pressure prediction error (RMS over the "
               "window) exceeds this, the MPC moves at most adaptation_cautious_rate_fraction "
-              "of the rate limit; .inf = never", range=(1.0, math.inf), allow_inf=True),
+              "of the rate limit; .inf = never. Keep it well above the fit error of a model "
+              "that fits (diagnostics <line>.fit_error_pa; 100-200 Pa on the reference bench "
+              "with 50 Pa of sensor noise)", range=(1.0, math.inf), allow_inf=True),
         Param("adaptation_cautious_rate_fraction", "float", 0.3, "-",
               "Caution: fraction of the rate limit the MPC may use while the model does not "
               "fit", range=(0.01, 1.0)),
