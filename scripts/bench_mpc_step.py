@@ -22,11 +22,13 @@ over today's, and the command difference is today's against the baseline's
 on the same estimates (the "same commands to 1e-6 Pa" check of a speed-up).
 
 With ``--adaptive`` every run is repeated with the adaptive controller
-(:class:`microflu_mpc.adaptive.AdaptiveMPC`: the same MPC plus the per-line
-regulator estimators fed with the plant's measured pressures, and the
-prediction-model rebuilds they trigger, inside the timed step), and a second
-table puts the two side by side: p50, mean, p99 and max, and the adaptive /
-paper ratios of p50 and mean, in the same repeat.  ``--plant-bench`` runs the
+(:class:`microflu_mpc.adaptive.AdaptiveMPC` with ``adaptive_node``'s defaults:
+the same MPC plus the per-line regulator estimators' prediction errors and
+caution inside the timed step, ``AdaptiveMPC.control``), and a second table
+puts the two side by side: p50, mean, p99 and max, the adaptive / paper
+ratios of p50, mean and p99 in the same repeat, and apart what the node runs
+once the command is out (``AdaptiveMPC.adapt``: the estimators' updates and
+the prediction-model rebuilds; CPU time in the period, not latency).  ``--plant-bench`` runs the
 plant on another rig (e.g. ``config/rigs/fast_barely_damped.yaml``, where the
 estimates move and the model is rebuilt several times).
 
@@ -93,8 +95,11 @@ def closed_loop(ctx: dict, horizon: int, solver: str, seed: int,
                            offset_filter_time_s=tune["offset_filter_time_s"], solver=solver)
     t0 = time.perf_counter()
     if adaptive:
+        from microflu_mpc import adaptive_params
         from microflu_mpc.adaptive import AdaptiveMPC
-        core = AdaptiveMPC(bench, dt, settings)
+        defaults = adaptive_params.TABLE.defaults(bench)
+        core = AdaptiveMPC(bench, dt, settings, adaptive_params.adaptation_settings(defaults),
+                           **adaptive_params.core_options(defaults))
         mpc = core.controller
     else:
         mpc = MPCController(ctx["discrete"], settings)
@@ -105,31 +110,39 @@ def closed_loop(ctx: dict, horizon: int, solver: str, seed: int,
     sim = SimulatedBench(FullModel(plant), plant.flowmeter_noise_std_m3_s, seed=seed,
                          pressure_noise_std_pa=plant.pressure_noise_std_pa)
     u = np.full(bench.n_lines, lim.pressure_min_pa)
-    times, iters, commands = [], [], []
+    times, iters, commands, rebuild_s = [], [], [], []
     for ref in ctx["setpoints"]:
         y, p = sim.measure()
         x_hat = kf.step(u, y)
         t0 = time.perf_counter()
         if adaptive:
-            u = core.step(x_hat, ref, u, y_meas=y, p_meas=p)
+            u = core.control(x_hat, ref, u, y_meas=y, p_meas=p)
         else:
             u = mpc.step(x_hat, ref, u, y_meas=y)
         times.append(time.perf_counter() - t0)
+        if adaptive:                              # after the command, as adaptive_node
+            t0 = time.perf_counter()
+            core.adapt()
+            rebuild_s.append(time.perf_counter() - t0)
         iters.append(mpc.last_status.iterations)
         commands.append(u)
         sim.advance(u, dt)
     return {"times": np.array(times), "iters": np.array(iters), "u": np.array(commands),
             "setup_s": setup_s, "fallbacks": mpc.last_status.fallbacks,
-            "rebuilds": core.adaptation.rebuilds if adaptive else 0}
+            "rebuilds": core.adaptation.rebuilds if adaptive else 0,
+            "rebuild_s": np.array(rebuild_s)}
 
 
 def adaptive_row(rep: int, horizon: int, solver: str, paper: dict, adaptive: dict) -> str:
     """Paper MPC and adaptive MPC side by side (ms) and their ratios."""
     a, b = paper["times"] * 1e3, adaptive["times"] * 1e3
     pa, pb = np.percentile(a, [50, 99]), np.percentile(b, [50, 99])
+    r = adaptive["rebuild_s"] * 1e3
+    rb = f"{np.percentile(r, 50):>6.2f} {r.max():>6.1f}"
     return (f"{rep:>3} {horizon:>4} {solver:>6} {pa[0]:>8.4f} {a.mean():>8.4f} {pa[1]:>8.4f} "
-            f"{a.max():>8.3f} | {pb[0]:>8.4f} {b.mean():>8.4f} {pb[1]:>8.4f} {b.max():>8.3f} "
-            f"{adaptive['rebuilds']:>8d} | {pb[0] / pa[0]:>6.2f} {b.mean() / a.mean():>6.2f}")
+            f"{a.max():>8.3f} | {pb[0]:>8.4f} {b.mean():>8.4f} {pb[1]:>8.4f} {b.max():>8.3f} | "
+            f"{adaptive['rebuilds']:>8d} {rb} | {pb[0] / pa[0]:>6.2f} {b.mean() / a.mean():>6.2f} "
+            f"{pb[1] / pa[1]:>6.2f}")
 
 
 def row(rep: int, horizon: int, solver: str, run: dict, first: dict, dt: float) -> str:
@@ -237,11 +250,11 @@ def main() -> int:
                     side.append(adaptive_row(rep, horizon, solver, run, closed_loop(
                         ctx, horizon, solver, seed=rep, adaptive=True)))
     if side:
-        print(f"\npaper MPC step | adaptive MPC step (ms; plant: "
-              f"{args.plant_bench or 'config/bench.yaml'}):")
+        print(f"\npaper MPC step | adaptive MPC step | after the command: estimator updates "
+              f"and rebuilds (ms; plant: {args.plant_bench or 'config/bench.yaml'}):")
         print(f"{'rep':>3} {'N':>4} {'solver':>6} {'p50':>8} {'mean':>8} {'p99':>8} {'max':>8} | "
-              f"{'p50':>8} {'mean':>8} {'p99':>8} {'max':>8} {'rebuilds':>8} | "
-              f"{'p50 x':>6} {'mean x':>6}")
+              f"{'p50':>8} {'mean':>8} {'p99':>8} {'max':>8} | {'rebuilds':>8} {'p50':>6} "
+              f"{'max':>6} | {'p50 x':>6} {'mean x':>6} {'p99 x':>6}")
         print("\n".join(side))
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     return 0

@@ -197,6 +197,9 @@ class _Controller:
 
     def reset(self) -> None: ...
 
+    def after_command(self) -> None:
+        """Work once the command is out (the nodes' ``after_command`` hook)."""
+
     def compute(self, inp, y_meas, u_prev) -> np.ndarray:
         raise NotImplementedError
 
@@ -280,11 +283,14 @@ class _Adaptive(_MPC):
         guard_from_values(v, c, self.bench, self.guard)
 
     def compute(self, inp, y_meas, u_prev) -> np.ndarray:
-        u = self.core.step(inp, self.config.setpoints_m3_s, u_prev, y_meas=y_meas,
-                           p_meas=self.pressures)
-        if self.core.published:
-            self.guard.switch.allow_return()      # re-identified: the MPC may return
+        u = self.core.control(inp, self.config.setpoints_m3_s, u_prev, y_meas=y_meas,
+                              p_meas=self.pressures)
         return self.guarded(u, inp, y_meas, u_prev)
+
+    def after_command(self) -> None:
+        """As ``adaptive_node``: update the estimates, rebuild if due, once the command is out."""
+        if self.core.adapt():
+            self.guard.switch.allow_return()      # re-identified: the MPC may return
 
 
 class _PI(_Controller):
@@ -577,14 +583,15 @@ class Loop:
         # the MPC's matcher never hands a rejected measurement to the offset filter
         self.controller.pressures, self.controller.t_s = p_reg, t_ns * 1e-9
         u = self.controller.step(t_ns, inp, None if est is not None and est.rejected else q)
-        published = getattr(self.controller.core, "published", None)
-        if published and est is not None:
-            est.adopt(published)
         self._write(PRESSURE_COMMANDS, t_ns, self.line_names, effort=u)
         self._write(FLOW_SETPOINTS, t_ns, self.line_names,
                     velocity=self.controller.config.setpoints_m3_s)
         if est is not None:
             est.command(t_ns, u)
+        self.controller.after_command()
+        published = getattr(self.controller.core, "published", None)
+        if published and est is not None:
+            est.adopt(published)
         reference.controller_stepped(t_ns)
         return u
 

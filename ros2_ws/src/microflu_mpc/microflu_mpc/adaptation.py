@@ -260,8 +260,20 @@ class LineAdaptation:
     def observe(self, p: float, u_prev: float) -> bool:
         """
         Sample ``k``: measured pressure ``p`` (Pa) and the command applied
-        over ``[k-1, k)`` (Pa).  True if the estimate was updated.
+        over ``[k-1, k)`` (Pa), :meth:`measure` then :meth:`learn`.  True if
+        the estimate was updated.
         """
+        self.measure(p, u_prev)
+        return self.learn()
+
+    def measure(self, p: float, u_prev: float) -> bool:
+        """
+        The cheap half of :meth:`observe` (plain floats, a few microseconds):
+        the one-step prediction of sample ``k``, its error into the window
+        (:attr:`fit_error_pa`), the excitation check.  True if the sample
+        excites: :meth:`learn` then updates the estimate with it.
+        """
+        self._pending = None
         if not (math.isfinite(p) and math.isfinite(u_prev)):
             self._ready = False
             return False
@@ -279,9 +291,21 @@ class LineAdaptation:
         err = p - pred
         for w, v in zip(self._win, (du * du, sum(v * v for v in psi), err * err)):
             w.add(v)
-        if not self._excited():
+        if self._excited():
+            self._pending = (psi, err)
+        return self._pending is not None
+
+    def learn(self) -> bool:
+        """
+        The costly half (numpy, and now and then a re-linearisation): the
+        Gauss-Newton / RLS update on the sample :meth:`measure` found
+        exciting, the guards, the model in force.  True if updated.  It must
+        run before the next :meth:`measure` (whose prediction it moves).
+        """
+        pending, self._pending = getattr(self, "_pending", None), None
+        if pending is None:
             return False
-        psi = np.asarray(psi)
+        psi, err = np.asarray(pending[0]), pending[1]
         before = self.rls.theta.copy()
         self.rls.update(psi, err + float(psi @ before))
         self._project()
@@ -377,7 +401,16 @@ class RegulatorAdaptation:
     def observe(self, p_meas, u_prev) -> None:
         """
         Sample ``k``: measured regulator pressures (Pa; NaN where unknown)
-        and the commands applied over ``[k-1, k)`` (Pa).
+        and the commands applied over ``[k-1, k)`` (Pa): :meth:`measure`,
+        then :meth:`learn`.
+        """
+        self.measure(p_meas, u_prev)
+        self.learn()
+
+    def measure(self, p_meas, u_prev) -> None:
+        """
+        The cheap half of :meth:`observe` on every line
+        (:meth:`LineAdaptation.measure`: the fit errors are current after it).
         """
         p, u = np.asarray(p_meas, float), np.asarray(u_prev, float)
         if p.shape != (len(self.lines),) or u.shape != p.shape:
@@ -385,7 +418,12 @@ class RegulatorAdaptation:
                              f"have one entry per line ({len(self.lines)},)")
         self._since_rebuild_s += self.dt
         for line, pi, ui in zip(self.lines, p, u):
-            line.observe(float(pi), float(ui))
+            line.measure(float(pi), float(ui))
+
+    def learn(self) -> None:
+        """The costly half of :meth:`observe` on every line (:meth:`LineAdaptation.learn`)."""
+        for line in self.lines:
+            line.learn()
 
     @property
     def models(self) -> list[RegulatorModel]:

@@ -9,7 +9,8 @@ regulator pressures of the estimate's stamp (``flow_rates.effort``, Pa gauge;
 a message without finite pressures for every line: no update at that step) and
 the command applied since the last step to the per-line estimators
 (:mod:`microflu_mpc.adaptation`), and when they have moved enough and are
-stable the prediction model is rebuilt (bumplessly) and the models are
+stable the prediction model is rebuilt (bumplessly, once the command is out:
+``after_command``; the next command uses it) and the models are
 published on ``regulator_model`` (std_msgs/Float64MultiArray,
 :mod:`microflu_common.regulator_model`, reliable + transient local: the filter
 adopts them, a late subscriber gets the last one; the recorder's default
@@ -94,11 +95,14 @@ class AdaptiveNode(MPCNode):
                         u_prev: np.ndarray) -> np.ndarray:
         y_meas = self.matcher.measurement(self._estimate_stamp_ns)
         p = self._pressures.get(self._estimate_stamp_ns)
-        u = self.core.step(inp, config.setpoints_m3_s, u_prev, y_meas=y_meas, p_meas=p)
-        if self.core.published:
+        u = self.core.control(inp, config.setpoints_m3_s, u_prev, y_meas=y_meas, p_meas=p)
+        return self.guarded(u, inp, y_meas, config, u_prev)
+
+    def after_command(self) -> None:
+        """Update the estimates on the sample just answered, and rebuild if due (20-40 ms)."""
+        if self.core.adapt():
             self._publish_models(self.core.published, "online estimate")
             self.guard.switch.allow_return()
-        return self.guarded(u, inp, y_meas, config, u_prev)
 
     def _publish_models(self, models, source: str) -> None:
         self.model_pub.publish(rc.regulator_model_msg(self.line_names, models))

@@ -38,6 +38,12 @@ class ControllerHooks:
         """One control step: new input -> pressure references (Pa, one per line)."""
         raise NotImplementedError
 
+    def after_command(self) -> None:
+        """
+        Called right after a computed command went out: work that must not
+        delay it (the adaptive controller's identification and rebuilds).
+        """
+
     def reset_controller(self) -> None:
         """
         Called when inputs resume after a stale period, and before the

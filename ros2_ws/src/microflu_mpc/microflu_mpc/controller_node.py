@@ -20,8 +20,7 @@ is in rclpy-free modules:
   the published stamps, commands never burst, and until its first command
   the node listens to ``flow_rates`` (read-back ``effort``) and
   ``pressure_commands`` (another controller's) to start from the applied
-  pressures.  In lockstep (:mod:`microflu_common.lockstep`) the command for
-  ``t`` is stamped ``t``.
+  pressures.  In lockstep the command for ``t`` is stamped ``t``.
 * **publishing** ``pressure_commands`` (JointState ``effort`` = Pa gauge,
   ``name`` = bench lines, COMMAND_QOS) and ``flow_setpoints`` (``velocity`` =
   m^3/s, same stamp), ``/diagnostics`` at ~1 Hz and at once on a hold or ramp.
@@ -227,6 +226,7 @@ class ControllerNode(ControllerHooks, Node):
             u = sup.compute_failed(str(exc))
         now_ns = self._now_ns()
         self._publish(sup.step_done(u, now_ns), now_ns)
+        self.after_command()
 
     # ================================================================ output
     def _publish(self, u: np.ndarray, now_ns: int) -> None:

@@ -199,3 +199,45 @@ def test_adaptive_mpc_rebuilds_its_prediction_model_and_publishes():
     for k in range(1, 120):
         off.step(x, np.full(3, 1e-9), np.full(3, u[k - 1]), p_meas=p[k])
     assert off.adaptation.rebuilds == 0 and off.published is None
+
+
+def test_measure_then_learn_is_observe_and_learn_runs_once_per_sample():
+    u = _commands(2, 60)
+    a, b = zoh_arx(FAST, DT)
+    p = lfilter(np.r_[0.0, b], np.r_[1.0, a], u)
+    whole = LineAdaptation(FILE, DT, AdaptationSettings())
+    split = LineAdaptation(FILE, DT, AdaptationSettings())
+    for k in range(1, u.size):
+        whole.observe(p[k], u[k - 1])
+        excited = split.measure(p[k], u[k - 1])
+        fit_before = split.fit_error_pa          # the caution reads it between the halves
+        updated = split.learn()                  # False too when undone as unstable
+        assert (updated <= excited) and not split.learn()       # one update per sample
+        assert split.fit_error_pa == fit_before
+    assert split.updates == whole.updates > 50 and split.rejected == whole.rejected
+    assert split.model == whole.model and np.array_equal(split.rls.theta, whole.rls.theta)
+
+
+def test_adaptive_mpc_commands_come_before_the_identification_of_their_sample():
+    """
+    ``control`` answers on the model in force; ``adapt`` (after the command)
+    updates the estimates and rebuilds: a rebuild reaches the next command,
+    never the one of its own sample, and control + adapt is step.
+    """
+    bench = load_bench(CONFIG / "bench.yaml")
+    u = _commands()
+    arx = [zoh_arx(c, DT) for c in (FAST, bench.regulators[1], bench.regulators[2])]
+    p = np.array([lfilter(np.r_[0.0, b], np.r_[1.0, a], u) for a, b in arx]).T
+    x = np.zeros(13)
+    stepped = AdaptiveMPC(bench, DT, MPCSettings(solver="daqp"), AdaptationSettings())
+    split = AdaptiveMPC(bench, DT, MPCSettings(solver="daqp"), AdaptationSettings())
+    rebuilt_at = []
+    for k in range(1, 120):
+        args = (x, np.full(3, 1e-9), np.full(3, u[k - 1]))
+        before = split.controller.rebuilds
+        u_split = split.control(*args, p_meas=p[k])
+        assert split.controller.rebuilds == before        # no rebuild on the command path
+        if split.adapt():
+            rebuilt_at.append(k)
+        np.testing.assert_array_equal(u_split, stepped.step(*args, p_meas=p[k]))
+    assert rebuilt_at and split.adapt() is None          # nothing owed after adapt
