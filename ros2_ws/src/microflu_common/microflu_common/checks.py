@@ -78,6 +78,24 @@ def per_line_array(value, n: int, name: str, *, unit: str, allow_inf: bool = Fal
     return arr
 
 
+def all_finite(arr: np.ndarray) -> bool:
+    """
+    ``np.isfinite(arr).all()``, without the Python layers of ``ndarray.all``
+    (about half the time on a small array; a controller checks its inputs
+    every step).
+
+    Examples
+    --------
+    >>> all_finite(np.array([1.0, 2.0])), all_finite(np.array([[1.0, np.inf]]))
+    (True, False)
+
+    """
+    return bool(_logical_and_reduce(np.isfinite(arr), axis=None))
+
+
+_logical_and_reduce = np.logical_and.reduce
+
+
 def finite_vector(value, n: int, name: str, what: str) -> np.ndarray:
     """
     ``value`` as a finite float array of shape ``(n,)``.
@@ -97,6 +115,6 @@ def finite_vector(value, n: int, name: str, what: str) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.shape != (n,):
         raise ValueError(f"{name} must have shape ({n},) ({what}), got {arr.shape}")
-    if not np.isfinite(arr).all():
+    if not all_finite(arr):
         raise ValueError(f"{name} must be finite ({what}), got {arr.tolist()}")
     return arr

@@ -21,6 +21,8 @@ import math
 
 import numpy as np
 
+from microflu_common.checks import all_finite
+
 
 class OutputDisturbanceFilter:
     """
@@ -82,7 +84,7 @@ class OutputDisturbanceFilter:
         if y_meas is None or not math.isfinite(tau):
             return self.value
         y_meas = np.asarray(y_meas, dtype=float)
-        if y_meas.shape != (self.n_outputs,) or not np.isfinite(y_meas).all():
+        if y_meas.shape != (self.n_outputs,) or not all_finite(y_meas):
             raise ValueError(f"y_meas must be {self.n_outputs} finite measured flows (m^3/s), "
                              f"got {y_meas.tolist()}")
         residual = y_meas - y_model

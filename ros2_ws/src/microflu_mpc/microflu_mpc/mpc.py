@@ -47,7 +47,7 @@ import time
 
 import numpy as np
 
-from microflu_common.checks import finite_vector
+from microflu_common.checks import all_finite, finite_vector
 from microflu_common.clamp import clamp_command
 from microflu_common.units import UL_S_PER_M3_S
 from microflu_plant.simplified_model import DiscreteModel
@@ -215,6 +215,7 @@ class MPCController:
         self._n, self._m, self._p = pred.n_states, pred.n_inputs, pred.n_outputs
         self._yd = np.empty((s.horizon, self._p))       # the held reference, uL/s
         self._xa = np.empty(self._n + self._p)          # the augmented state
+        self._x_what = f"the simplified-model state {list(model.state_names)}"
 
     # ------------------------------------------------------------ running
     def reset(self) -> None:
@@ -258,8 +259,7 @@ class MPCController:
         return prob
 
     def _check_inputs(self, x_hat, u_prev) -> tuple[np.ndarray, np.ndarray]:
-        x_hat = finite_vector(x_hat, self._n, "x_hat", "the simplified-model state "
-                              f"{list(self._model.state_names)}")
+        x_hat = finite_vector(x_hat, self._n, "x_hat", self._x_what)
         if u_prev is None:
             u_prev = self._u_last if self._u_last is not None else np.clip(
                 np.zeros(self._m), self._bounds["u_min"], self._bounds["u_max"])
@@ -317,7 +317,7 @@ class MPCController:
         setpoint held over the horizon (the same numbers).
         """
         r = np.asarray(y_ref, dtype=float)
-        if r.shape != (self._p,) or not np.isfinite(r).all():
+        if r.shape != (self._p,) or not all_finite(r):
             return self._pred.reference(r)          # a preview, or the error
         np.multiply(r, UL_S_PER_M3_S, out=self._yd)  # every row: r in uL/s
         return self._yd.reshape(-1)
@@ -348,7 +348,7 @@ class MPCController:
         st.polished = res.polished
         ok = res.status.usable
         x = res.x
-        if ok and (x is None or x.shape != (self._qp.n_variables,) or not np.isfinite(x).all()):
+        if ok and (x is None or x.shape != (self._qp.n_variables,) or not all_finite(x)):
             ok = False
             st.status = f"{st.status} (non-finite solution)"
         st.used = ok

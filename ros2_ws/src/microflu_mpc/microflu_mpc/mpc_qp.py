@@ -68,7 +68,9 @@ from .prediction import Prediction
 class _Tiled:
     """
     What :meth:`CondensedQP.set_bounds` prepares for the steps: the bounds
-    ``b``, the tiled bounds, and ``q, l, u`` with views of their per-step parts.
+    ``b``, the tiled bounds, and ``q, l, u`` with views of their per-step
+    parts (all 1-D and contiguous: numpy's broadcasting and strided loops
+    cost more than the arithmetic on arrays this small).
     """
 
     b: dict
@@ -77,13 +79,13 @@ class _Tiled:
     hi: np.ndarray
     q_v: np.ndarray
     err: np.ndarray
-    u_min: np.ndarray
-    u_max: np.ndarray
+    tile: np.ndarray            # (N m,) line of each input row: np.tile as a take
     lo_u: np.ndarray
     hi_u: np.ndarray
+    d_lo: np.ndarray            # (m,) u_min - u(k-1), then / u_scale
+    d_hi: np.ndarray            # (m,) u_max - u(k-1), then / u_scale
     lo_du: np.ndarray
     hi_du: np.ndarray
-    tmp: np.ndarray
     du_lo: np.ndarray
     du_hi: np.ndarray
     y_min: np.ndarray
@@ -252,10 +254,8 @@ class CondensedQP:
         every_row = ny == self.n_slack           # no output row dropped: no gather
         self._tiled = _Tiled(
             b=b, q=q, lo=lo, hi=hi, q_v=q[:nv], err=np.empty(self.n_slack),
-            u_min=np.tile(b["u_min"], big_n).reshape(big_n, -1),
-            u_max=np.tile(b["u_max"], big_n).reshape(big_n, -1),
-            lo_u=lo[:nv].reshape(big_n, m), hi_u=hi[:nv].reshape(big_n, m),
-            lo_du=lo[nv:nv + m], hi_du=hi[nv:nv + m], tmp=np.empty(m),
+            tile=np.tile(np.arange(m), big_n), lo_u=lo[:nv], hi_u=hi[:nv],
+            d_lo=np.empty(m), d_hi=np.empty(m), lo_du=lo[nv:nv + m], hi_du=hi[nv:nv + m],
             du_lo=np.tile(-b["du_max"], big_n)[:m], du_hi=np.tile(b["du_max"], big_n)[:m],
             y_min=np.tile(b["y_min"] * UL_S_PER_M3_S, big_n)[self._rows],
             y_max=np.tile(b["y_max"] * UL_S_PER_M3_S, big_n)[self._rows],
@@ -271,17 +271,18 @@ class CondensedQP:
         t, us = self._tiled, self.u_scale
         np.subtract(free, yd, out=t.err)
         np.dot(self._grad, t.err, out=t.q_v)
-        np.subtract(t.u_min, u_prev, out=t.lo_u)                    # row per step
-        np.divide(t.lo_u, us, out=t.lo_u)
-        np.subtract(t.u_max, u_prev, out=t.hi_u)
-        np.divide(t.hi_u, us, out=t.hi_u)
+        np.subtract(t.b["u_min"], u_prev, out=t.d_lo)
+        np.subtract(t.b["u_max"], u_prev, out=t.d_hi)
         # pressure bounds before the rate limit: widen the first move just enough
-        np.subtract(t.b["u_max"], u_prev, out=t.tmp)
-        np.minimum(t.du_lo, t.tmp, out=t.lo_du)
+        np.minimum(t.du_lo, t.d_hi, out=t.lo_du)
         np.divide(t.lo_du, us, out=t.lo_du)
-        np.subtract(t.b["u_min"], u_prev, out=t.tmp)
-        np.maximum(t.du_hi, t.tmp, out=t.hi_du)
+        np.maximum(t.du_hi, t.d_lo, out=t.hi_du)
         np.divide(t.hi_du, us, out=t.hi_du)
+        # the input bounds: the same m numbers in every step of the horizon
+        np.divide(t.d_lo, us, out=t.d_lo)
+        t.d_lo.take(t.tile, out=t.lo_u)
+        np.divide(t.d_hi, us, out=t.d_hi)
+        t.d_hi.take(t.tile, out=t.hi_u)
         kept = free if t.rows is None else free[t.rows]
         np.subtract(t.y_min, kept, out=t.lo_y)
         np.subtract(t.y_max, kept, out=t.hi_y)

@@ -115,8 +115,10 @@ class DAQPBackend(QPBackend):
         self._src = np.concatenate([rows[has], self._general])
         self._dst = np.concatenate([np.flatnonzero(has), n + np.arange(len(self._general))])
         self._dense_dst = np.array_equal(self._dst, np.arange(len(self._dst)))
-        self._lo_buf = np.full(n + len(self._general), -DAQP_INF)
-        self._hi_buf = np.full(n + len(self._general), DAQP_INF)
+        # (lower; upper) in one array: clipped with one ufunc call per side
+        self._lh_buf = np.stack([np.full(n + len(self._general), -DAQP_INF),
+                                 np.full(n + len(self._general), DAQP_INF)])
+        self._lo_buf, self._hi_buf = self._lh_buf
         self._q = np.asarray(q, dtype=float).copy()
         self._l, self._u = np.asarray(l, dtype=float).copy(), np.asarray(u, dtype=float).copy()
         self._n = n
@@ -141,14 +143,14 @@ class DAQPBackend(QPBackend):
         """
         lo, hi = self._lo_buf, self._hi_buf
         if self._dense_dst:              # every variable has its simple bound
-            np.take(self._l, self._src, out=lo)
-            np.take(self._u, self._src, out=hi)
+            self._l.take(self._src, out=lo)
+            self._u.take(self._src, out=hi)
         else:
             lo[self._dst] = self._l[self._src]
             hi[self._dst] = self._u[self._src]
-        for v in (lo, hi):               # np.clip, without its Python wrapper
-            np.maximum(v, -DAQP_INF, out=v)
-            np.minimum(v, DAQP_INF, out=v)
+        lh = self._lh_buf                # np.clip, without its Python wrapper
+        np.maximum(lh, -DAQP_INF, out=lh)
+        np.minimum(lh, DAQP_INF, out=lh)
         return lo, hi
 
     def update(self, *, q=None, l=None, u=None) -> None:  # noqa: E741 (OSQP's l)
