@@ -108,9 +108,20 @@ def qos_profile_dict(*, history: int, depth: int, reliability: int, durability: 
     }
 
 
+#: yaml.safe_dump's dumper, LibYAML's C one where PyYAML has it: the same text
+#: (block style, keys in order; ``test_bag`` compares the two on a bag's metadata),
+#: about five times faster (a bag's metadata took 7 ms to write with the Python one)
+_SAFE_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+
+
+def safe_yaml(doc) -> str:
+    """``yaml.safe_dump(doc, default_flow_style=False, sort_keys=False)``, faster."""
+    return yaml.dump(doc, Dumper=_SAFE_DUMPER, default_flow_style=False, sort_keys=False)
+
+
 def qos_yaml(profiles: Sequence[dict]) -> str:
     """The ``offered_qos_profiles`` channel metadata string (a YAML sequence)."""
-    return yaml.safe_dump(list(profiles), default_flow_style=False, sort_keys=False)
+    return safe_yaml(list(profiles))
 
 
 def parse_qos_yaml(text: str) -> list[dict]:
@@ -392,7 +403,7 @@ class BagWriter:
         if self.closed:
             return self.metadata()
         meta = self.metadata()
-        serialized = yaml.safe_dump(meta, default_flow_style=False, sort_keys=False)
+        serialized = safe_yaml(meta)
 
         def finish():
             self._writer.flush()
@@ -404,8 +415,7 @@ class BagWriter:
                 os.fsync(self._file.fileno())
             self._file.close()
             tmp = self.path / "metadata.yaml.tmp"
-            tmp.write_text(yaml.safe_dump({"rosbag2_bagfile_information": meta},
-                                          default_flow_style=False, sort_keys=False))
+            tmp.write_text(safe_yaml({"rosbag2_bagfile_information": meta}))
             tmp.replace(self.path / "metadata.yaml")
 
         self._guard(finish)

@@ -22,7 +22,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer as RosbagsWriter
 from rosbags.typesys import Stores, get_typestore
 
 from microflu_experiments.bag import (BagError, BagReader, BagWriteError, BagWriter,
-                                      Progress, TopicInfo, qos_profile_dict, qos_yaml,
+                                      Progress, TopicInfo, qos_profile_dict, qos_yaml, safe_yaml,
                                       repair_bag)
 from microflu_experiments.msgdefs import full_definition
 
@@ -289,6 +289,19 @@ def test_reader_errors(tmp_path):
 def test_qos_yaml_round_trip():
     assert yaml.safe_load(qos_yaml([BEST_EFFORT, RELIABLE])) == [BEST_EFFORT, RELIABLE]
     assert BEST_EFFORT["deadline"] == {"sec": 9223372036, "nsec": 854775807}
+
+
+def test_safe_yaml_is_safe_dump_on_a_bags_metadata(tmp_path):
+    # the C dumper must write the very text of yaml.safe_dump (metadata.yaml, QoS)
+    with BagWriter(tmp_path / "b", custom_data={"experiment": "a: b # c", "x": "1e-9"}) as w:
+        for info in topics():
+            w.add_topic(info)
+        w.write("/flow_rates", joint_bytes(10, [1.0, 2.0]), 10)
+    meta = w.metadata()
+    for doc in (meta, {"rosbag2_bagfile_information": meta}, [BEST_EFFORT, RELIABLE]):
+        assert safe_yaml(doc) == yaml.safe_dump(doc, default_flow_style=False, sort_keys=False)
+    assert (tmp_path / "b" / "metadata.yaml").read_text() == yaml.safe_dump(
+        {"rosbag2_bagfile_information": meta}, default_flow_style=False, sort_keys=False)
 
 
 def test_progress_prints_only_for_long_runs():
