@@ -30,6 +30,7 @@ This is a core module: no rclpy.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -92,6 +93,8 @@ class Profile:
             last ones.
 
         """
+        if type(t) is float and math.isfinite(t):     # the reference player's every step
+            return self._at(t)
         ts = np.asarray(t, dtype=float)
         if ts.ndim > 1:
             raise ValueError(f"t must be a scalar or a 1-D array of times, got shape {ts.shape}")
@@ -106,6 +109,22 @@ class Profile:
                 j = np.searchsorted(bp[:, 0], flat, side="right") - 1
                 out[:, i] = bp[np.clip(j, 0, None), 1]
         return out[0] if ts.ndim == 0 else out
+
+    @functools.cached_property
+    def _columns(self) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+        """Per line, the contiguous (times, flows) of its breakpoints."""
+        return tuple((np.ascontiguousarray(bp[:, 0]), np.ascontiguousarray(bp[:, 1]))
+                     for bp in self.breakpoints)
+
+    def _at(self, t: float) -> np.ndarray:
+        """:meth:`setpoints_ul_s` at one finite time (the same numbers)."""
+        out = np.empty(self.n_lines)
+        for i, (times, flows) in enumerate(self._columns):
+            if self.kind == "ramp":
+                out[i] = np.interp(t, times, flows)
+            else:
+                out[i] = flows[max(int(np.searchsorted(times, t, side="right")) - 1, 0)]
+        return out
 
     def change_times(self) -> np.ndarray:
         """
