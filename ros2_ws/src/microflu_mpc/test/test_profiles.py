@@ -48,6 +48,9 @@ def test_evaluation_matches_scipy(name):
     s = profile.setpoints_ul_s(float(t[0]))
     assert s.shape == (profile.n_lines,)
     np.testing.assert_allclose(s, _oracle(profile, t[:1])[0], rtol=1e-12)
+    # one float time (the player's fast path) gives the array's numbers to the bit
+    np.testing.assert_array_equal(np.array([profile.setpoints_ul_s(float(x)) for x in t]),
+                                  profile.setpoints_ul_s(t))
 
 
 def test_steps_hold_from_their_time():
