@@ -6,6 +6,7 @@ parameters and bags as the node graph, no DDS).
     scripts/adaptive_acceptance.py [--rigs config/rigs/a.yaml,...] [--profiles ...]
                                    [--controllers mpc,adaptive,pi] [--results DIR]
                                    [--set node.param=value ...] [--drift-minutes 10]
+                                   [--markdown FILE]
 
 For every rig (the plant runs on it; filter and controllers start from the
 *nominal* config/bench.yaml, no offline identification) and the nominal bench:
@@ -45,6 +46,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--drift-minutes", type=float, default=0.0)
     p.add_argument("--no-nominal", action="store_true", help="skip the nominal bench")
+    p.add_argument("--markdown", type=Path, default=None,
+                   help="also write Table 1 of every rig as a markdown table to this file")
     return p
 
 
@@ -135,6 +138,29 @@ def _controller_extra(loop) -> dict:
     return out
 
 
+def run_rmse(per_line) -> float:
+    """The RMSE of a whole run: the quadratic mean of its lines' RMSE (uL/s)."""
+    return float(np.sqrt(np.mean(np.square(per_line))))
+
+
+def markdown(results: dict) -> str:
+    """Table 1 of every rig as one markdown table (docs/adaptive_mpc.md)."""
+    rows = ["| rig | profile | paper MPC | adaptive | PI | adaptive < PI | adaptive max "
+            "steady-state error |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    cell = (lambda r: " / ".join(f"{v:.3f}" for v in r["rmse_ul_s"]) if "rmse_ul_s" in r
+            else r.get("error", "-"))
+    for rig, res in results.items():
+        for prof in sorted({k.split("/")[0] for k in res if "/" in k}):
+            ad, pi, mpc = (res.get(f"{prof}/{c}", {}) for c in ("adaptive", "pi", "mpc"))
+            beats = (f"{sum(a < p for a, p in zip(ad['rmse_ul_s'], pi['rmse_ul_s']))}/"
+                     f"{len(ad['rmse_ul_s'])}" if "rmse_ul_s" in ad and "rmse_ul_s" in pi
+                     else "-")
+            sse = ad.get("max_steady_error_ul_s", float("nan"))
+            rows.append(f"| {rig} | {prof} | {cell(mpc)} | {cell(ad)} | {cell(pi)} | {beats} | "
+                        + ("–" if sse != sse else f"{sse:.3f}") + " |")
+    return "\n".join(rows) + "\n"
+
+
 def verdicts(rig: str, res: dict, nominal: bool) -> list[str]:
     """The acceptance lines of one rig's results."""
     out = []
@@ -162,7 +188,9 @@ def verdicts(rig: str, res: dict, nominal: bool) -> list[str]:
         if "rmse_ul_s" in m:
             alarm = m.get("first_alarm_s")
             vs = ("" if "rmse_ul_s" not in pi else " RMSE no worse than PI in "
-                  f"{sum(a <= p for a, p in zip(m['rmse_ul_s'], pi['rmse_ul_s']))}/3 lines")
+                  f"{sum(a <= p for a, p in zip(m['rmse_ul_s'], pi['rmse_ul_s']))}/"
+                  f"{len(pi['rmse_ul_s'])} lines; run RMSE (all lines) "
+                  f"{run_rmse(m['rmse_ul_s']):.3f} against PI's {run_rmse(pi['rmse_ul_s']):.3f}")
             out.append(f"  {prof}: paper MPC monitor "
                        + ("no alarm" if alarm is None else f"first alarm at {alarm:.1f} s, "
                           f"{m.get('switches', 0)} switches") + vs)
@@ -222,6 +250,9 @@ def main(argv=None) -> int:
                          f"{results['drift']['updates']}")
     print("\n".join(lines_out))
     (work / "acceptance.json").write_text(json.dumps(results, indent=1))
+    if args.markdown:
+        args.markdown.write_text(markdown({k: v for k, v in results.items() if k != "drift"}))
+        print(f"table: {args.markdown}")
     print(f"results: {work / 'acceptance.json'}")
     return 0
 
