@@ -92,16 +92,18 @@ class _Crossings:
     """Times a signal crossed a hysteresis band ``[-a, a]`` (per line)."""
 
     def __init__(self, n: int):
-        self.side = np.zeros(n, dtype=int)
+        self.side = [0] * n
         self.times = [collections.deque() for _ in range(n)]
 
-    def update(self, t: float, value: np.ndarray, a) -> None:
-        side = np.where(value > a, 1, np.where(value < -a, -1, 0))
-        for i, s in enumerate(side):
-            if s != 0 and s == -self.side[i]:
-                self.times[i].append(t)
+    def update(self, t: float, value: np.ndarray, a: float) -> None:
+        """``value`` (one per line) at ``t`` (s) against the band's half-width ``a``."""
+        side = self.side
+        for i, v in enumerate(value.tolist()):     # a few lines: plain floats are faster
+            s = 1 if v > a else (-1 if v < -a else 0)
             if s != 0:
-                self.side[i] = s
+                if s == -side[i]:
+                    self.times[i].append(t)
+                side[i] = s
 
     def counts(self, t_from: float) -> list[int]:
         for q in self.times:
@@ -110,7 +112,7 @@ class _Crossings:
         return [len(q) for q in self.times]
 
     def clear(self) -> None:
-        self.side[:] = 0
+        self.side = [0] * len(self.side)
         for q in self.times:
             q.clear()
 
@@ -129,6 +131,10 @@ class LoopMonitor:
         self._err = _Crossings(self.n)
         self._moves = _Crossings(self.n)
         self._hist = collections.deque()        # (t, |e|, limited, innovation^2)
+        # kept with the window as it slides, so a step need not scan it: how
+        # many of its steps were limited, and its finite innovations in order
+        self._n_limited = 0
+        self._innov = collections.deque()
         self._r_last: np.ndarray | None = None
         self._u_last: np.ndarray | None = None
         self._t_change = -math.inf
@@ -156,18 +162,33 @@ class LoopMonitor:
             self._err.update(t_s, e, s.amplitude_m3_s)
             innov = (np.nan if flow_estimate is None else
                      float(np.mean(((flows - flow_estimate) / s.flow_noise_std_m3_s) ** 2)))
-            self._hist.append((t_s, np.abs(e), bool(limited), innov))
-        while self._hist and self._hist[0][0] < t_s - s.window_s:
-            self._hist.popleft()
+            self._push((t_s, np.abs(e), bool(limited), innov))
+        self._slide(t_s - s.window_s)
         self.health = self._judge(t_s)
         return self.health
+
+    def _push(self, entry: tuple) -> None:
+        """Append one step ``(t, |e|, limited, innovation^2)`` to the window."""
+        self._hist.append(entry)
+        self._n_limited += entry[2]
+        if math.isfinite(entry[3]):
+            self._innov.append(entry[3])
+
+    def _slide(self, t_from: float) -> None:
+        """Drop the steps before ``t_from`` (s) from the front of the window."""
+        hist = self._hist
+        while hist and hist[0][0] < t_from:
+            _, _, limited, innov = hist.popleft()
+            self._n_limited -= limited
+            if math.isfinite(innov):
+                self._innov.popleft()     # the same entry: the finite ones, in order
 
     def _judge(self, t: float) -> Health:
         s = self.settings
         reasons, level = [], OK
         t0 = t - s.window_s
         for kind, counts in (("flow", self._err.counts(t0)), ("command", self._moves.counts(t0))):
-            worst = int(np.argmax(counts))
+            worst = counts.index(max(counts))         # the first of the largest
             if counts[worst] >= s.crossings:
                 level = ERROR
                 reasons.append(f"sustained oscillation of the {kind} on line {worst + 1}: "
@@ -176,8 +197,8 @@ class LoopMonitor:
         if growing is not None:
             level = ERROR
             reasons.append(growing)
-        innov = [h[3] for h in self._hist if np.isfinite(h[3])]
-        ratio = float(np.mean(innov)) if innov else 0.0
+        innov = self._innov         # the window's finite innovations, oldest first
+        ratio = float(np.mean(np.fromiter(innov, float, len(innov)))) if innov else 0.0
         if len(innov) >= 5 and ratio > s.innovation_ratio:
             level = max(level, WARN)
             reasons.append(f"flow innovation {ratio:.3g} times its noise variance "
@@ -186,10 +207,10 @@ class LoopMonitor:
 
     def _growing(self, t: float) -> str | None:
         s = self.settings
-        hist = list(self._hist)
-        if (t - self._t_change < s.settle_s + s.window_s or len(hist) < 10
-                or any(h[2] for h in hist)):
+        if (t - self._t_change < s.settle_s + s.window_s or len(self._hist) < 10
+                or self._n_limited):
             return None
+        hist = list(self._hist)
         half = len(hist) // 2
         first = np.mean([h[1] for h in hist[:half]], axis=0)
         second = np.mean([h[1] for h in hist[half:]], axis=0)
@@ -322,12 +343,14 @@ class LoopGuard:
         lies outside its flow bounds (the loop cannot track it).
         """
         u = np.asarray(u_prev, float)
-        tol = 1.0
-        at = np.any(u <= config.pressure_min_pa + tol) or np.any(u >= config.pressure_max_pa - tol)
-        if self._u_before is not None:
-            at = at or bool(np.any(np.abs(u - self._u_before) >= config.du_max_pa - tol))
+        tol = 1.0      # Pa; ndarray.any, not np.any: the same, without its Python layers
+        if (u <= config.pressure_min_pa + tol).any() or (u >= config.pressure_max_pa - tol).any():
+            return True
+        if (self._u_before is not None
+                and (np.abs(u - self._u_before) >= config.du_max_pa - tol).any()):
+            return True
         r = config.setpoints_m3_s
-        return bool(at or np.any(r < config.flow_min_m3_s) or np.any(r > config.flow_max_m3_s))
+        return bool((r < config.flow_min_m3_s).any() or (r > config.flow_max_m3_s).any())
 
     def step(self, t_s: float, u_primary: np.ndarray, u_prev: np.ndarray,
              flows: np.ndarray | None, config, flow_estimate: np.ndarray | None = None
