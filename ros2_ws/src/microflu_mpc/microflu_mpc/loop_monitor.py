@@ -117,6 +117,53 @@ class _Crossings:
             q.clear()
 
 
+def _mean(a: np.ndarray) -> float:
+    """``float(np.mean(a))`` of a 1-D float array: the same arithmetic (one
+    ``add.reduce``, then the division by the size) without its Python layers."""
+    return float(np.add.reduce(a)) / a.size
+
+
+def _mean_rows(a: np.ndarray) -> np.ndarray:
+    """``np.mean(a, axis=0)`` of a (k, n) float array, the same arithmetic."""
+    return np.add.reduce(a, axis=0) / len(a)
+
+
+class _Rows:
+    """
+    The rows (one value per line) of a sliding window, oldest first, always
+    one contiguous (k, n) array: each row is stored twice in a buffer of two
+    halves, so the window is one slice (``np.mean`` over it is that of the
+    same rows stacked afresh).
+    """
+
+    def __init__(self, n: int, capacity: int = 64):
+        self._buf = np.empty((2 * capacity, n))
+        self._cap, self._start, self._len = capacity, 0, 0
+
+    def __len__(self) -> int:
+        return self._len
+
+    def append(self, row: np.ndarray) -> None:
+        if self._len == self._cap:
+            # full: twice the room, the window at 0 (its second copies are written
+            # as the window wraps, before they are read)
+            rows = self.view().copy()
+            self.__init__(rows.shape[1], 2 * self._cap)
+            self._buf[:len(rows)] = rows
+            self._len = len(rows)
+        i = (self._start + self._len) % self._cap
+        self._buf[i] = self._buf[i + self._cap] = row
+        self._len += 1
+
+    def popleft(self) -> None:
+        self._start = (self._start + 1) % self._cap
+        self._len -= 1
+
+    def view(self) -> np.ndarray:
+        """The window's rows, oldest first (a view: valid until the next change)."""
+        return self._buf[self._start:self._start + self._len]
+
+
 class LoopMonitor:
     """Watches the loop of ``n_lines`` lines (module doc)."""
 
@@ -130,7 +177,8 @@ class LoopMonitor:
         """Forget the history (operator reset, new run)."""
         self._err = _Crossings(self.n)
         self._moves = _Crossings(self.n)
-        self._hist = collections.deque()        # (t, |e|, limited, innovation^2)
+        self._hist = collections.deque()        # (t, limited, innovation^2)
+        self._abs_e = _Rows(self.n)             # |e| of the same steps, m^3/s
         # kept with the window as it slides, so a step need not scan it: how
         # many of its steps were limited, and its finite innovations in order
         self._n_limited = 0
@@ -150,7 +198,8 @@ class LoopMonitor:
         """
         s = self.settings
         r = np.asarray(setpoints, float)
-        if self._r_last is None or not np.array_equal(r, self._r_last):
+        last = self._r_last                     # np.array_equal's test, inlined
+        if last is None or r.shape != last.shape or not (r == last).all():
             self._t_change = t_s
         self._r_last = r.copy()
         u = np.asarray(command, float)
@@ -161,24 +210,27 @@ class LoopMonitor:
             e = np.asarray(flows, float) - r
             self._err.update(t_s, e, s.amplitude_m3_s)
             innov = (np.nan if flow_estimate is None else
-                     float(np.mean(((flows - flow_estimate) / s.flow_noise_std_m3_s) ** 2)))
-            self._push((t_s, np.abs(e), bool(limited), innov))
+                     _mean(((flows - flow_estimate) / s.flow_noise_std_m3_s) ** 2))
+            self._push(t_s, np.abs(e), bool(limited), innov)
         self._slide(t_s - s.window_s)
         self.health = self._judge(t_s)
         return self.health
 
-    def _push(self, entry: tuple) -> None:
-        """Append one step ``(t, |e|, limited, innovation^2)`` to the window."""
-        self._hist.append(entry)
-        self._n_limited += entry[2]
-        if math.isfinite(entry[3]):
-            self._innov.append(entry[3])
+    def _push(self, t: float, abs_e: np.ndarray, limited: bool, innov: float) -> None:
+        """Append one step to the window: ``t`` (s), ``|e|`` (m^3/s), at a limit,
+        the innovation's mean square over its noise variance (NaN: unknown)."""
+        self._hist.append((t, limited, innov))
+        self._abs_e.append(abs_e)
+        self._n_limited += limited
+        if math.isfinite(innov):
+            self._innov.append(innov)
 
     def _slide(self, t_from: float) -> None:
         """Drop the steps before ``t_from`` (s) from the front of the window."""
         hist = self._hist
         while hist and hist[0][0] < t_from:
-            _, _, limited, innov = hist.popleft()
+            _, limited, innov = hist.popleft()
+            self._abs_e.popleft()
             self._n_limited -= limited
             if math.isfinite(innov):
                 self._innov.popleft()     # the same entry: the finite ones, in order
@@ -198,7 +250,7 @@ class LoopMonitor:
             level = ERROR
             reasons.append(growing)
         innov = self._innov         # the window's finite innovations, oldest first
-        ratio = float(np.mean(np.fromiter(innov, float, len(innov)))) if innov else 0.0
+        ratio = _mean(np.fromiter(innov, float, len(innov))) if innov else 0.0
         if len(innov) >= 5 and ratio > s.innovation_ratio:
             level = max(level, WARN)
             reasons.append(f"flow innovation {ratio:.3g} times its noise variance "
@@ -210,10 +262,9 @@ class LoopMonitor:
         if (t - self._t_change < s.settle_s + s.window_s or len(self._hist) < 10
                 or self._n_limited):
             return None
-        hist = list(self._hist)
-        half = len(hist) // 2
-        first = np.mean([h[1] for h in hist[:half]], axis=0)
-        second = np.mean([h[1] for h in hist[half:]], axis=0)
+        abs_e = self._abs_e.view()
+        half = len(abs_e) // 2
+        first, second = _mean_rows(abs_e[:half]), _mean_rows(abs_e[half:])
         bad = (second > s.growth_ratio * first) & (second > s.amplitude_m3_s)
         if not bad.any():
             return None

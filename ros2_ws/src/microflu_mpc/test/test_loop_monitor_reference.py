@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from microflu_mpc.controller_config import ControllerConfig
-from microflu_mpc.loop_monitor import ERROR, OK, WARN, Health, LoopGuard, LoopMonitor, \
-    MonitorSettings
+from microflu_mpc.loop_monitor import OK, WARN, ERROR, Health, LoopGuard, LoopMonitor, \
+    MonitorSettings, _mean, _mean_rows, _Rows
 from microflu_mpc.pi import PIController
 
 UL = 1e-9
@@ -158,3 +158,31 @@ def test_limited_matches_the_reference():
         u = rng.choice([0.5, 5e4, 1e5 - 0.5], 2) + rng.choice([0.0, 0.0, 999.5], 2)
         assert guard.limited(u, c) == _reference_limited(u, u_before, c)
         guard._u_before = u_before = u.copy()
+
+
+def test_a_long_window_gives_the_reference_verdicts():
+    """200 steps in the window: its buffer grows past its first capacity."""
+    s = MonitorSettings(window_s=20.0, settle_s=1.0)
+    fast, ref = LoopMonitor(3, s), _ReferenceMonitor(3, s)
+    for step in _random_run(5, steps=800):
+        got, want = fast.update(*step), ref.update(*step)
+        assert (got.level, got.reasons, got.innovation_ratio) == \
+            (want.level, want.reasons, want.innovation_ratio), step[0]
+
+
+def test_window_rows_and_means_are_those_of_the_rows_stacked_afresh():
+    rng = np.random.default_rng(3)
+    rows, kept = _Rows(2, capacity=4), []
+    for _ in range(400):
+        if kept and rng.random() < 0.45:
+            rows.popleft()
+            kept.pop(0)
+        else:
+            kept.append(np.abs(rng.normal(size=2)) * 10.0 ** rng.integers(-12, -8))
+            rows.append(kept[-1])
+        assert np.array_equal(rows.view(), np.array(kept).reshape(-1, 2))
+        if kept:
+            half = len(kept) // 2 or 1
+            assert np.array_equal(_mean_rows(rows.view()[:half]),
+                                  np.mean(kept[:half], axis=0))
+            assert _mean(rows.view()[:, 0]) == float(np.mean([k[0] for k in kept]))
