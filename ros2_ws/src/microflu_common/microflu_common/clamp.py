@@ -60,4 +60,4 @@ def jumped_bounds(out, last, du_max_pa, rtol: float = 1e-9) -> bool:
     were moved past the last command and won, see the module docstring).
     """
     out, last = np.asarray(out, dtype=float), np.asarray(last, dtype=float)
-    return bool(np.any(np.abs(out - last) > np.asarray(du_max_pa) * (1 + rtol)))
+    return bool((np.abs(out - last) > np.asarray(du_max_pa) * (1 + rtol)).any())

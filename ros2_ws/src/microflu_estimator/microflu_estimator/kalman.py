@@ -520,7 +520,8 @@ class KalmanFilter:
     # ------------------------------------------------------------ read-outs
     def std(self) -> np.ndarray:
         """Standard deviation of each state estimate, ``sqrt(diag P)``."""
-        return np.sqrt(np.clip(np.diag(self.p), 0.0, None))
+        # np.clip(d, 0.0, None) is np.maximum(d, 0.0), without its wrapper (every step)
+        return np.sqrt(np.maximum(self.p.diagonal(), 0.0))
 
     def output(self) -> np.ndarray:
         """Estimated measured outputs ``H x``."""
