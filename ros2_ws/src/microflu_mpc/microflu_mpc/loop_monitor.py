@@ -118,8 +118,10 @@ class _Crossings:
 
 
 def _mean(a: np.ndarray) -> float:
-    """``float(np.mean(a))`` of a 1-D float array: the same arithmetic (one
-    ``add.reduce``, then the division by the size) without its Python layers."""
+    """
+    ``float(np.mean(a))`` of a 1-D float array: the same arithmetic (one
+    ``add.reduce``, then the division by the size) without its Python layers.
+    """
     return float(np.add.reduce(a)) / a.size
 
 
@@ -217,8 +219,10 @@ class LoopMonitor:
         return self.health
 
     def _push(self, t: float, abs_e: np.ndarray, limited: bool, innov: float) -> None:
-        """Append one step to the window: ``t`` (s), ``|e|`` (m^3/s), at a limit,
-        the innovation's mean square over its noise variance (NaN: unknown)."""
+        """
+        Append one step to the window: ``t`` (s), ``|e|`` (m^3/s), at a limit,
+        the innovation's mean square over its noise variance (NaN: unknown).
+        """
         self._hist.append((t, limited, innov))
         self._abs_e.append(abs_e)
         self._n_limited += limited
