@@ -24,6 +24,6 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST
 export PYTHONUNBUFFERED=1
 # One OpenBLAS thread: the project's matrices are tiny (a few states), and with
 # the default (one thread per core) a worker thread spins on them and takes a
-# core from the others; the in-process loop ran 10-40 % faster per CPU second
+# core from the others; the in-process loop took 7-27 % less CPU
 # (docs/speed.md).  Set OPENBLAS_NUM_THREADS yourself to override.
 export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}"
