@@ -92,16 +92,18 @@ class _Crossings:
     """Times a signal crossed a hysteresis band ``[-a, a]`` (per line)."""
 
     def __init__(self, n: int):
-        self.side = np.zeros(n, dtype=int)
+        self.side = [0] * n
         self.times = [collections.deque() for _ in range(n)]
 
-    def update(self, t: float, value: np.ndarray, a) -> None:
-        side = np.where(value > a, 1, np.where(value < -a, -1, 0))
-        for i, s in enumerate(side):
-            if s != 0 and s == -self.side[i]:
-                self.times[i].append(t)
+    def update(self, t: float, value: np.ndarray, a: float) -> None:
+        """``value`` (one per line) at ``t`` (s) against the band's half-width ``a``."""
+        side = self.side
+        for i, v in enumerate(value.tolist()):     # a few lines: plain floats are faster
+            s = 1 if v > a else (-1 if v < -a else 0)
             if s != 0:
-                self.side[i] = s
+                if s == -side[i]:
+                    self.times[i].append(t)
+                side[i] = s
 
     def counts(self, t_from: float) -> list[int]:
         for q in self.times:
@@ -110,9 +112,58 @@ class _Crossings:
         return [len(q) for q in self.times]
 
     def clear(self) -> None:
-        self.side[:] = 0
+        self.side = [0] * len(self.side)
         for q in self.times:
             q.clear()
+
+
+def _mean(a: np.ndarray) -> float:
+    """
+    ``float(np.mean(a))`` of a 1-D float array: the same arithmetic (one
+    ``add.reduce``, then the division by the size) without its Python layers.
+    """
+    return float(np.add.reduce(a)) / a.size
+
+
+def _mean_rows(a: np.ndarray) -> np.ndarray:
+    """``np.mean(a, axis=0)`` of a (k, n) float array, the same arithmetic."""
+    return np.add.reduce(a, axis=0) / len(a)
+
+
+class _Rows:
+    """
+    The rows (one value per line) of a sliding window, oldest first, always
+    one contiguous (k, n) array: each row is stored twice in a buffer of two
+    halves, so the window is one slice (``np.mean`` over it is that of the
+    same rows stacked afresh).
+    """
+
+    def __init__(self, n: int, capacity: int = 64):
+        self._buf = np.empty((2 * capacity, n))
+        self._cap, self._start, self._len = capacity, 0, 0
+
+    def __len__(self) -> int:
+        return self._len
+
+    def append(self, row: np.ndarray) -> None:
+        if self._len == self._cap:
+            # full: twice the room, the window at 0 (its second copies are written
+            # as the window wraps, before they are read)
+            rows = self.view().copy()
+            self.__init__(rows.shape[1], 2 * self._cap)
+            self._buf[:len(rows)] = rows
+            self._len = len(rows)
+        i = (self._start + self._len) % self._cap
+        self._buf[i] = self._buf[i + self._cap] = row
+        self._len += 1
+
+    def popleft(self) -> None:
+        self._start = (self._start + 1) % self._cap
+        self._len -= 1
+
+    def view(self) -> np.ndarray:
+        """The window's rows, oldest first (a view: valid until the next change)."""
+        return self._buf[self._start:self._start + self._len]
 
 
 class LoopMonitor:
@@ -128,7 +179,12 @@ class LoopMonitor:
         """Forget the history (operator reset, new run)."""
         self._err = _Crossings(self.n)
         self._moves = _Crossings(self.n)
-        self._hist = collections.deque()        # (t, |e|, limited, innovation^2)
+        self._hist = collections.deque()        # (t, limited, innovation^2)
+        self._abs_e = _Rows(self.n)             # |e| of the same steps, m^3/s
+        # kept with the window as it slides, so a step need not scan it: how
+        # many of its steps were limited, and its finite innovations in order
+        self._n_limited = 0
+        self._innov = collections.deque()
         self._r_last: np.ndarray | None = None
         self._u_last: np.ndarray | None = None
         self._t_change = -math.inf
@@ -144,7 +200,8 @@ class LoopMonitor:
         """
         s = self.settings
         r = np.asarray(setpoints, float)
-        if self._r_last is None or not np.array_equal(r, self._r_last):
+        last = self._r_last                     # np.array_equal's test, inlined
+        if last is None or r.shape != last.shape or not (r == last).all():
             self._t_change = t_s
         self._r_last = r.copy()
         u = np.asarray(command, float)
@@ -155,19 +212,39 @@ class LoopMonitor:
             e = np.asarray(flows, float) - r
             self._err.update(t_s, e, s.amplitude_m3_s)
             innov = (np.nan if flow_estimate is None else
-                     float(np.mean(((flows - flow_estimate) / s.flow_noise_std_m3_s) ** 2)))
-            self._hist.append((t_s, np.abs(e), bool(limited), innov))
-        while self._hist and self._hist[0][0] < t_s - s.window_s:
-            self._hist.popleft()
+                     _mean(((flows - flow_estimate) / s.flow_noise_std_m3_s) ** 2))
+            self._push(t_s, np.abs(e), bool(limited), innov)
+        self._slide(t_s - s.window_s)
         self.health = self._judge(t_s)
         return self.health
+
+    def _push(self, t: float, abs_e: np.ndarray, limited: bool, innov: float) -> None:
+        """
+        Append one step to the window: ``t`` (s), ``|e|`` (m^3/s), at a limit,
+        the innovation's mean square over its noise variance (NaN: unknown).
+        """
+        self._hist.append((t, limited, innov))
+        self._abs_e.append(abs_e)
+        self._n_limited += limited
+        if math.isfinite(innov):
+            self._innov.append(innov)
+
+    def _slide(self, t_from: float) -> None:
+        """Drop the steps before ``t_from`` (s) from the front of the window."""
+        hist = self._hist
+        while hist and hist[0][0] < t_from:
+            _, limited, innov = hist.popleft()
+            self._abs_e.popleft()
+            self._n_limited -= limited
+            if math.isfinite(innov):
+                self._innov.popleft()     # the same entry: the finite ones, in order
 
     def _judge(self, t: float) -> Health:
         s = self.settings
         reasons, level = [], OK
         t0 = t - s.window_s
         for kind, counts in (("flow", self._err.counts(t0)), ("command", self._moves.counts(t0))):
-            worst = int(np.argmax(counts))
+            worst = counts.index(max(counts))         # the first of the largest
             if counts[worst] >= s.crossings:
                 level = ERROR
                 reasons.append(f"sustained oscillation of the {kind} on line {worst + 1}: "
@@ -176,8 +253,8 @@ class LoopMonitor:
         if growing is not None:
             level = ERROR
             reasons.append(growing)
-        innov = [h[3] for h in self._hist if np.isfinite(h[3])]
-        ratio = float(np.mean(innov)) if innov else 0.0
+        innov = self._innov         # the window's finite innovations, oldest first
+        ratio = _mean(np.fromiter(innov, float, len(innov))) if innov else 0.0
         if len(innov) >= 5 and ratio > s.innovation_ratio:
             level = max(level, WARN)
             reasons.append(f"flow innovation {ratio:.3g} times its noise variance "
@@ -186,13 +263,12 @@ class LoopMonitor:
 
     def _growing(self, t: float) -> str | None:
         s = self.settings
-        hist = list(self._hist)
-        if (t - self._t_change < s.settle_s + s.window_s or len(hist) < 10
-                or any(h[2] for h in hist)):
+        if (t - self._t_change < s.settle_s + s.window_s or len(self._hist) < 10
+                or self._n_limited):
             return None
-        half = len(hist) // 2
-        first = np.mean([h[1] for h in hist[:half]], axis=0)
-        second = np.mean([h[1] for h in hist[half:]], axis=0)
+        abs_e = self._abs_e.view()
+        half = len(abs_e) // 2
+        first, second = _mean_rows(abs_e[:half]), _mean_rows(abs_e[half:])
         bad = (second > s.growth_ratio * first) & (second > s.amplitude_m3_s)
         if not bad.any():
             return None
@@ -322,12 +398,14 @@ class LoopGuard:
         lies outside its flow bounds (the loop cannot track it).
         """
         u = np.asarray(u_prev, float)
-        tol = 1.0
-        at = np.any(u <= config.pressure_min_pa + tol) or np.any(u >= config.pressure_max_pa - tol)
-        if self._u_before is not None:
-            at = at or bool(np.any(np.abs(u - self._u_before) >= config.du_max_pa - tol))
+        tol = 1.0      # Pa; ndarray.any, not np.any: the same, without its Python layers
+        if (u <= config.pressure_min_pa + tol).any() or (u >= config.pressure_max_pa - tol).any():
+            return True
+        if (self._u_before is not None
+                and (np.abs(u - self._u_before) >= config.du_max_pa - tol).any()):
+            return True
         r = config.setpoints_m3_s
-        return bool(at or np.any(r < config.flow_min_m3_s) or np.any(r > config.flow_max_m3_s))
+        return bool((r < config.flow_min_m3_s).any() or (r > config.flow_max_m3_s).any())
 
     def step(self, t_s: float, u_primary: np.ndarray, u_prev: np.ndarray,
              flows: np.ndarray | None, config, flow_estimate: np.ndarray | None = None
