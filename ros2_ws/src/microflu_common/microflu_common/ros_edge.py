@@ -15,6 +15,7 @@ import math
 import os
 import signal
 import threading
+import time
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
@@ -22,6 +23,8 @@ import numpy as np
 import rclpy
 import rclpy.exceptions
 from builtin_interfaces.msg import Time
+from rclpy.duration import Duration
+from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -30,12 +33,13 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile,
+from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSLivelinessPolicy, QoSProfile,
                        QoSReliabilityPolicy, qos_profile_sensor_data)
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
+from std_msgs.msg import Empty, Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
 from . import diagnostics as diag
+from . import liveliness
 from . import regulator_model
 from .param_file import Spec, plan_load, read_params_file
 from .params import Param, ParamTable
@@ -66,6 +70,14 @@ CLOCK_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=1,
 LATCHED_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=1,
                          reliability=QoSReliabilityPolicy.RELIABLE,
                          durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+
+#: every node's liveliness beacon (``~/_alive``) and its watchers: DDS asserts
+#: it (AUTOMATIC) while the process lives; see :mod:`microflu_common.liveliness`
+ALIVE_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=QoSReliabilityPolicy.RELIABLE,
+                       durability=QoSDurabilityPolicy.VOLATILE,
+                       liveliness=QoSLivelinessPolicy.AUTOMATIC,
+                       liveliness_lease_duration=Duration(seconds=liveliness.ALIVE_LEASE_S))
 
 OK = DiagnosticStatus.OK
 WARN = DiagnosticStatus.WARN
@@ -458,6 +470,11 @@ class Diagnostics:
         every message: the subscription's callback and the publisher's
         ``publish`` are wrapped, so the node code does not change.
 
+    peers : bool
+        Also watch the other nodes of this namespace by their liveliness
+        beacons (:class:`PeerLiveliness`): a lost one raises the status to WARN
+        naming it, published at once.  Every node has a beacon either way.
+
     ``update()`` (from the node's own ~1 Hz timer) publishes one
     DiagnosticArray: the node's status, then one ``"<topic> topic status"``
     per checked topic.
@@ -466,13 +483,16 @@ class Diagnostics:
 
     def __init__(self, node: Node, producer: Callable[[], tuple[int, str, dict]],
                  task: str, hardware_id: str = "none", *,
-                 now_ns: Callable[[], int] | None = None, topics: dict | None = None):
+                 now_ns: Callable[[], int] | None = None, topics: dict | None = None,
+                 peers: bool = False):
         self._node = node
         self._producer = producer
         self.name = diag.status_name(node.get_name(), task)
         self.hardware_id = hardware_id or "none"
         self._now_ns = now_ns or (lambda: node.get_clock().now().nanoseconds)
         self._pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
+        self._beacon = node.create_publisher(Empty, liveliness.ALIVE_TOPIC, ALIVE_QOS)
+        self.peers = PeerLiveliness(node, self.update) if peers else None
         self.topics: dict[str, diag.TopicStatus] = {}
         self.last_level: int | None = None
         self._lock = threading.Lock()
@@ -542,6 +562,8 @@ class Diagnostics:
 
     def update(self) -> DiagnosticStatus:
         level, message, values = self._producer()
+        if self.peers is not None:
+            level, message, values = self.peers.merge(level, message, values)
         status = self._status(self.name, level, message, values)
         now_s = self.now_s()
         with self._lock:
@@ -560,6 +582,61 @@ class Diagnostics:
                                 name=name, message=message, hardware_id=self.hardware_id,
                                 values=[KeyValue(key=str(k), value=_kv(v))
                                         for k, v in values.items()])
+
+
+class PeerLiveliness:
+    """
+    The liveliness of the other nodes of ``node``'s namespace, from their
+    beacons (:mod:`microflu_common.liveliness`): the beacons are looked for
+    at most once a second (from :meth:`merge`, i.e. the diagnostics tick),
+    each subscribed with :data:`ALIVE_QOS` and a ``liveliness_changed``
+    callback; a change of the problems calls ``on_news`` (publish now).
+    Under an RMW without liveliness events it logs that once and watches
+    nothing.
+    """
+
+    def __init__(self, node: Node, on_news: Callable[[], Any]):
+        self._node, self._on_news = node, on_news
+        self.watch = liveliness.PeerWatch()
+        self._own = node.resolve_topic_name(liveliness.ALIVE_TOPIC)
+        self._subs: dict[str, Any] = {}
+        self._scan_s: float | None = None
+        self.enabled = True
+
+    def scan(self) -> None:
+        """Subscribe to the beacons that appeared (once a second at most)."""
+        now = time.monotonic()
+        if not self.enabled or (self._scan_s is not None and now - self._scan_s < 1.0):
+            return
+        self._scan_s, ns = now, self._node.get_namespace()
+        for topic, _types in self._node.get_topic_names_and_types():
+            peer = liveliness.peer_of(topic, ns)
+            if peer is None or topic == self._own or topic in self._subs:
+                continue
+            events = SubscriptionEventCallbacks(
+                liveliness=lambda info, peer=peer: self._changed(peer, info))
+            try:
+                self._subs[topic] = self._node.create_subscription(
+                    Empty, topic, lambda _msg: None, ALIVE_QOS, event_callbacks=events)
+            except UnsupportedEventTypeError as exc:
+                self.enabled = False
+                self._node.get_logger().warning(f"peers not watched: this RMW has no "
+                                                f"liveliness events ({exc})")
+                return
+
+    def _changed(self, peer: str, info) -> None:
+        if self.watch.changed(peer, info.alive_count, info.not_alive_count_change):
+            self._on_news()
+
+    def merge(self, level, message: str, values: dict):
+        """The node's ``(level, message, values)`` with the lost peers added."""
+        self.scan()
+        problems = self.watch.problems()
+        if problems:         # an OK message ("running") gives way to the problems
+            level = level if isinstance(level, bytes) else bytes([level])
+            keep = [message] if message and level != OK else []
+            level, message = max(level, WARN), "; ".join(keep + problems)
+        return level, message, {**values, **self.watch.values()}
 
 
 def startup_status(waited_s: float, what: str, grace_s: float = diag.STARTUP_GRACE_S

@@ -109,7 +109,8 @@ class FluigentNode(Node):
         self.diagnostics = rc.Diagnostics(   # hardware id: the instruments' serial numbers
             self, self._diagnostic_status, "Fluigent instruments", self.driver.session.hardware_id,
             topics={rc.FLOW_RATES: self.config.sensor_rate_hz,
-                    rc.FLOW_SETPOINTS if self.vendor else rc.PRESSURE_COMMANDS: (1.0, None)})
+                    rc.FLOW_SETPOINTS if self.vendor else rc.PRESSURE_COMMANDS: (1.0, None)},
+            peers=True)                  # the other nodes' liveliness: a killed one WARNs
         self.create_timer(1.0, self.diagnostics.update, clock=steady)
         self._poll = DeadlineLoop(1.0 / self.config.sensor_rate_hz, self._tick, "fluigent-poll",
                                   on_error=self._poll_failed)

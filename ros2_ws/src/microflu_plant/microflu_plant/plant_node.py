@@ -86,7 +86,8 @@ class PlantNode(Node):
         self.diagnostics = rc.Diagnostics(   # hardware id: the bench file; sim time in sim
             self, self._diagnostic_status, "simulated bench", bench_id,
             now_ns=(lambda: self.schedule.t_ns) if self.clock_mode == "sim" else None,
-            topics={rc.FLOW_RATES: self.sensor_rate_hz, rc.PRESSURE_COMMANDS: (1.0, None)})
+            topics={rc.FLOW_RATES: self.sensor_rate_hz, rc.PRESSURE_COMMANDS: (1.0, None)},
+            peers=True)                  # the other nodes' liveliness: a killed one WARNs
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0, self.diagnostics.update, clock=self._wall)
         self.create_timer(0.1, self._watch_loop, clock=self._wall)
