@@ -66,7 +66,7 @@ def test_channels_map_to_lines_and_units_are_si_on_the_topics(harness):
     # line_1 <- sensor 2 (3 uL/s), line_2 <- sensor 0, line_3 <- sensor 1
     np.testing.assert_allclose(msg.velocity, [3e-9, 1e-9, 2e-9], rtol=1e-6)
     np.testing.assert_allclose(msg.effort, [10e3, 20e3, 30e3], rtol=1e-6)
-    assert msg.position.tolist() == []
+    assert len(msg.position) == 3      # the set points held until these readings
     # the hard maximum is programmed into every instrument channel (mbar)
     assert [c.limit_hi_mbar for c in rig.pressure_channels] == [1500.0] * 3
     assert node.driver.readback.published > 0

@@ -150,7 +150,8 @@ def test_wall_clock_mode_publishes_at_the_sensor_rate(harness):
     probe.create_subscription(JointState, rc.FLOW_RATES, lambda m: got.append(m), rc.SENSOR_QOS)
     harness.spin_until(lambda: len(got) >= 5, timeout_s=10, what="5 wall-clock samples")
     assert got[0].name == BENCH.line_names and len(got[0].velocity) == 3
-    assert len(got[0].effort) == 3 and not got[0].position
+    assert len(got[0].effort) == 3
+    assert len(got[0].position) == 3        # the set points applied (initial_command: 0 Pa)
 
 
 def test_lockstep_waits_for_every_ack_topic_and_times_out_without_it(harness):

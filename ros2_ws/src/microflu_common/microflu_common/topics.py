@@ -14,6 +14,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 FLOW_RATES = "flow_rates"
 PRESSURE_COMMANDS = "pressure_commands"
 PLANT_STATE = "plant_state"
@@ -50,12 +52,17 @@ class Topic:
 TOPICS: tuple[Topic, ...] = (
     Topic(FLOW_RATES, "sensor_msgs/msg/JointState",
           "header stamp = measurement time; `velocity` = line flows (m³/s); `effort` = "
-          "regulator pressures (Pa gauge) where known; `position` empty", "sensor"),
+          "regulator pressures (Pa gauge) where known; `position` = the set points the "
+          "regulators held over the interval that ends at the sample (Pa gauge, after the "
+          "actuator's envelope: what was applied, not what was asked), empty where unknown",
+          "sensor"),
     Topic(PRESSURE_COMMANDS, "sensor_msgs/msg/JointState",
           "`effort` = pressure references (Pa gauge); stamp = controller clock", "command"),
     Topic(STATE_ESTIMATE, "sensor_msgs/msg/JointState",
           "`name` = simplified-model state names, `position` = estimate (SI), `velocity` = "
-          "its standard deviation; stamp = measurement's", "command"),
+          "its standard deviation, `effort` = the set points its measurement said the "
+          "regulators held (`flow_rates.position`, line order, Pa gauge; empty if not "
+          "reported); stamp = measurement's", "command"),
     Topic(FLOW_ESTIMATE, "sensor_msgs/msg/JointState", "as `flow_rates`, from the filter",
           "command"),
     Topic(FLOW_SETPOINTS, "sensor_msgs/msg/JointState",
@@ -80,6 +87,21 @@ TOPICS: tuple[Topic, ...] = (
 #: the per-line JointState topics (bag readers, analysis)
 JOINT_TOPICS: tuple[str, ...] = tuple(t.name for t in TOPICS
                                       if t.type == "sensor_msgs/msg/JointState")
+
+
+def applied_setpoints(position, n: int):
+    """
+    The set points a ``flow_rates`` message says the regulators held (its
+    ``position``, Pa gauge): ``n`` finite values as an array, else None (not
+    reported: an older bag, a driver that does not know them).
+
+    >>> applied_setpoints([1.0, 2.0], 2).tolist(), applied_setpoints([], 2)
+    ([1.0, 2.0], None)
+    >>> applied_setpoints([1.0, float("nan")], 2) is None
+    True
+    """
+    u = np.asarray(position, dtype=float)
+    return u if u.shape == (n,) and np.isfinite(u).all() else None
 
 
 def topic(name: str) -> Topic:

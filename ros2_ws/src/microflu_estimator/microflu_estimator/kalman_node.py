@@ -35,7 +35,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from microflu_common import ros_edge as rc
-from microflu_common.topics import REGULATOR_MODEL
+from microflu_common.topics import REGULATOR_MODEL, applied_setpoints
 from microflu_common.units import ns_to_s, s_to_ns
 from microflu_plant.bench import load_bench
 from microflu_plant.simplified_model import SimplifiedModel
@@ -155,7 +155,8 @@ class KalmanNode(Node):
             t.last_stamp_ns, t.period_ns)
         stamp = rc.ns_to_stamp(stamp_ns) if kind == gt.STAMP else msg.header.stamp
         why = reason or why
-        self._run(t.measurement(tl.Measurement(stamp_ns, y, why, (stamp, kind, why))))
+        self._run(t.measurement(tl.Measurement(stamp_ns, y, why, (stamp, kind, why),
+                                               applied_setpoints(msg.position, self.n_lines))))
 
     def _on_wait_timeout(self) -> None:
         self._run(self.timeline.wait_timeout())
@@ -194,12 +195,12 @@ class KalmanNode(Node):
         if kind and self.gate.run in (1, self.gate.settings.error_run):
             self.diagnostics.update()      # a new run of rejections, and its ERROR, at once
         if not self.gate.in_error:
-            self._publish(stamp, gt.REJECTED_FRAME_ID if kind else "")
+            self._publish(stamp, gt.REJECTED_FRAME_ID if kind else "", ev.u)
 
-    def _publish(self, stamp, frame_id: str) -> None:
-        x = self.kf.x
+    def _publish(self, stamp, frame_id: str, held=None) -> None:   # held: the set points
+        x = self.kf.x                                 # the sample said the regulators held
         state = rc.joint_state(stamp, self.model.state_names, position=x,
-                               velocity=self.kf.std())
+                               velocity=self.kf.std(), effort=() if held is None else held)
         flow = rc.joint_state(stamp, self.line_names, velocity=x[self._flow_idx],
                               effort=x[self._reg_idx])
         state.header.frame_id = flow.header.frame_id = frame_id

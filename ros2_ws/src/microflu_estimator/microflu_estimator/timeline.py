@@ -14,7 +14,13 @@ Rules
 * One filter step per measurement stamped ``t``: predict with the command
   applied over the last interval, i.e. the latest command stamped *before*
   ``t`` (``u(k-1)``), then update with the measurement.  Before any command
-  the node's ``initial_command`` holds.
+  the node's ``initial_command`` holds.  A measurement that says which set
+  points the regulators held over that interval (``flow_rates.position``,
+  :attr:`Measurement.applied`: the plant and the driver report them) is
+  predicted with those instead: a restarted plant or driver holds 0 Pa until
+  its subscription to the commands is matched (after a kill -9 of the plant,
+  1.5 s with Fast DDS's default discovery), an envelope clamps or rate-limits,
+  and the filter must not believe the commands it sees were applied.
 * The first measurement after a start or a reset is an update only: the
   prior (``x0 = 0``, ``P0``) is taken at its time.
 * A measurement the node could not read (NaN, infinite, wrong length or
@@ -60,7 +66,8 @@ RESET = "reset"            #: filter back to its prior; ``text`` is the warning 
 PREDICT = "predict"        #: ``kf.predict(u)`` (a bridged missing sample)
 UPDATE = "update"          #: ``kf.update(y)`` (first measurement: update only)
 STEP = "step"              #: ``kf.step(u, y)``, ``y`` None = predict only
-ESTIMATE = "estimate"      #: publish the estimate for ``tag``; ``y`` None = not updated
+ESTIMATE = "estimate"      #: publish the estimate for ``tag``; ``y`` None = not updated;
+#                             ``u``: the set points the measurement said were held (or None)
 WARN = "warn"              #: log ``text`` (throttled)
 WAIT = "wait"              #: (re)start the command-wait timer
 STOP_WAIT = "stop_wait"    #: cancel the command-wait timer
@@ -81,6 +88,11 @@ class Measurement:
         Why ``y`` is None ('' otherwise).
     tag : object
         Handed back on the :data:`ESTIMATE` event (the node's message stamp).
+    applied : (n,) ndarray or None
+        The set points the regulators held over the interval that ends at
+        ``stamp_ns`` (Pa gauge), as the actuator reports them
+        (:func:`microflu_common.topics.applied_setpoints`); None: not
+        reported, the commands tell.
 
     """
 
@@ -88,6 +100,7 @@ class Measurement:
     y: np.ndarray | None
     reason: str = ""
     tag: Any = None
+    applied: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -281,7 +294,8 @@ class FilterTimeline:
                 events.append(Event(UPDATE, y=m.y))
         else:
             self._bridge(stamp_ns, events)
-            events.append(Event(STEP, u=self._command_before(stamp_ns), y=m.y))
+            u = self._command_before(stamp_ns)
+            events.append(Event(STEP, u=u if m.applied is None else m.applied, y=m.y))
         if self._command_base_ns is not None:
             # one sample period with a controller in lockstep; more = a late or
             # missing command (or an open-loop hold)
@@ -291,7 +305,7 @@ class FilterTimeline:
                                and self._command_base_ns is not None
                                and self._command_base_ns >= self.last_stamp_ns)
         self.last_stamp_ns = stamp_ns
-        events.append(Event(ESTIMATE, y=m.y, tag=m.tag))
+        events.append(Event(ESTIMATE, u=m.applied, y=m.y, tag=m.tag))
 
     def _bridge(self, stamp_ns: int, events: list[Event]) -> None:
         """

@@ -294,3 +294,27 @@ def test_random_interleaving_matches_the_oracle(seed):
 def test_bad_construction_names_the_key(period, wait, match):
     with pytest.raises(ValueError, match=match):
         FilterTimeline(period, U0, wait)
+
+
+# ----------------------------------------------------------------- applied set points
+def test_a_measurement_reporting_the_applied_set_points_is_predicted_with_them():
+    """A restarted plant (or driver) holds 0 Pa until it matches the commands:
+    the filter predicts with what the regulators held, not with the commands."""
+    t = _timeline()
+    t.measurement(_m(0))
+    t.command(0, _u(5))
+    held = np.array([0.0, 0.0, 0.0])
+    m = Measurement(T, _y(1), tag=1, applied=held)
+    assert filter_ops(t.measurement(m)) == [("step", held.tolist(), _y(1).tolist()),
+                                            ("estimate", 1)]
+    # not reported: the command before it, as before
+    t.command(T, _u(6))
+    assert filter_ops(t.measurement(_m(2)))[0] == ("step", _u(6).tolist(), _y(2).tolist())
+
+
+def test_the_applied_set_points_of_a_message_are_read_only_when_complete_and_finite():
+    from microflu_common.topics import applied_setpoints
+    assert applied_setpoints([1.0, 2.0, 3.0], 3).tolist() == [1.0, 2.0, 3.0]
+    assert applied_setpoints([], 3) is None                 # an older bag: not reported
+    assert applied_setpoints([1.0, 2.0], 3) is None
+    assert applied_setpoints([1.0, float("inf"), 3.0], 3) is None

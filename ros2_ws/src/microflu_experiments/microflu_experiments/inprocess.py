@@ -530,7 +530,7 @@ class Loop:
         t0, cpu0 = time.monotonic(), time.process_time()
         pv = self.plant_values
         schedule = SimSchedule(pv["sensor_rate_hz"], 0.0, pv["sim_duration_s"])
-        command = self.envelope.apply(pv["initial_command_pa"])
+        applied = self.envelope.apply(pv["initial_command_pa"])   # what the regulators hold
         self.bag = self.bag_factory(self.run.bag, self.topics, best_effort=["/" + FLOW_RATES],
                                     custom_data=self.run.metadata or {
                                         "controller": self.comp.controller,
@@ -542,11 +542,12 @@ class Loop:
                                    self._parameters_changed)
             samples = 0
             while True:
-                command = self._sample(schedule.t_ns, reference)
+                command = self._sample(schedule.t_ns, reference, applied)
                 samples += 1
                 if schedule.finished():
                     break
-                self.plant.advance(self.envelope.apply(command), schedule.period_s)
+                applied = self.envelope.apply(command)
+                self.plant.advance(applied, schedule.period_s)
                 schedule.advance()
             self.bag.close()
         except BaseException:
@@ -557,10 +558,14 @@ class Loop:
                        {"steps": sup.steps, "compute_errors": sup.compute_errors,
                         "bound_jumps": sup.bound_jumps})
 
-    def _sample(self, t_ns: int, reference: _Reference) -> np.ndarray:
-        """Steps 1-4 of the module docstring for sample ``t_ns``; the command."""
+    def _sample(self, t_ns: int, reference: _Reference, applied: np.ndarray) -> np.ndarray:
+        """
+        Steps 1-4 of the module docstring for sample ``t_ns`` (``applied``:
+        the set points the regulators held until it); the command.
+        """
         q, p_reg = self.plant.measure()
-        self._write(FLOW_RATES, t_ns, self.line_names, velocity=q, effort=p_reg)
+        self._write(FLOW_RATES, t_ns, self.line_names, velocity=q, effort=p_reg,
+                    position=applied)
         self._write(PLANT_STATE, t_ns, self.plant.model.state_names,
                     position=self.plant.state)
         inp = q
@@ -571,7 +576,7 @@ class Loop:
             inp = est.kf.x.copy()
             frame = gt.REJECTED_FRAME_ID if est.rejected else ""
             self._write(STATE_ESTIMATE, t_ns, est.model.state_names, position=inp,
-                        velocity=est.kf.std(), frame_id=frame)
+                        velocity=est.kf.std(), effort=applied, frame_id=frame)
             self._write(FLOW_ESTIMATE, t_ns, self.line_names, velocity=inp[est.flow_idx],
                         effort=inp[est.reg_idx], frame_id=frame)
         # the MPC's matcher never hands a rejected measurement to the offset filter

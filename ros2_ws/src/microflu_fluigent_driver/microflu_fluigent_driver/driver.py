@@ -43,12 +43,15 @@ class Sample:
     """
     One round of readings to publish: flows (m^3/s) and regulator pressures
     (Pa gauge; empty when one is missing), stamped by the caller's ``stamp()``
-    between the flow and the pressure reads.
+    between the flow and the pressure reads, and the set points the
+    instruments held over the interval that ends with these readings (the
+    previous round's, after the envelope; empty after a (re)start, not known).
     """
 
     stamp: Any
     flows_m3_s: np.ndarray
     pressures_pa: np.ndarray | tuple
+    applied_pa: np.ndarray | tuple = ()
 
 
 @dataclass
@@ -119,6 +122,7 @@ class FluigentDriver:
         self.errors = SdkErrors(adapter.error_name)
         self.link = Link(config.backoff())
         self.rejected_commands = 0
+        self._held: np.ndarray | None = None      # the last round's set points
         self._closed = False
         self._status = DriverStatus()
         self._last_warning: dict[str, float] = {}
@@ -179,6 +183,7 @@ class FluigentDriver:
                 self._reconnect(now)
             return None
         out = self.envelope.step(now)
+        held, self._held = self._held, np.array(out, dtype=float)
         lost = False
         for k, idx in enumerate(self.config.pressure_channels):
             lost |= self._note(self.adapter.set_pressure_pa(idx, out[k]), "fgt_set_pressure",
@@ -187,7 +192,7 @@ class FluigentDriver:
             flows, pressures, t, lost = self._read(now, stamp)
             if not lost:
                 taken = self.readback.take(flows, pressures)
-                return None if taken is None else Sample(t, *taken)
+                return None if taken is None else Sample(t, *taken, () if held is None else held)
         self._connection_lost(now)
         return None
 
@@ -232,6 +237,7 @@ class FluigentDriver:
                      f"({exc}); next in {delay:g} s")
             return
         self.readback.restart(now)
+        self._held = None            # what the instruments hold after a reconnect: unknown
         self.envelope.set_limits(limits)
         self.envelope.hold_safe(now)
         self.link.restored()

@@ -168,7 +168,8 @@ class FluigentNode(Node):
         if sample is not None:
             self.flow_pub.publish(rc.joint_state(sample.stamp, self.line_names,
                                                  velocity=sample.flows_m3_s,
-                                                 effort=sample.pressures_pa))
+                                                 effort=sample.pressures_pa,
+                                                 position=sample.applied_pa))
 
     def _poll_failed(self, exc: BaseException) -> None:
         """

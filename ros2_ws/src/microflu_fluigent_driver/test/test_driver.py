@@ -185,6 +185,19 @@ def test_every_write_keeps_to_the_rate_limit(clock):
     assert written[-1].tolist() == [40e3, 10e3, 0.0]
 
 
+def test_each_sample_reports_the_set_points_held_until_its_readings(clock):
+    """Sample.applied_pa (flow_rates.position): the previous round's set
+    points after the envelope (rate-limited here), nothing on the first round."""
+    _lineup()
+    drv = Driver(clock, pressure_rate_max_pa_s=50e3)
+    samples = drv.run(0.5, command=[40e3, 10e3, 0.0])
+    assert tuple(samples[0].applied_pa) == ()
+    written = np.array([_writes(k) for k in range(3)]).T[-len(samples):]
+    for sample, before in zip(samples[1:], written[:-1]):
+        np.testing.assert_allclose(sample.applied_pa, before, rtol=1e-6)
+    assert samples[-1].applied_pa[0] < 40e3             # rate-limited: not the command
+
+
 def test_the_watchdog_ramps_to_the_safe_pressure_and_reports_error(clock):
     _lineup()
     drv = Driver(clock, watchdog_timeout_s=0.35, pressure_rate_max_pa_s=100e3)

@@ -161,7 +161,7 @@ class PlantNode(Node):
             self._step_when_due()
 
     # ------------------------------------------------------------ stepping
-    def _publish_sample(self) -> None:
+    def _publish_sample(self, applied) -> None:   # applied: the command of the interval
         if self.clock_mode == "sim":
             stamp = rc.ns_to_stamp(self.schedule.t_ns)
             self.clock_pub.publish(ClockMsg(clock=stamp))
@@ -169,13 +169,13 @@ class PlantNode(Node):
             stamp = self.get_clock().now().to_msg()
         q, p_reg = self.sim.measure()
         self.flow_pub.publish(rc.joint_state(stamp, self.line_names, velocity=q,
-                                             effort=p_reg))
+                                             effort=p_reg, position=applied))
         self.state_pub.publish(rc.joint_state(stamp, self.sim.model.state_names,
                                               position=self.sim.state))
 
     def _wall_step(self) -> None:
-        self.sim.advance(self.command, 1.0 / self.sensor_rate_hz)
-        self._publish_sample()
+        self.sim.advance(u := self.command, 1.0 / self.sensor_rate_hz)
+        self._publish_sample(u)
 
     def _wall_failed(self, exc: BaseException) -> None:
         self.context.ok() and self.get_logger().error(f"wall-clock sampling stopped: {exc!r}")
@@ -189,9 +189,9 @@ class PlantNode(Node):
     def _sim_step(self) -> None:
         if self.schedule.finished():
             return
-        self.sim.advance(self.command, self.schedule.period_s)
+        self.sim.advance(u := self.command, self.schedule.period_s)
         self.answers.published(self.schedule.advance(), time.monotonic())
-        self._publish_sample()
+        self._publish_sample(u)
 
     def _sim_poll(self) -> None:
         now = time.monotonic()
@@ -225,7 +225,7 @@ class PlantNode(Node):
         self._started = True
         self.schedule.start(now)
         self.answers.published(0, now)
-        self._publish_sample()
+        self._publish_sample(self.command)
 
     # ------------------------------------------------------------ state
     sim_time_ns = property(lambda self: self.schedule.t_ns)
