@@ -56,6 +56,7 @@ from std_msgs.msg import Float64MultiArray
 
 from microflu_common import ros_edge as rc
 from microflu_common.diagnostics import QuantileWindow, solve_time_values
+from microflu_common.topics import applied_setpoints
 from microflu_common.units import ns_to_s
 from microflu_plant.simplified_model import SimplifiedModel
 
@@ -167,6 +168,8 @@ class MPCNode(ControllerNode):
 
     def parse_input(self, msg) -> np.ndarray:
         x_hat = rc.joint_state_field(msg, "position", self.model.state_names)
+        # the filter passes on what its sample said the regulators held (effort)
+        self.supervisor.note_held(applied_setpoints(msg.effort, self.n_lines))
         self._estimate_stamp_ns = rc.stamp_to_ns(msg.header.stamp)
         return x_hat
 

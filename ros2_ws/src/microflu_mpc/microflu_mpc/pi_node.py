@@ -30,6 +30,7 @@ from __future__ import annotations
 import numpy as np
 from microflu_common import ros_edge as rc
 from microflu_common.plausibility import sample_problem
+from microflu_common.topics import applied_setpoints
 from microflu_common.units import s_to_ns, ul_s_to_m3_s
 
 from . import pi_params
@@ -67,6 +68,7 @@ class PINode(ControllerNode):
 
     # ------------------------------------------------------------ control
     def parse_input(self, msg) -> np.ndarray:
+        self.supervisor.note_held(applied_setpoints(msg.position, self.n_lines))
         y = rc.joint_state_field(msg, "velocity", self.line_names)
         problem = sample_problem(y, rc.stamp_to_ns(msg.header.stamp),
                                  self.get_clock().now().nanoseconds, **self.plausibility)

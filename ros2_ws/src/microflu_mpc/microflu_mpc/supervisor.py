@@ -47,6 +47,14 @@ nanoseconds, and publishes what it is told to:
   callbacks delivered late, in a bunch, after an overrun) publishes nothing:
   a waiting input stays for a later tick, a hold or ramp is skipped (counted,
   ``skipped_cycles``, as are waiting inputs replaced unstepped).
+* **regulators not holding the commands** (:meth:`Supervisor.note_held`,
+  :class:`microflu_mpc.actuator.HeldCheck`): when the plant or driver reports
+  (``flow_rates.position``, passed on by the filter in ``state_estimate.effort``)
+  that the regulators hold neither of the last two commands -- a restarted plant or driver at 0 Pa whose
+  subscription to the commands is not matched yet -- the controller does not
+  step (its integral action would wind up against an actuator that does not
+  move): it holds its last command (WARN) until the regulators hold it, then
+  resumes with a controller reset, as after a stale input.
 * **bumpless start** (:meth:`Supervisor.note_applied`,
   :meth:`Supervisor.adopt_applied`): before its first command a controller
   started into a running graph takes the pressures applied to the bench (the
@@ -100,6 +108,7 @@ import numpy as np
 from microflu_common.clamp import clamp_command, jumped_bounds
 from microflu_common.units import M3_S_PER_UL_S, ns_to_s, s_to_ns
 
+from .actuator import HeldCheck
 from .controller_config import ControllerConfig
 
 #: node states, as reported in diagnostics
@@ -187,6 +196,8 @@ class Supervisor:
         self.last_publish_ns: int | None = None
         self.seed_source = ""
         self._applied: dict[str, tuple[int, np.ndarray]] = {}
+        self.held_check = HeldCheck()
+        self._recent: list[np.ndarray] = []      # the last two commands published
         self.last_compute_error = ""
         self.input_time_ns: int | None = None
         self._fresh = False                      # an input early on arrival waits
@@ -214,6 +225,9 @@ class Supervisor:
             self._first_input = (now_ns, stamp_ns)
         if self.awaiting_applied(now_ns):
             self.input_time_ns, self._fresh = now_ns, True
+            return False
+        if not self.held_check.following:     # fresh, but no step: the tick holds
+            self.input_time_ns, self._fresh = now_ns, False
             return False
         if self._fresh:
             self.skipped_cycles += 1          # the waiting input is replaced unstepped
@@ -272,6 +286,12 @@ class Supervisor:
         arrival is waiting, and the last command is at least
         :data:`MIN_STEP_SPACING` periods old), hold, ramp or wait.
         """
+        if not self.held_check.following and self.last_publish_ns is not None:
+            log = self._enter_stale(HOLDING, now_ns, self.held_check.describe())
+            if not self.may_publish(now_ns):
+                return self._skip("hold", log)
+            self.holds += 1
+            return Action("hold", self.output(self.last_command, now_ns), log)
         if self._fresh:
             if not self.may_publish(now_ns) or self.awaiting_applied(now_ns):
                 return Action("wait")         # a later tick steps it
@@ -306,12 +326,12 @@ class Supervisor:
         self.skipped_cycles += 1
         return Action(kind, None, log)
 
-    def _enter_stale(self, state: str, now_ns: int) -> str:
+    def _enter_stale(self, state: str, now_ns: int, why: str = "") -> str:
         log = ""
         if self.state != state:
-            log = (f"no {self.input_topic} for {self.input_age_s(now_ns):.2f} s: "
-                   + ("holding the last command" if state == HOLDING else
-                      f"ramping down to {self.config.pressure_min_pa:g} Pa"))
+            why = why or f"no {self.input_topic} for {self.input_age_s(now_ns):.2f} s"
+            log = (f"{why}: " + ("holding the last command" if state == HOLDING else
+                                 f"ramping down to {self.config.pressure_min_pa:g} Pa"))
         self.state = state
         self._stale = True
         return log
@@ -367,7 +387,16 @@ class Supervisor:
             self.bound_jumps += 1   # the bounds were moved past the last command
         self.last_command = out
         self.last_publish_ns = now_ns
+        self._recent = self._recent[-1:] + [out]
         return out
+
+    def note_held(self, held) -> bool:
+        """
+        A ``flow_rates`` sample says the regulators held ``held`` (Pa; None:
+        not reported); True when they stopped or started holding the
+        commands (:class:`~microflu_mpc.actuator.HeldCheck`).
+        """
+        return self.held_check.observe(held, self._recent)
 
     # ------------------------------------------------------------ bumpless start
     def note_applied(self, stamp_ns: int, u, source: str) -> None:
@@ -424,6 +453,9 @@ class Supervisor:
         elif self.state == WAITING and self.input_time_ns is None:
             message = f"waiting for the first {self.input_topic}"
         problems = cfg.setpoint_problems(self.line_names)
+        if not self.held_check.following:
+            problems = [self.held_check.describe() + " (a restarted plant or driver not "
+                        "receiving them yet?)"] + problems
         new_rejects = self.rejected_inputs - self._rejected_reported
         self._rejected_reported = self.rejected_inputs
         if new_rejects:
@@ -442,6 +474,7 @@ class Supervisor:
             "input_age_s": self.input_age_s(now_ns),
             "steps": self.steps,
             "holds": self.holds,
+            "commands_not_held": self.held_check.episodes,
             "ramp_downs": self.ramps,
             "rejected_inputs": self.rejected_inputs,
             "compute_errors": self.compute_errors,

@@ -293,7 +293,7 @@ def test_status_levels_messages_and_values():
     step(sup, [100.0] * 3)
     level, message, v = sup.status(T_NS // 2, (WARN, "solver inaccurate", {"iterations": 7}))
     assert (level, message) == (WARN, "running; solver inaccurate")
-    assert list(v) == ["state", "input_age_s", "steps", "holds", "ramp_downs",
+    assert list(v) == ["state", "input_age_s", "steps", "holds", "commands_not_held", "ramp_downs",
                        "rejected_inputs", "compute_errors", "bound_jumps", "early_inputs",
                        "skipped_cycles", "command_pa", "setpoints_ul_s", "iterations"]
     assert v["input_age_s"] == 0.05 and v["command_pa"] == [100.0] * 3
@@ -497,3 +497,40 @@ def test_the_first_step_waits_a_little_for_a_reading_of_the_applied_pressures():
     assert alone.tick(10 * NS + 10 * T_NS).kind == "step"  # ... but not for ever
     lockstep = supervisor()                                # a simulated run from 0: no wait
     assert lockstep.input_arrived(0, stamp_ns=0) is True
+
+
+# ----------------------------------------------------------------- regulators not holding
+def test_regulators_not_holding_the_commands_hold_without_stepping_then_resume_with_a_reset():
+    """A restarted plant or driver at 0 Pa, its command subscription not matched
+    yet: no step (no wind-up), the last command held (WARN) until the
+    regulators hold it, then a resume with a controller reset."""
+    sup = supervisor(pressure_rate_max_pa_s=100e3)
+    assert sup.input_arrived(0)
+    step(sup, [4000.0] * 3, 0)
+    assert sup.input_arrived(T_NS)
+    step(sup, [5000.0] * 3, T_NS)
+    assert not sup.note_held([4000.0] * 3)            # the one before: a command on its way
+    assert sup.note_held([0.0] * 3)                   # neither: not following
+    assert sup.input_arrived(2 * T_NS) is False       # fresh input, but no step
+    action = sup.tick(2 * T_NS + 1)
+    assert action.kind == "hold" and action.command.tolist() == [5000.0] * 3
+    assert "the regulators hold [0.0, 0.0, 0.0] Pa, not the commands" in action.log
+    level, message, v = sup.status(2 * T_NS + 2)
+    assert level == WARN and "a restarted plant or driver" in message
+    assert v["commands_not_held"] == 1 and sup.input_age_s(2 * T_NS + 2) < 0.1
+    assert sup.tick(3 * T_NS).command.tolist() == [5000.0] * 3   # held, never raised
+    assert sup.note_held([5000.0] * 3)                # the regulators hold it: following
+    assert sup.input_arrived(4 * T_NS)
+    assert sup.begin_step() is True                   # resume: the node resets
+    assert sup.status(4 * T_NS)[0] == OK
+
+
+def test_samples_without_held_set_points_change_nothing():
+    sup = supervisor()
+    assert not sup.note_held([0.0] * 3)               # before the first command
+    assert sup.input_arrived(0)
+    step(sup, [4000.0] * 3, 0)
+    for _ in range(5):
+        assert not sup.note_held(None)                # an older bag, a driver that
+        assert not sup.note_held([1.0, 2.0])          # does not know: nothing
+    assert sup.held_check.following
