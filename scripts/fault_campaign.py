@@ -298,6 +298,9 @@ def main(argv=None) -> int:
                          "in order; give none to skip")
     ap.add_argument("--no-readings", action="store_true",
                     help="skip the implausible-readings faults (only the kills)")
+    ap.add_argument("--default-discovery", action="store_true",
+                    help="kill campaign: the nodes on Fast DDS's default discovery timing, "
+                         "not the experiments' fast-discovery profile")
     args = ap.parse_args(argv)
     os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)      # before rclpy starts
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -307,7 +310,8 @@ def main(argv=None) -> int:
         import tempfile
         with tempfile.TemporaryDirectory(prefix="kill_campaign_") as tmp:
             wall = time.monotonic()
-            rec, events = run_kill_campaign(args.kill, Path(tmp))
+            rec, events = run_kill_campaign(args.kill, Path(tmp),
+                                            fast_discovery=not args.default_discovery)
             print("\n" + kill_table(evaluate_kills(rec, events, args.band)))
             print(f"\nkill -9 campaign: {time.monotonic() - wall:.1f} s wall; rates from "
                   f"consecutive pressure_commands stamps from 1 s before each kill to the "
@@ -413,15 +417,27 @@ def _published_since(records: list, t_wall: float, name: str | None = None) -> b
 
 
 def run_kill_campaign(victims, workdir: Path, settle_s: float = 8.0, after_s: float = 6.0,
-                      down_s: float = 0.5) -> tuple[dict, dict]:
+                      down_s: float = 0.5, fast_discovery: bool = True) -> tuple[dict, dict]:
     """The wall-clock loop (plant, kalman, mpc, recorder: separate processes
     from the graph description, as the scripts start them) at the setpoints
     set live; each victim killed with SIGKILL, restarted ``down_s`` later
     with the same command line, ``after_s`` of loop after it comes back.
-    Returns the probe's records and ``{victim: (t_kill, t_back)}`` (wall s)."""
+    With ``fast_discovery`` the nodes run on the experiments' Fast DDS
+    discovery profile (:mod:`microflu_experiments.dds_profile`: announcements
+    every 0.25 s): with the defaults (every 3 s after the first burst) a
+    restarted node and its peers found each other 1.5-2.8 s after it published
+    again.  Returns the probe's records and ``{victim: (t_kill, t_back)}`` (wall s)."""
     sys.path.insert(0, str(ROOT / "tests"))
-    from microflu_experiments.process_graph import spawn, stop_process
+    from microflu_experiments.dds_profile import discovery_env
+    from microflu_experiments.process_graph import spawn as spawn_env
+    from microflu_experiments.process_graph import stop_process
     from ros_harness import RosHarness
+    env = dict(os.environ)
+    if fast_discovery:
+        discovery_env(workdir, env)        # the nodes' environment, not this process's
+
+    def spawn(cmd, log, header):
+        return spawn_env(cmd, log, env, header=header)
     specs, procs, events = _specs(workdir), {}, {}
     rec = {"commands": [], "flows": [], "estimates": [], "setpoints": [], "diagnostics": []}
     #: what the restarted victim publishes: it is back when that grows again
