@@ -2,8 +2,8 @@
 ``plant_node``: the simulated bench in place of the regulators and flow meters.
 
 Subscribes ``pressure_commands``, integrates the full nonlinear model and publishes noisy
-``flow_rates`` at the sensor rate, plus the true state on ``plant_state``.  Parameters:
-:data:`microflu_plant.plant_params.TABLE`.
+``flow_rates`` (``position``: the command it held) at the sensor rate, plus the true state
+on ``plant_state``.  Parameters: :data:`microflu_plant.plant_params.TABLE`.
 
 Two clock modes (``clock_mode``, read-only):
 
