@@ -182,7 +182,7 @@ class ControllerNode(ControllerHooks, Node):
         self._input = inp
         self._input_stamp_ns = rc.stamp_to_ns(msg.header.stamp)
         if self._applied_subs and len(getattr(msg, "effort", ())) == self.n_lines:
-            # flow_rates' read-back (PI) or state_estimate's regulator estimate (MPC)
+            # flow_rates' read-back (PI) or the set points held, from the filter (MPC)
             self.supervisor.note_applied(self._input_stamp_ns, msg.effort, EFFORT)
         if self.supervisor.input_arrived(self._now_ns(), self._input_stamp_ns):
             self._control_step()

@@ -49,8 +49,9 @@ nanoseconds, and publishes what it is told to:
   ``skipped_cycles``, as are waiting inputs replaced unstepped).
 * **regulators not holding the commands** (:meth:`Supervisor.note_held`,
   :class:`microflu_mpc.actuator.HeldCheck`): when the plant or driver reports
-  (``flow_rates.position``, passed on by the filter in ``state_estimate.effort``)
-  that the regulators hold neither of the last two commands -- a restarted plant or driver at 0 Pa whose
+  (``flow_rates.position``, passed on by the filter in
+  ``state_estimate.effort``) that the regulators hold neither of the last two
+  commands -- a restarted plant or driver at 0 Pa whose
   subscription to the commands is not matched yet -- the controller does not
   step (its integral action would wind up against an actuator that does not
   move): it holds its last command (WARN) until the regulators hold it, then
