@@ -2,8 +2,8 @@
 ``plant_node``: the simulated bench in place of the regulators and flow meters.
 
 Subscribes ``pressure_commands``, integrates the full nonlinear model and publishes noisy
-``flow_rates`` at the sensor rate, plus the true state on ``plant_state``.  Parameters:
-:data:`microflu_plant.plant_params.TABLE`.
+``flow_rates`` (``position``: the command it held) at the sensor rate, plus the true state
+on ``plant_state``.  Parameters: :data:`microflu_plant.plant_params.TABLE`.
 
 Two clock modes (``clock_mode``, read-only):
 
@@ -86,7 +86,8 @@ class PlantNode(Node):
         self.diagnostics = rc.Diagnostics(   # hardware id: the bench file; sim time in sim
             self, self._diagnostic_status, "simulated bench", bench_id,
             now_ns=(lambda: self.schedule.t_ns) if self.clock_mode == "sim" else None,
-            topics={rc.FLOW_RATES: self.sensor_rate_hz, rc.PRESSURE_COMMANDS: (1.0, None)})
+            topics={rc.FLOW_RATES: self.sensor_rate_hz, rc.PRESSURE_COMMANDS: (1.0, None)},
+            peers=True)                  # the other nodes' liveliness: a killed one WARNs
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0, self.diagnostics.update, clock=self._wall)
         self.create_timer(0.1, self._watch_loop, clock=self._wall)
@@ -160,7 +161,7 @@ class PlantNode(Node):
             self._step_when_due()
 
     # ------------------------------------------------------------ stepping
-    def _publish_sample(self) -> None:
+    def _publish_sample(self, applied) -> None:   # applied: the command of the interval
         if self.clock_mode == "sim":
             stamp = rc.ns_to_stamp(self.schedule.t_ns)
             self.clock_pub.publish(ClockMsg(clock=stamp))
@@ -168,13 +169,13 @@ class PlantNode(Node):
             stamp = self.get_clock().now().to_msg()
         q, p_reg = self.sim.measure()
         self.flow_pub.publish(rc.joint_state(stamp, self.line_names, velocity=q,
-                                             effort=p_reg))
+                                             effort=p_reg, position=applied))
         self.state_pub.publish(rc.joint_state(stamp, self.sim.model.state_names,
                                               position=self.sim.state))
 
     def _wall_step(self) -> None:
-        self.sim.advance(self.command, 1.0 / self.sensor_rate_hz)
-        self._publish_sample()
+        self.sim.advance(u := self.command, 1.0 / self.sensor_rate_hz)
+        self._publish_sample(u)
 
     def _wall_failed(self, exc: BaseException) -> None:
         self.context.ok() and self.get_logger().error(f"wall-clock sampling stopped: {exc!r}")
@@ -188,9 +189,9 @@ class PlantNode(Node):
     def _sim_step(self) -> None:
         if self.schedule.finished():
             return
-        self.sim.advance(self.command, self.schedule.period_s)
+        self.sim.advance(u := self.command, self.schedule.period_s)
         self.answers.published(self.schedule.advance(), time.monotonic())
-        self._publish_sample()
+        self._publish_sample(u)
 
     def _sim_poll(self) -> None:
         now = time.monotonic()
@@ -224,7 +225,7 @@ class PlantNode(Node):
         self._started = True
         self.schedule.start(now)
         self.answers.published(0, now)
-        self._publish_sample()
+        self._publish_sample(self.command)
 
     # ------------------------------------------------------------ state
     sim_time_ns = property(lambda self: self.schedule.t_ns)
