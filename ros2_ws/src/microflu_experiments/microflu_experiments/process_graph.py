@@ -151,12 +151,16 @@ def format_parameter(value) -> str:
 def _list_item(value) -> str:
     """
     An item of a flow sequence: a string that YAML would not read back as
-    itself there (commas, brackets, ': ', quotes, 'true', '1') is double-quoted.
+    itself there (commas, brackets, ': ', quotes, 'true', '1') is double-quoted,
+    and so is any string with a ':' -- PyYAML reads ``[a:b]`` back, but the
+    libyaml inside rcl refuses a colon in a plain scalar of a flow sequence
+    ("Couldn't parse parameter override rule"; a pytest command line with
+    ``-p no:randomly`` in a bag's ``custom_data`` stopped the recorder).
     """
     text = format_parameter(value)
     if isinstance(value, str):
         try:
-            plain = yaml.safe_load(f"[{text}]") == [value]
+            plain = ":" not in text and yaml.safe_load(f"[{text}]") == [value]
         except yaml.YAMLError:
             plain = False
         if not plain:

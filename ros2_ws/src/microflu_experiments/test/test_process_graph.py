@@ -52,6 +52,24 @@ def test_parameters_render_as_yaml_that_keeps_their_type(value, text):
     assert format_parameter(value) == text
 
 
+def test_string_lists_survive_rcls_own_parser():
+    # the oracle is the consumer: rcl's libyaml, which refuses a ':' in a plain
+    # scalar of a flow sequence that PyYAML reads back
+    import rclpy
+    from rclpy.context import Context
+    value = ["command_line=python -m pytest -q -p no:randomly", "bench_file=/a/b.yaml",
+             "note=a: b, [c]", "true", "x=1"]
+    ctx = Context()
+    rclpy.init(context=ctx, args=["--ros-args", "-p", f"custom_data:={format_parameter(value)}"])
+    try:
+        node = rclpy.create_node("list_oracle", context=ctx,
+                                 automatically_declare_parameters_from_overrides=True)
+        assert node.get_parameter("custom_data").value == value
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+
+
 def test_overrides_are_typed_and_bad_ones_name_the_form():
     assert parse_override("mpc.alpha=1.0e-6") == ("mpc", "alpha", 1.0e-6)
     assert parse_override("plant.seed=3") == ("plant", "seed", 3)

@@ -337,8 +337,10 @@ class DeadlineLoop:
     GIL_SWITCH_INTERVAL_S = 5.0e-4
 
     def start(self) -> None:
-        """Start the thread; lowers the process's GIL switch interval to
-        :attr:`GIL_SWITCH_INTERVAL_S` if it is longer."""
+        """
+        Start the thread; lower the process's GIL switch interval to
+        :attr:`GIL_SWITCH_INTERVAL_S` if it is longer.
+        """
         if sys.getswitchinterval() > self.GIL_SWITCH_INTERVAL_S:
             sys.setswitchinterval(self.GIL_SWITCH_INTERVAL_S)
         self._thread.start()
