@@ -13,7 +13,6 @@ The lockstep answers and the start-up gate are
 from __future__ import annotations
 
 import math
-import sys
 import threading
 import time
 from typing import Callable
@@ -331,18 +330,7 @@ class DeadlineLoop:
         self.samples = 0
         self.error: BaseException | None = None
 
-    #: the interpreter's GIL switch interval while a loop runs (s): a sampling
-    #: thread woken at its deadline while the executor's thread holds the GIL
-    #: waits up to this long for it (CPython's default is 5 ms)
-    GIL_SWITCH_INTERVAL_S = 5.0e-4
-
     def start(self) -> None:
-        """
-        Start the thread; lower the process's GIL switch interval to
-        :attr:`GIL_SWITCH_INTERVAL_S` if it is longer.
-        """
-        if sys.getswitchinterval() > self.GIL_SWITCH_INTERVAL_S:
-            sys.setswitchinterval(self.GIL_SWITCH_INTERVAL_S)
         self._thread.start()
 
     def stop(self, timeout_s: float = 2.0) -> None:
