@@ -19,6 +19,14 @@ if [ -f "$MICROFLU_ROOT/ros2_ws/install/setup.bash" ]; then
   [ "$_mf_nounset" = 1 ] && set -u
   unset _mf_nounset
 fi
+# Fast DDS: the experiments' fast-discovery profile (written by scripts/setup.sh;
+# see microflu_experiments/dds_profile.py), unless a profile file or another RMW
+# was chosen: a restarted node and its peers find each other in 0.25 s, not 3 s.
+if [ -z "${FASTRTPS_DEFAULT_PROFILES_FILE:-}${FASTDDS_DEFAULT_PROFILES_FILE:-}" ] \
+   && { [ -z "${RMW_IMPLEMENTATION:-}" ] || [ "$RMW_IMPLEMENTATION" = rmw_fastrtps_cpp ]; } \
+   && [ -f "$MICROFLU_ROOT/ros2_ws/install/microflu_fastdds_discovery.xml" ]; then
+  export FASTRTPS_DEFAULT_PROFILES_FILE="$MICROFLU_ROOT/ros2_ws/install/microflu_fastdds_discovery.xml"
+fi
 # Keep discovery on this machine unless the user chose otherwise.
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export PYTHONUNBUFFERED=1

@@ -428,13 +428,15 @@ def run_kill_campaign(victims, workdir: Path, settle_s: float = 8.0, after_s: fl
     restarted node and its peers found each other 1.5-2.8 s after it published
     again.  Returns the probe's records and ``{victim: (t_kill, t_back)}`` (wall s)."""
     sys.path.insert(0, str(ROOT / "tests"))
-    from microflu_experiments.dds_profile import discovery_env
+    from microflu_experiments.dds_profile import discovery_env, without_ours
     from microflu_experiments.process_graph import spawn as spawn_env
     from microflu_experiments.process_graph import stop_process
     from ros_harness import RosHarness
     env = dict(os.environ)
     if fast_discovery:
         discovery_env(workdir, env)        # the nodes' environment, not this process's
+    else:
+        without_ours(env)                  # scripts/env.sh's profile too: Fast DDS's timing
 
     def spawn(cmd, log, header):
         return spawn_env(cmd, log, env, header=header)

@@ -38,3 +38,8 @@ if [ "$(cat ros2_ws/install/.source-hash 2>/dev/null)" != "$src_hash" ]; then
   echo "$src_hash" > ros2_ws/install/.source-hash
 fi
 flock -u 9
+# The fast-discovery DDS profile of the experiments, for the shell scripts too:
+# scripts/env.sh points Fast DDS at it unless you chose a profile or another RMW
+# (microflu_experiments/dds_profile.py says why: restarts are found in 0.25 s).
+PYTHONPATH="$ROOT/ros2_ws/src/microflu_experiments${PYTHONPATH:+:$PYTHONPATH}" \
+  python3 -m microflu_experiments.dds_profile "$ROOT/ros2_ws/install/microflu_fastdds_discovery.xml"

@@ -19,6 +19,15 @@ second per participant on the local machine.
 :func:`discovery_env` writes the profile into the results folder and points
 ``FASTRTPS_DEFAULT_PROFILES_FILE`` (Fast DDS 2.x, Jazzy's) at it, unless the
 user already chose a profile file or another RMW.  No rclpy here.
+
+The same profile serves the shell scripts (``scripts/*.sh``, the nodes a lab
+user starts): ``scripts/setup.sh`` writes it to :data:`INSTALLED` (``python
+-m microflu_experiments.dds_profile PATH``) and ``scripts/env.sh`` points
+``FASTRTPS_DEFAULT_PROFILES_FILE`` at it under the same conditions.  With
+Fast DDS's default timing a plant (or driver) restarted after a kill -9 and
+the filter found each other up to 2.8 s after it published again, and the
+loop took up to 4.4 s to be back within 0.1 uL/s; with this profile
+1.4-2.1 s (docs/faults.md).
 """
 
 from __future__ import annotations
@@ -46,6 +55,8 @@ PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
   </participant>
 </profiles>
 """
+#: where scripts/setup.sh writes the profile for scripts/env.sh (relative to the checkout)
+INSTALLED = "ros2_ws/install/microflu_fastdds_discovery.xml"
 #: the variables through which a user chooses a Fast DDS profile themselves
 PROFILE_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 
@@ -79,3 +90,33 @@ def discovery_env(folder: Path, env) -> str:
     path.write_text(PROFILE)
     env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(path)
     return f"DDS profile: fast discovery ({path})"
+
+
+def without_ours(env) -> None:
+    """
+    Remove from ``env`` a profile variable that points at a profile of ours.
+
+    For Fast DDS's default timing (``fault_campaign --default-discovery``); a
+    user's own profile stays.
+    """
+    for v in PROFILE_VARIABLES:
+        if env.get(v) and _ours(env[v]):
+            del env[v]
+
+
+def main(argv=None) -> int:
+    """``python -m microflu_experiments.dds_profile PATH``: write :data:`PROFILE` to PATH."""
+    import sys
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) != 1:
+        print("usage: python -m microflu_experiments.dds_profile PATH", file=sys.stderr)
+        return 2
+    path = Path(args[0])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not path.exists() or path.read_text() != PROFILE:
+        path.write_text(PROFILE)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -5,7 +5,8 @@ to the user's own choice.
 
 import xml.etree.ElementTree as ET
 
-from microflu_experiments.dds_profile import PROFILE_VARIABLES, discovery_env
+from microflu_experiments.dds_profile import (PROFILE, PROFILE_VARIABLES, discovery_env,
+                                              main, without_ours)
 
 NS = {"f": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
 
@@ -37,3 +38,21 @@ def test_a_profile_of_the_user_or_another_rmw_is_left_alone(tmp_path):
     assert "rmw_cyclonedds_cpp" in discovery_env(tmp_path, env)
     assert env == {"RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"}
     assert not (tmp_path / "fastdds_discovery.xml").exists()
+
+
+def test_the_scripts_profile_is_written_by_main_and_taken_back_by_without_ours(tmp_path):
+    path = tmp_path / "install" / "microflu_fastdds_discovery.xml"
+    assert main([str(path)]) == 0 and path.read_text() == PROFILE
+    env = {"FASTRTPS_DEFAULT_PROFILES_FILE": str(path)}
+    said = discovery_env(tmp_path / "results", env)      # the runner replaces it by its own
+    assert "fast discovery" in said and env["FASTRTPS_DEFAULT_PROFILES_FILE"] != str(path)
+    without_ours(env)
+    assert env == {}                                      # Fast DDS's default timing
+    mine = {"FASTDDS_DEFAULT_PROFILES_FILE": "/my/profile.xml"}
+    without_ours(mine)
+    assert mine == {"FASTDDS_DEFAULT_PROFILES_FILE": "/my/profile.xml"}
+
+
+def test_main_wants_one_path(capsys):
+    assert main([]) == 2
+    assert "usage: python -m microflu_experiments.dds_profile PATH" in capsys.readouterr().err
