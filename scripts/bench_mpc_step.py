@@ -110,7 +110,7 @@ def closed_loop(ctx: dict, horizon: int, solver: str, seed: int,
     sim = SimulatedBench(FullModel(plant), plant.flowmeter_noise_std_m3_s, seed=seed,
                          pressure_noise_std_pa=plant.pressure_noise_std_pa)
     u = np.full(bench.n_lines, lim.pressure_min_pa)
-    times, iters, commands, rebuild_s = [], [], [], []
+    times, iters, commands, after_s = [], [], [], []
     for ref in ctx["setpoints"]:
         y, p = sim.measure()
         x_hat = kf.step(u, y)
@@ -123,21 +123,21 @@ def closed_loop(ctx: dict, horizon: int, solver: str, seed: int,
         if adaptive:                              # after the command, as adaptive_node
             t0 = time.perf_counter()
             core.adapt()
-            rebuild_s.append(time.perf_counter() - t0)
+            after_s.append(time.perf_counter() - t0)
         iters.append(mpc.last_status.iterations)
         commands.append(u)
         sim.advance(u, dt)
     return {"times": np.array(times), "iters": np.array(iters), "u": np.array(commands),
             "setup_s": setup_s, "fallbacks": mpc.last_status.fallbacks,
             "rebuilds": core.adaptation.rebuilds if adaptive else 0,
-            "rebuild_s": np.array(rebuild_s)}
+            "after_s": np.array(after_s)}
 
 
 def adaptive_row(rep: int, horizon: int, solver: str, paper: dict, adaptive: dict) -> str:
     """Paper MPC and adaptive MPC side by side (ms) and their ratios."""
     a, b = paper["times"] * 1e3, adaptive["times"] * 1e3
     pa, pb = np.percentile(a, [50, 99]), np.percentile(b, [50, 99])
-    r = adaptive["rebuild_s"] * 1e3
+    r = adaptive["after_s"] * 1e3
     rb = f"{np.percentile(r, 50):>6.2f} {r.max():>6.1f}"
     return (f"{rep:>3} {horizon:>4} {solver:>6} {pa[0]:>8.4f} {a.mean():>8.4f} {pa[1]:>8.4f} "
             f"{a.max():>8.3f} | {pb[0]:>8.4f} {b.mean():>8.4f} {pb[1]:>8.4f} {b.max():>8.3f} | "

@@ -203,6 +203,7 @@ class LineAdaptation:
         self.dirty = False                  # the model in force changed since the commit
         self.updates = self.rejected = 0
         self.excitation_pa, self.information = 0.0, 0.0
+        self._pending = None                # (psi, err) measure() left for learn()
         self.settings = None
         self.configure(settings)
 
@@ -220,7 +221,7 @@ class LineAdaptation:
                 theta = np.r_[theta, math.log(self.model.gain)]
             self.rls = RecursiveLeastSquares(theta, settings.prior_covariance,
                                              settings.forgetting)
-            self._ready = False
+            self._ready, self._pending = False, None    # a pending psi has the old size
             self._discretize()
         self.rls.forgetting, self.rls.p0 = settings.forgetting, settings.prior_covariance
 
@@ -302,7 +303,7 @@ class LineAdaptation:
         exciting, the guards, the model in force.  True if updated.  It must
         run before the next :meth:`measure` (whose prediction it moves).
         """
-        pending, self._pending = getattr(self, "_pending", None), None
+        pending, self._pending = self._pending, None
         if pending is None:
             return False
         psi, err = np.asarray(pending[0]), pending[1]
