@@ -42,8 +42,8 @@ class Loop:
         self.pub = self.node.create_publisher(JointState, rc.FLOW_RATES, rc.SENSOR_QOS)
         self.commands: list[tuple[int, list[float]]] = []
         self.diagnostics: list = []
-        self.node.create_subscription(JointState, rc.PRESSURE_COMMANDS, self._on_command,
-                                      rc.COMMAND_QOS)
+        self.command_sub = self.node.create_subscription(
+            JointState, rc.PRESSURE_COMMANDS, self._on_command, rc.COMMAND_QOS)
         self.node.create_subscription(DiagnosticArray, rc.DIAGNOSTICS,
                                       lambda m: self.diagnostics.extend(m.status), 10)
 
@@ -126,7 +126,9 @@ def test_the_executable_exits_0_by_itself_once_the_schedule_is_played(harness, t
     proc = start_node("microflu_experiments", "excitation", *args, log=log)
     try:
         loop = Loop(harness)
-        harness.spin_until(lambda: loop.pub.get_subscription_count() > 0, 20.0, "the node")
+        # both directions: a command published before our reader matched is lost
+        harness.spin_until(lambda: loop.pub.get_subscription_count() > 0
+                           and loop.command_sub.get_publisher_count() > 0, 20.0, "the node")
         harness.spin_for(0.5)
         n = _schedule(**SHORT).n_samples
         for k in range(n):
